@@ -1,0 +1,30 @@
+# Two entry points: `make demo` runs a demo mission, `make test` runs the tests.
+# Both create the virtual environment in .venv on first use (python3 >= 3.11 with venv).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench fig3 clean
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/swarm sim corridor --out out/demo
+
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest
+
+bench: $(STAMP)
+	$(PY) bench/bench_step.py
+	$(PY) bench/bench_cell.py
+
+fig3: $(STAMP)
+	$(VENV)/bin/swarm experiment fig3 --out out/fig3
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache .hypothesis

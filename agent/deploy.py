@@ -1,0 +1,98 @@
+"""Alg. 1: one robot's dynamic distributed CVT step with feedforward."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from agent.cell import (
+    Cell,
+    HalfPlane,
+    bisector_halfplane,
+    cell_of,
+    closest_boundary_point,
+    contains,
+)
+from agent.region import RigidMotion
+
+Point = tuple[float, float]
+
+#: the golden angle [rad]: spreads the split directions of coincident pairs
+_GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+
+
+@dataclass(frozen=True, slots=True)
+class DeployResult:
+    """What Alg. 1 returns for one robot, plus the cell it computed (for telemetry/metrics)."""
+
+    target: Point  #: p_{i,k+1}, l.15
+    n_i: float  #: distance to the nearest neighbour, l.2 (inf without neighbours)
+    d_i: float  #: distance the robot travels this step (from where it really is), l.16
+    e_i: float  #: effort to stay in the region, l.9 (0 when inside)
+    cell: Cell  #: W_{i,k}, l.11
+    anchor: Point  #: p_{i,k} after re-entry, l.8: the centre of the cell's disk
+
+
+def split_halfplane(robot: int, other: int, p: Point, margin: float) -> HalfPlane:
+    """A Voronoi half-plane for two robots at exactly the same point ``p``.
+
+    Their bisector does not exist, so they would compute the same cell, move to the same
+    centroid and stay merged for ever.  Both split the plane through ``p`` along a direction
+    both can derive from their two ids; the lower id takes one side, the higher the other.
+    """
+    lo, hi = min(robot, other), max(robot, other)
+    phi = _GOLDEN_ANGLE * (lo * 7919 + hi)
+    nx, ny = math.cos(phi), math.sin(phi)
+    if robot == hi:
+        nx, ny = -nx, -ny
+    return (nx, ny, nx * p[0] + ny * p[1] - margin)
+
+
+def deploy_step(
+    robot: int,
+    position: Point,
+    heard: Iterable[tuple[int, Point]],
+    region: list[Point],
+    region_halfplanes: list[HalfPlane],
+    motion: RigidMotion | None,
+    r: float,
+    margin: float = 0.0,
+) -> DeployResult:
+    """Alg. 1 for robot ``robot`` on the region estimate ``region`` (CCW convex vertices and
+    their half-planes).
+
+    ``heard`` holds (id, announced position) of the robots heard this step; only those
+    within r count (l.1).  ``motion`` is the feedforward estimate A^_{k+1} (l.6); None is
+    plain Lloyd.  ``margin`` shrinks the Voronoi half-planes (normalised length), as the
+    shrunk cells of [19], for collision avoidance.
+
+    Re-entry (l.7-10): a robot outside its region estimate is moved (virtually) to the
+    closest boundary point, and its cell's disk is centred there.  Its Voronoi half-planes
+    are still those of the robots' real positions: the closest boundary point is the same
+    for every robot outside near a vertex, and a partition built on such coincident points
+    sends them all to one centroid, a collision that never undoes itself.  The real
+    positions are distinct, so their partition keeps the cells disjoint.
+    """
+    px, py = position
+    r2 = r * r
+    neighbours = [(j, q) for j, q in heard if (q[0] - px) ** 2 + (q[1] - py) ** 2 <= r2]  # l.1
+    n_i = math.sqrt(
+        min(((q[0] - px) ** 2 + (q[1] - py) ** 2 for _, q in neighbours), default=math.inf)
+    )  # l.2
+    anchor = position
+    e_i = 0.0
+    if not contains(region, position):  # l.7-9
+        anchor, e_i = closest_boundary_point(region, position)
+    halfplanes = list(region_halfplanes)
+    for j, q in neighbours:
+        h = bisector_halfplane(position, q, margin)
+        halfplanes.append(h if h is not None else split_halfplane(robot, j, position, margin))
+    cell = cell_of(anchor, 0.5 * r, halfplanes)  # l.11-14
+    # An empty cell (a robot outside, with neighbours between it and the region) gives
+    # nothing to move to: it keeps its own position, moved by the feedforward.  Going to the
+    # re-entry point instead would send every such robot behind one vertex to that vertex.
+    feedback = cell.centroid if cell.centroid is not None else position
+    target = motion.apply(feedback) if motion is not None else feedback  # l.15
+    d_i = math.hypot(target[0] - px, target[1] - py)  # l.16
+    return DeployResult(target, n_i, d_i, e_i, cell, anchor)

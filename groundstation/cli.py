@@ -1,0 +1,240 @@
+"""``swarm``: the operator's command line.
+
+Every subcommand parses its flags into values, runs, and returns an exit code: 0 success,
+1 mission failure, 2 bad input (one line on stderr naming what and why, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from agent.controller import Method
+
+#: where the shipped scenarios live (a name without a suffix is looked up here)
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+class UsageError(Exception):
+    """Bad input from the command line: reported as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, not usage + error
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _int_list(text: str) -> list[int]:
+    return [_positive_int(t) for t in text.split(",") if t.strip()]
+
+
+def _eta(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {value}")
+    return value
+
+
+def _eta_list(text: str) -> list[float]:
+    return [_eta(t) for t in text.split(",") if t.strip()]
+
+
+def _methods(text: str) -> list[Method]:
+    try:
+        return [Method(t.strip()) for t in text.split(",") if t.strip()]
+    except ValueError:
+        choices = ", ".join(m.value for m in Method)
+        raise argparse.ArgumentTypeError(f"methods are {choices}; got {text!r}") from None
+
+
+def scenario_path(text: str) -> Path:
+    """A scenario file path, or the name of a shipped scenario (``corridor``)."""
+    path = Path(text)
+    if path.suffix == "" and not path.exists():
+        path = SCENARIO_DIR / f"{text}.toml"
+    if not path.is_file():
+        raise UsageError(f"{text}: no such scenario file")
+    return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="swarm", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sim = sub.add_parser("sim", help="simulate one mission in-process (lockstep)")
+    sim.add_argument("scenario", help="scenario file, or a shipped scenario's name")
+    sim.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
+    sim.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
+    sim.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    sim.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    sim.add_argument("--max-steps", type=_positive_int, help="default: the scenario's")
+    sim.add_argument("--out", type=Path, default=Path("out"), help="folder for CSV and PNG")
+    sim.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+    exp = sub.add_parser("experiment", help="the paper's experiments")
+    exp_sub = exp.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
+    fig3 = exp_sub.add_parser("fig3", help="Fig. 3: methods x n x seeds, table and PNG")
+    fig3.add_argument("--scenario", default="corridor")
+    fig3.add_argument("--n", type=_int_list, default=None, help="comma list, default 10..300")
+    fig3.add_argument("--etas", type=_eta_list, default=None, help="default 0.2,0.4,0.6")
+    fig3.add_argument("--seeds", type=_positive_int, default=1, help="seeds per cell")
+    fig3.add_argument("--methods", type=_methods, default=list(Method))
+    fig3.add_argument("--lloyd-max-n", type=int, default=50, help="Lloyd only up to this n")
+    fig3.add_argument("--workers", type=_positive_int, default=None)
+    fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "sim":
+            return cmd_sim(args)
+        if args.command == "experiment":
+            return cmd_fig3(args)
+        raise UsageError(f"unknown command {args.command}")
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # ScenarioError and parameter errors: already one line
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def _load(text: str):
+    from netsim.scenario import load_scenario
+
+    return load_scenario(scenario_path(text))
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from netsim.sim import METRIC_COLUMNS, SimConfig, run
+
+    scenario = _load(args.scenario)
+    n = args.n or scenario.n
+    eta = args.eta
+    overrides = {"eta": eta} if (eta is not None and args.method is Method.PROPOSED) else {}
+    params = scenario.mission_params(n=n, **overrides)
+    config = SimConfig(
+        trajectory=scenario.trajectory,
+        params=params,
+        method=args.method,
+        seed=scenario.seed if args.seed is None else args.seed,
+        constant_eta=eta if eta is not None else 0.1,
+        fault=scenario.fault,
+        max_steps=args.max_steps or scenario.max_steps,
+        cvt_tolerance=scenario.cvt_tolerance,
+    )
+    with tqdm(
+        total=config.max_steps,
+        desc=f"{scenario.name} n={n}",
+        unit="step",
+        disable=None,
+        leave=False,
+        file=sys.stderr,
+    ) as bar:
+        result = run(config, on_step=lambda _k: bar.update(1))
+    summary = result.summary()
+    args.out.mkdir(parents=True, exist_ok=True)
+    stem = f"{scenario.name}-{args.method.value}-n{n}"
+    csv_path = args.out / f"{stem}.csv"
+    with csv_path.open("w") as fh:
+        fh.write(",".join(METRIC_COLUMNS) + "\n")
+        for k in range(len(result.metrics["step"])):
+            fh.write(",".join(_fmt(result.metrics[c][k]) for c in METRIC_COLUMNS) + "\n")
+    summary["csv"] = str(csv_path)
+    if not args.no_plot:
+        from groundstation.plots import mission_figure
+
+        title = f"{scenario.name}: {args.method.value}, n={n}, eta={summary['eta']:g}"
+        summary["png"] = str(mission_figure(result, args.out / f"{stem}.png", title=title))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary))
+    return 0 if result.success else 1
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def format_summary(summary: dict[str, object]) -> str:
+    """The human-readable summary table of one mission."""
+    pct = lambda key: f"{100 * float(summary[key]):.1f}%"  # noqa: E731
+    lines = [
+        f"success            {'yes' if summary['success'] else 'NO: ' + str(summary['failure'])}",
+        f"steps              {summary['steps']}",
+        f"coverage (cells)   mean {pct('coverage_mean')}, min {pct('coverage_min')}",
+        f"coverage (disks)   mean {pct('coverage_disk_mean')}, min {pct('coverage_disk_min')}",
+        f"n_min / r          {float(summary['n_min']):.3f}",  # type: ignore[arg-type]
+        f"e_max / r          {float(summary['e_max']):.3f}",  # type: ignore[arg-type]
+        f"disconnected steps {summary['disconnected_steps']}",
+        f"collisions         {summary['collisions']}",
+        f"robots             {summary['robots_start']} -> {summary['robots_end']}",
+    ]
+    for key in ("csv", "png"):
+        if key in summary:
+            lines.append(f"{key:<18} {summary[key]}")
+    return "\n".join(lines)
+
+
+def cmd_fig3(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from groundstation.experiment import (
+        DEFAULT_ETAS,
+        DEFAULT_NS,
+        markdown_table,
+        run_sweep,
+        table_rows,
+        trials_for,
+        write_csv,
+    )
+    from groundstation.plots import fig3_figure
+
+    scenario = _load(args.scenario)
+    seeds = [scenario.seed + i for i in range(args.seeds)]
+    trials = trials_for(
+        args.n or DEFAULT_NS, args.etas or DEFAULT_ETAS, seeds, args.methods, args.lloyd_max_n
+    )
+    with tqdm(total=len(trials), desc="fig3", unit="cell", disable=None, file=sys.stderr) as bar:
+        outcomes = run_sweep(scenario, trials, args.workers, on_done=lambda _o: bar.update(1))
+    rows = table_rows(outcomes)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, args.out / "fig3.csv")
+    table = markdown_table(rows)
+    (args.out / "fig3.md").write_text(table + "\n")
+    fig3_figure(rows, args.out / "fig3.png")
+    print(table)
+    print(f"\nwrote {args.out / 'fig3.csv'}, {args.out / 'fig3.md'}, {args.out / 'fig3.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
