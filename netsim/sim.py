@@ -34,6 +34,7 @@ from agent.controller import (
 from agent.messages import RobotMessage
 from agent.params import Params
 from agent.region import Trajectory, as_points, polygon_area, pose_distance
+from agent.units import vehicle_roundtrip
 from netsim.metrics import cell_coverage, pair_stats, true_coverage
 
 if TYPE_CHECKING:
@@ -76,6 +77,9 @@ class SimConfig:
     stop_on_failure: bool = False  #: end the run at the first disconnection or collision
     deploy_tolerance: float = 0.002  #: initial CVT: residual / r to reach
     deploy_max_iterations: int = 3000
+    #: metres per normalised unit: vehicles then land where float32 MAVLink metres put them
+    #: (``agent.units.vehicle_roundtrip``), as the multi-process runtime's vehicles do
+    vehicle_scale_m: float | None = None
 
 
 @dataclass
@@ -286,7 +290,10 @@ def run(
         # advance the world: vehicles reach their targets, messages go on air
         for i in live:
             states[i] = outs[i].state
-            pos[i] = outs[i].target
+            target = outs[i].target
+            if config.vehicle_scale_m is not None:
+                target = vehicle_roundtrip(target, config.vehicle_scale_m)
+            pos[i] = target
             outbox[i] = outs[i].message
 
         # fault injection: a share of the live robots disappears at once
