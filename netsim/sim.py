@@ -197,6 +197,10 @@ def run(
         )
     else:
         positions = np.array(start_positions, dtype=float)
+    if config.vehicle_scale_m is not None:  # the vehicles start where MAVLink can put them
+        positions = np.array(
+            [vehicle_roundtrip(tuple(q), config.vehicle_scale_m) for q in positions]
+        )
     fault_rng = np.random.default_rng([config.seed, 1])
 
     mission = Mission(traj, p, config.method, leader=_leader(positions, q0))
