@@ -11,12 +11,16 @@ from agent.cell import (
     HalfPlane,
     bisector_halfplane,
     cell_of,
+    clip_polygon,
     closest_boundary_point,
     contains,
 )
 from agent.region import RigidMotion
 
 Point = tuple[float, float]
+
+#: the safety distance of Sec. IV-A (0.005 r), as a fraction of r
+SAFETY_FRACTION = 0.005
 
 #: the golden angle [rad]: spreads the split directions of coincident pairs
 _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
@@ -47,6 +51,35 @@ def split_halfplane(robot: int, other: int, p: Point, margin: float) -> HalfPlan
     if robot == hi:
         nx, ny = -nx, -ny
     return (nx, ny, nx * p[0] + ny * p[1] - margin)
+
+
+def toward_within_voronoi(
+    position: Point, anchor: Point, voronoi: list[HalfPlane], r: float
+) -> Point:
+    """Where a robot with an empty cell goes: the point nearest its re-entry point ``anchor``
+    inside its own Voronoi cell (shrunk by the safety distance), at most r/2 away.
+
+    An empty cell happens to a robot outside the region with neighbours between it and the
+    region.  Going straight to the re-entry point would send every such robot behind one
+    vertex to that vertex; staying put would leave it outside for ever.  Voronoi cells of
+    distinct positions are disjoint, so robots that do this never meet.
+    """
+    half = 0.5 * r
+    px, py = position
+    box: list[Point] = [
+        (px - half, py - half),
+        (px + half, py - half),
+        (px + half, py + half),
+        (px - half, py + half),
+    ]
+    shrink = SAFETY_FRACTION * r
+    for nx, ny, c in voronoi:
+        box = clip_polygon(box, (nx, ny, c - shrink))
+        if len(box) < 3:
+            return position
+    if contains(box, anchor):
+        return anchor
+    return closest_boundary_point(box, anchor)[0]
 
 
 def deploy_step(
@@ -89,10 +122,10 @@ def deploy_step(
         h = bisector_halfplane(position, q, margin)
         halfplanes.append(h if h is not None else split_halfplane(robot, j, position, margin))
     cell = cell_of(anchor, 0.5 * r, halfplanes)  # l.11-14
-    # An empty cell (a robot outside, with neighbours between it and the region) gives
-    # nothing to move to: it keeps its own position, moved by the feedforward.  Going to the
-    # re-entry point instead would send every such robot behind one vertex to that vertex.
-    feedback = cell.centroid if cell.centroid is not None else position
+    if cell.centroid is not None:
+        feedback = cell.centroid
+    else:
+        feedback = toward_within_voronoi(position, anchor, halfplanes[len(region_halfplanes) :], r)
     target = motion.apply(feedback) if motion is not None else feedback  # l.15
     d_i = math.hypot(target[0] - px, target[1] - py)  # l.16
     return DeployResult(target, n_i, d_i, e_i, cell, anchor)

@@ -73,6 +73,9 @@ class SimConfig:
     fault: Fault | None = None
     max_steps: int = 3000
     cvt_tolerance: float = 0.05
+    #: success also needs "the coverage of the region is high" (Sec. I): the mean coverage by
+    #: cells at least this; the paper counts [14] at 83% as a success
+    min_coverage_mean: float = 0.8
     safety: float = 0.005  #: collision distance / r
     stop_on_failure: bool = False  #: end the run at the first disconnection or collision
     deploy_tolerance: float = 0.002  #: initial CVT: residual / r to reach
@@ -317,9 +320,14 @@ def run(
             result.removed_at = k
 
     result.steps = cvt_reached_at if cvt_reached_at is not None else len(result.metrics["step"]) - 1
-    result.success = cvt_reached_at is not None and not result.failure
     if cvt_reached_at is None and not result.failure:
         result.failure = f"no CVT over the final region within {config.max_steps} steps"
+    coverage_mean = float(np.mean(result.metrics["coverage_cell"]))
+    if not result.failure and coverage_mean < config.min_coverage_mean:
+        result.failure = (
+            f"mean coverage {100 * coverage_mean:.1f}% below {100 * config.min_coverage_mean:.0f}%"
+        )
+    result.success = not result.failure
     return result
 
 
