@@ -87,6 +87,12 @@ class Scenario:
     cvt_tolerance: float = DEFAULT_CVT_TOLERANCE
     source: str = "<string>"
 
+    def __reduce__(self) -> tuple[object, tuple[dict[str, object]]]:
+        # MappingProxyType does not pickle (process pools ship scenarios to workers)
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values["params"] = dict(self.params)
+        return (_scenario_from_fields, (values,))
+
     def area(self) -> float:
         """A of the paper: the largest waypoint area."""
         return self.trajectory.max_area()
@@ -99,6 +105,11 @@ class Scenario:
         if self.radius is not None:
             merged.setdefault("r", self.radius)
         return Params.for_swarm(self.n if n is None else n, self.area(), **merged)
+
+
+def _scenario_from_fields(values: dict[str, object]) -> Scenario:
+    params = MappingProxyType(dict(values.pop("params")))  # type: ignore[call-overload]
+    return Scenario(params=params, **values)  # type: ignore[arg-type]
 
 
 # ----------------------------------------------------------------------------------------
