@@ -152,15 +152,16 @@ def step(
         state.region_progress_prev,
     )
     if mission.method is Method.PROPOSED:
-        region = traj.vertices_at(state.progress)  # h_i = 0 (Alg. 2 l.1)
+        geo = traj.geometry(state.progress)  # h_i = 0 (Alg. 2 l.1)
+        region_pts, region_hps = geo.points, geo.halfplanes
         motion = (
-            estimate_motion(traj.vertices_at(state.progress_prev), region)
+            estimate_motion(traj.geometry(state.progress_prev).points, geo.points)
             if state.progress != state.progress_prev
             else None
         )
     elif mission.method is Method.LLOYD:
-        sigma = state.progress if broadcast is None else broadcast
-        region = traj.vertices_at(sigma)
+        geo = traj.geometry(state.progress if broadcast is None else broadcast)
+        region_pts, region_hps = geo.points, geo.halfplanes
         motion = None
     else:  # ff14: most recent pose known to itself, its neighbours, or given by the operator
         if broadcast is not None and state.robot == mission.leader:
@@ -173,21 +174,24 @@ def step(
                     m.region_progress,
                     m.region_progress_prev,
                 )
-        known = traj.vertices_at(stamp_progress)
-        if stamp_progress != stamp_prev:
-            motion = estimate_motion(traj.vertices_at(stamp_prev), known)  # l.4
-            region = extrapolate(known, motion, k - stamp)  # l.6, Def. 3
+        known = traj.geometry(stamp_progress)
+        motion = (
+            estimate_motion(traj.geometry(stamp_prev).points, known.points)  # l.4
+            if stamp_progress != stamp_prev
+            else None
+        )
+        if motion is not None and k > stamp:
+            region_pts = as_points(extrapolate(known.vertices, motion, k - stamp))  # l.6, Def. 3
+            region_hps = polygon_halfplanes(region_pts)
         else:
-            motion = None
-            region = known
+            region_pts, region_hps = known.points, known.halfplanes
 
-    region_pts = as_points(region)
     deploy = deploy_step(
         state.robot,
         position,
         [(m.sender, m.position) for m in heard],
         region_pts,
-        polygon_halfplanes(region_pts),
+        region_hps,
         motion,
         p.r,
         p.cell_margin * p.r,

@@ -67,12 +67,29 @@ class Pose:
         return self.shape @ _rotation(self.angle).T + np.asarray(self.center)
 
 
+@dataclass(frozen=True, slots=True)
+class RegionGeometry:
+    """The region at one progress value, in the forms the per-step code needs."""
+
+    vertices: np.ndarray  #: (V, 2), CCW
+    points: list[tuple[float, float]]  #: the same, as float pairs
+    halfplanes: list[tuple[float, float, float]]  #: edges as half-planes (agent.cell)
+
+
+#: how many progress values a trajectory remembers the geometry of (two per robot suffice:
+#: each robot asks for its current estimate and, next step, for the same one again)
+_GEOMETRY_CACHE_SIZE = 4096
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """Waypoints Q_0 .. Q_f and the progress arithmetic of Def. 5 / eq. 2 on them."""
 
     waypoints: tuple[Pose, ...]
     leg_lengths: tuple[float, ...] = field(init=False, repr=False)
+    _geometry: dict[float, RegionGeometry] = field(
+        init=False, repr=False, compare=False, default_factory=dict
+    )
 
     def __post_init__(self) -> None:
         if len(self.waypoints) < 1:
@@ -109,6 +126,21 @@ class Trajectory:
         out[:, 0] = c * shape[:, 0] - sn * shape[:, 1] + cx
         out[:, 1] = sn * shape[:, 0] + c * shape[:, 1] + cy
         return out
+
+    def geometry(self, sigma: float) -> RegionGeometry:
+        """The region at progress sigma as vertices, float pairs and half-planes (memoised:
+        a pure function of sigma, asked for by every robot every step)."""
+        cached = self._geometry.get(sigma)
+        if cached is None:
+            from agent.cell import polygon_halfplanes  # the kernel imports nothing of ours
+
+            vertices = self.vertices_at(sigma)
+            points = as_points(vertices)
+            cached = RegionGeometry(vertices, points, polygon_halfplanes(points))
+            if len(self._geometry) >= _GEOMETRY_CACHE_SIZE:
+                self._geometry.clear()
+            self._geometry[sigma] = cached
+        return cached
 
     def _leg_length(self, w: int) -> float:
         a, b = self.waypoints[w], self.waypoints[w + 1]
@@ -188,7 +220,9 @@ class RigidMotion:
 IDENTITY = RigidMotion()
 
 
-def estimate_motion(before: np.ndarray, after: np.ndarray) -> RigidMotion:
+def estimate_motion(
+    before: Sequence[tuple[float, float]], after: Sequence[tuple[float, float]]
+) -> RigidMotion:
     """Translation + rotation that best maps vertices ``before`` onto ``after``.
 
     Least squares over corresponding vertices (2-D Procrustes, no scaling): the pivot and the
@@ -196,15 +230,20 @@ def estimate_motion(before: np.ndarray, after: np.ndarray) -> RigidMotion:
     vertices.  Size and shape changes are ignored, as in the paper's Sec. V: they are left to
     the feedback of the CVT step as unmodelled disturbances.
     """
-    ca = before.mean(axis=0)
-    cb = after.mean(axis=0)
-    a = before - ca
-    b = after - cb
-    cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
-    dot = float(np.sum(a * b))
+    # plain floats: for a 16-gon this is several times faster than numpy
+    m = len(before)
+    ax = sum(p[0] for p in before) / m
+    ay = sum(p[1] for p in before) / m
+    bx = sum(p[0] for p in after) / m
+    by = sum(p[1] for p in after) / m
+    cross = 0.0
+    dot = 0.0
+    for (x0, y0), (x1, y1) in zip(before, after, strict=True):
+        u, v, s, t = x0 - ax, y0 - ay, x1 - bx, y1 - by
+        cross += u * t - v * s
+        dot += u * s + v * t
     angle = math.atan2(cross, dot) if (cross or dot) else 0.0
-    pivot = (float(ca[0]), float(ca[1]))
-    return RigidMotion(angle, pivot, (float(cb[0] - ca[0]), float(cb[1] - ca[1])))
+    return RigidMotion(angle, (ax, ay), (bx - ax, by - ay))
 
 
 def extrapolate(vertices: np.ndarray, motion: RigidMotion, steps: int) -> np.ndarray:

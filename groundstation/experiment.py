@@ -22,7 +22,8 @@ import numpy as np
 
 from agent.controller import Method
 from netsim.scenario import Scenario
-from netsim.sim import SimConfig, SimResult, lloyd_deploy, random_points_in, run
+from netsim.sim import SimConfig, SimResult, run
+from netsim.sim import initial_deployment as sim_initial_deployment
 
 DEFAULT_NS = (10, 20, 50, 100, 150, 200, 300)
 DEFAULT_ETAS = (0.2, 0.4, 0.6)
@@ -70,15 +71,10 @@ def config_for(scenario: Scenario, trial: Trial, eta: float, max_steps: int) -> 
 
 
 def initial_deployment(scenario: Scenario, n: int, seed: int) -> np.ndarray:
-    """The CVT over Q_0 every method of (n, seed) starts from (same as ``sim.run`` computes)."""
-    cfg = config_for(scenario, Trial(Method.PROPOSED, 0.4, n, seed), 0.4, 1)
-    rng = np.random.default_rng(seed)
-    q0 = scenario.trajectory.vertices_at(0.0)
-    start = random_points_in(q0, n, rng)
-    positions, _ = lloyd_deploy(
-        q0, start, cfg.params.r, cfg.deploy_tolerance, cfg.deploy_max_iterations
-    )
-    return positions
+    """The CVT over Q_0 every method of (n, seed) starts from (the one ``sim.run`` makes)."""
+    return sim_initial_deployment(
+        config_for(scenario, Trial(Method.PROPOSED, 0.4, n, seed), 0.4, 1)
+    )[0]
 
 
 def _steps_budget(scenario: Scenario, r: float, eta: float) -> int:

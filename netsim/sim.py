@@ -170,6 +170,16 @@ def lloyd_deploy(
     return p, max_iterations
 
 
+def initial_deployment(config: SimConfig) -> tuple[np.ndarray, int]:
+    """The CVT over Q_0 a mission starts from, and the Lloyd iterations it took: robots
+    dropped uniformly at random (seeded) in Q_0, then static Lloyd until converged."""
+    q0 = config.trajectory.vertices_at(0.0)
+    start = random_points_in(q0, config.params.n, np.random.default_rng(config.seed))
+    return lloyd_deploy(
+        q0, start, config.params.r, config.deploy_tolerance, config.deploy_max_iterations
+    )
+
+
 def constant_speed_schedule(
     trajectory: Trajectory, eta: float, r: float, steps: int
 ) -> list[float]:
@@ -190,14 +200,10 @@ def run(
     p = config.params
     traj = config.trajectory
     n = p.n
-    rng = np.random.default_rng(config.seed)
     result = SimResult(config)
     q0 = traj.vertices_at(0.0)
     if start_positions is None:
-        start = random_points_in(q0, n, rng)
-        positions, result.deploy_iterations = lloyd_deploy(
-            q0, start, p.r, config.deploy_tolerance, config.deploy_max_iterations
-        )
+        positions, result.deploy_iterations = initial_deployment(config)
     else:
         positions = np.array(start_positions, dtype=float)
     if config.vehicle_scale_m is not None:  # the vehicles start where MAVLink can put them
