@@ -755,14 +755,16 @@ def _zenoh_put(put: Callable[[bytes], object], what: str, say: Log) -> Publish:
 
 
 def run(config: VehiclesConfig, log: Log | None = None) -> int:
-    """Run the vehicles until SIGINT/SIGTERM (must be called from the main thread).  Returns
-    the exit code: 0 after a clean stop, 2 when a port is taken.  Logs one ``ready`` line, with
-    the ports, once the sockets are bound and Zenoh is connected, and the counters on exit."""
+    """Run the vehicles until SIGINT/SIGTERM (must be called from the main thread).
+
+    Returns the exit code: 0 after a clean stop, 2 when a socket cannot be bound (a port is
+    taken).  Logs one ``ready`` line, with the ports, once the sockets are bound and Zenoh is
+    connected, and the counters on exit."""
     say = log or _log.info
     try:
         emulator = VehicleEmulator(config, log=say)
-    except PortInUseError as exc:
-        say(f"error: {exc.strerror}")
+    except OSError as exc:  # a taken port, an address this host does not have
+        say(f"error: {exc.strerror or exc}")
         return 2
     phase = "starting"  # -> "running" -> "done"
 
