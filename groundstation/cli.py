@@ -99,16 +99,49 @@ def build_parser() -> argparse.ArgumentParser:
     fig3.add_argument("--lloyd-max-n", type=int, default=50, help="Lloyd only up to this n")
     fig3.add_argument("--workers", type=_positive_int, default=None)
     fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
+
+    from groundstation.up import add_arguments as add_up_arguments
+
+    add_up_arguments(sub.add_parser("up", help="the whole swarm as real processes"))
+    for name, (_module, text) in PROCESSES.items():  # listed for --help; run by main()
+        sub.add_parser(name, help=f"{text} (swarm {name} --help)", add_help=False)
     return parser
 
 
+#: subcommands that are whole processes with their own flags: ``swarm NAME ...`` runs
+#: ``MODULE.main(...)`` (also runnable as ``python -m MODULE``)
+PROCESSES = {
+    "agent": ("agent.main", "one robot: core step + Zenoh links + its MAVLink vehicle"),
+    "vehicles": ("netsim.vehicles", "the MAVLink vehicle emulator (publishes the truth)"),
+    "netsim": ("netsim.relay", "the range-gated radio relay and the lockstep clock"),
+    "router": ("groundstation.router", "an embedded Zenoh router"),
+}
+
+
+def _process_main(name: str, argv: Sequence[str]) -> int:
+    import importlib
+
+    module = importlib.import_module(PROCESSES[name][0])
+    return int(module.main(list(argv)))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list and args_list[0] in PROCESSES:
+        try:
+            return _process_main(args_list[0], args_list[1:])
+        except KeyboardInterrupt:
+            return 130
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser().parse_args(args_list)
         if args.command == "sim":
             return cmd_sim(args)
         if args.command == "experiment":
             return cmd_fig3(args)
+        if args.command == "up":
+            from groundstation.up import cmd_up
+
+            return cmd_up(args)
         raise UsageError(f"unknown command {args.command}")
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)

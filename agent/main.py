@@ -1,0 +1,111 @@
+"""``swarm agent --id I``: one robot's process (see :mod:`agent.runtime`)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from types import FrameType
+
+from agent.mission_codec import SWARM_ID
+from agent.runtime import AgentConfig, AgentRuntime, InboxMode
+from agent.zenoh_config import add_zenoh_args, options_from_args
+
+DEFAULT_VEHICLE_BASE_PORT = 14600  #: vehicle i listens on this + i (``swarm vehicles``)
+
+
+class UsageError(ValueError):
+    """Bad flags: one line on stderr, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="swarm agent", description=__doc__.splitlines()[0])
+    p.add_argument("--id", type=int, required=True, dest="robot", help="robot id, 0..n-1")
+    p.add_argument("--swarm", default="default", help="swarm id <s> of the Zenoh keys")
+    p.add_argument(
+        "--vehicle",
+        metavar="URL",
+        help="MAVLink endpoint of its vehicle (default udpout:127.0.0.1:BASE+ID)",
+    )
+    p.add_argument("--vehicle-base-port", type=int, default=DEFAULT_VEHICLE_BASE_PORT)
+    p.add_argument("--sysid", type=int, help="vehicle's MAVLink system id (default ID%%254+1)")
+    p.add_argument(
+        "--direct",
+        action="store_true",
+        help="hear neighbours' tx directly (real radios) instead of the relay's rx",
+    )
+    p.add_argument("--step-timeout-s", type=float, default=5.0)
+    p.add_argument("--mission-timeout-s", type=float, default=0.0, help="0: wait for ever")
+    add_zenoh_args(p)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> AgentConfig:
+    if args.robot < 0:
+        raise UsageError(f"--id must be >= 0, got {args.robot}")
+    if not SWARM_ID.fullmatch(args.swarm):
+        raise UsageError(f"--swarm {args.swarm!r}: letters, digits, '_', '.', '-' only")
+    sysid = args.sysid if args.sysid is not None else (args.robot % 254) + 1
+    if not 1 <= sysid <= 255:
+        raise UsageError(f"--sysid must be in 1..255, got {sysid}")
+    url = args.vehicle or f"udpout:127.0.0.1:{args.vehicle_base_port + args.robot}"
+    for name in ("step_timeout_s", "mission_timeout_s"):
+        if not getattr(args, name) >= 0:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 0")
+    return AgentConfig(
+        robot=args.robot,
+        swarm=args.swarm,
+        vehicle_url=url,
+        system_id=sysid,
+        inbox=InboxMode.DIRECT if args.direct else InboxMode.RELAYED,
+        zenoh=options_from_args(args),
+        step_timeout_s=args.step_timeout_s,
+        mission_timeout_s=args.mission_timeout_s,
+    )
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        config = config_from_args(build_parser().parse_args(argv))
+    except UsageError as exc:
+        print(f"swarm agent: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, _interrupt)
+    t0 = time.monotonic()
+
+    def log(text: str) -> None:
+        print(f"agent {config.robot} [{time.monotonic() - t0:7.3f}s]: {text}", file=sys.stderr,
+              flush=True)  # fmt: skip
+
+    from agent.mavlink_link import VehicleLink  # selects MAVLink 2 before pymavlink loads
+
+    try:
+        link = VehicleLink(config.vehicle_url, config.system_id, log=log)
+    except (ValueError, OSError) as exc:
+        print(f"swarm agent: vehicle {config.vehicle_url}: {exc}", file=sys.stderr)
+        return 2
+    runtime = AgentRuntime(config, link, log)
+    try:
+        return runtime.run()
+    except KeyboardInterrupt:
+        log("interrupted")
+        return 130
+    finally:
+        link.close()
+        if runtime.session is not None:
+            runtime.session.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

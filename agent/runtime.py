@@ -1,0 +1,653 @@
+"""One robot's process: the core step (``agent.controller.step``, unchanged) between its
+Zenoh links (mission, neighbours, clock, commands, telemetry) and its MAVLink vehicle.
+
+Two independent choices, each made once, as an object, not as ``if``s through the loop:
+
+* where neighbours' messages come from, an :class:`InboxSource`: :class:`RelayedInbox` hears
+  ``.../agent/<i>/rx`` batches from the range-gated relay (simulation);
+  :class:`DirectInbox` hears every ``.../agent/*/tx`` (real radios: the physical range gates);
+* when to step, a :class:`Pacer` chosen by the mission's time mode: :class:`LockstepPacer`
+  steps on clock ticks, with the step's rx batch and the vehicle at ``k * T`` (docs/runtime.md);
+  :class:`RealtimePacer` steps every wall-clock period T on what was heard since the last step.
+
+Zenoh callbacks only enqueue (:mod:`agent.events`); decoding, stepping and publishing happen in
+:meth:`AgentRuntime.run`'s loop.  Every payload that does not decode is dropped and counted;
+the counters go out with the telemetry.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, replace
+from enum import StrEnum
+from typing import Any, Protocol
+
+import zenoh
+
+from agent import topics
+from agent.controller import Method, RobotState, StepOutput, initial_message, initial_state, step
+from agent.events import Event, WakeQueue, reply_callback, sample_callback
+from agent.messages import RobotMessage
+from agent.mission_codec import MissionError, MissionSpec, TimeMode, decode_mission
+from agent.topics import ControlError, decode_command
+from agent.units import from_ned_m, to_ned_m
+from agent.wire import Tick, WireError, decode_batch, decode_message, decode_tick, encode_message
+from agent.zenoh_config import ZenohOptions, open_session
+
+Log = Callable[[str], None]
+Point = tuple[float, float]
+_UINT32 = 2**32
+
+
+class InboxMode(StrEnum):
+    RELAYED = "relayed"
+    DIRECT = "direct"
+
+
+@dataclass(frozen=True, slots=True)
+class AgentConfig:
+    """Everything one robot process is started with."""
+
+    robot: int
+    swarm: str
+    vehicle_url: str
+    system_id: int
+    inbox: InboxMode = InboxMode.RELAYED
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    step_timeout_s: float = 5.0  #: lockstep: longest wait for the rx batch and the position
+    mission_timeout_s: float = 0.0  #: give up without a mission after this; 0: wait for ever
+    initial_repeat_s: float = 0.5  #: lockstep: re-announce the step -1 message until tick 0
+    hold_periods: float = 2.0  #: realtime: a neighbour's message counts this many periods
+
+
+@dataclass(slots=True)
+class Counters:
+    """What the robot dropped or missed, by reason (sent with every telemetry sample)."""
+
+    rx_malformed: int = 0  #: rx batches / tx messages that did not decode
+    rx_spoofed: int = 0  #: direct mode: a tx whose key names another sender than the payload
+    rx_foreign: int = 0  #: messages of robots outside the mission
+    rx_stale: int = 0  #: lockstep: batches for a step already computed
+    clock_malformed: int = 0
+    clock_stale: int = 0
+    mission_malformed: int = 0
+    mission_rejected: int = 0  #: valid, but not for this swarm / robot, or a second mission
+    cmd_malformed: int = 0
+    timeouts_rx: int = 0  #: lockstep: stepped without the rx batch (deadline)
+    timeouts_position: int = 0  #: stepped on an older vehicle position (deadline)
+    skipped_steps: int = 0  #: lockstep: ticks jumped over; realtime: periods missed
+    deadline_missed: int = 0  #: realtime: steps that finished after their period
+    steps: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+class VehicleIO(Protocol):
+    """What the runtime needs of ``agent.mavlink_link.VehicleLink``."""
+
+    def poll(self) -> None: ...
+    def fileno(self) -> int: ...
+    def position(self) -> tuple[float, float, int] | None: ...
+    def down_m(self) -> float | None: ...
+    def send_target(
+        self, north_m: float, east_m: float, down_m: float, time_boot_ms: int
+    ) -> None: ...
+    def heartbeat_if_due(self, now_s: float) -> None: ...
+    def close(self) -> None: ...
+
+
+# ----------------------------------------------------------------------------------------
+# where neighbours' messages come from
+
+
+@dataclass(frozen=True, slots=True)
+class Heard:
+    """What one rx sample brought: the relay's step (None in direct mode) and the messages,
+    with the senders' publication times [ns] when they were attached."""
+
+    step: int | None
+    messages: tuple[RobotMessage, ...]
+    sent_ns: tuple[int, ...] = ()
+
+
+class InboxSource(Protocol):
+    def key(self, swarm: str, robot: int) -> str: ...
+    def decode(self, event: Event, robot: int, counters: Counters) -> Heard | None: ...
+
+
+def _sent_times(attachment: bytes | None, count: int) -> tuple[int, ...]:
+    if attachment is None or len(attachment) != 8 * count:
+        return ()
+    return tuple(int.from_bytes(attachment[8 * j : 8 * j + 8], "little") for j in range(count))
+
+
+class RelayedInbox:
+    """``.../agent/<i>/rx``: one batch per step from the relay (simulation)."""
+
+    def key(self, swarm: str, robot: int) -> str:
+        return topics.rx(swarm, robot)
+
+    def decode(self, event: Event, robot: int, counters: Counters) -> Heard | None:
+        try:
+            batch = decode_batch(event.payload)
+        except WireError:
+            counters.rx_malformed += 1
+            return None
+        return Heard(batch.step, batch.messages, _sent_times(event.attachment, len(batch.messages)))
+
+
+class DirectInbox:
+    """Every ``.../agent/*/tx``: what the radio hears (real robots; range is physical)."""
+
+    def key(self, swarm: str, robot: int) -> str:
+        return topics.tx_all(swarm)
+
+    def decode(self, event: Event, robot: int, counters: Counters) -> Heard | None:
+        sender = topics.agent_of(event.key)
+        if sender == robot:
+            return None
+        try:
+            message = decode_message(event.payload)
+        except WireError:
+            counters.rx_malformed += 1
+            return None
+        if sender != message.sender:
+            counters.rx_spoofed += 1
+            return None
+        return Heard(None, (message,), _sent_times(event.attachment, 1))
+
+
+INBOX_SOURCES: dict[InboxMode, Callable[[], InboxSource]] = {
+    InboxMode.RELAYED: RelayedInbox,
+    InboxMode.DIRECT: DirectInbox,
+}
+
+
+# ----------------------------------------------------------------------------------------
+# when to step
+
+
+@dataclass(frozen=True, slots=True)
+class StepPlan:
+    """One step to compute now."""
+
+    step: int
+    inbox: list[RobotMessage]
+    position_ned: tuple[float, float, int]  #: (north_m, east_m, time_boot_ms) used
+    target_time_boot_ms: int
+    broadcast: float | None
+    scheduled_s: float  #: monotonic time the step was due
+    batch_missing: bool = False  #: lockstep: stepping without the rx batch (deadline)
+
+
+class Pacer(Protocol):
+    def started(self) -> bool: ...
+    def start(self, now_s: float, link: VehicleIO) -> bool: ...
+    def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None: ...
+    def on_heard(self, heard: Heard, now_s: float, counters: Counters) -> None: ...
+    def due(self, now_s: float, state: RobotState, link: VehicleIO) -> StepPlan | None: ...
+    def wait_s(self, now_s: float) -> float: ...
+    def deadline_met(self, plan: StepPlan, done_s: float) -> bool: ...
+
+
+class LockstepPacer:
+    """Steps on clock ticks (docs/runtime.md, "Lockstep protocol").
+
+    Tick k: wait (at most ``timeout_s``) for the rx batch of step k-1 and for the vehicle's
+    position stamped ``time_boot_ms >= k * T_ms``; then step; the target goes out stamped
+    ``k * T_ms``.
+    """
+
+    def __init__(self, spec: MissionSpec, timeout_s: float, needs_batch: bool) -> None:
+        self.period_ms = spec.period_ms
+        self.timeout_s = timeout_s
+        self.needs_batch = needs_batch
+        self.batches: dict[int, list[RobotMessage]] = {}
+        self.tick: Tick | None = None
+        self.tick_deadline_s = 0.0
+        self.last_step = -1
+        self._started = False
+
+    def started(self) -> bool:
+        return self._started
+
+    def start(self, now_s: float, link: VehicleIO) -> bool:
+        """Ready for step -1 once the vehicle has reported its time-0 position."""
+        pos = link.position()
+        self._started = pos is not None
+        return self._started
+
+    def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None:
+        if tick.step <= self.last_step or (self.tick is not None and tick.step <= self.tick.step):
+            counters.clock_stale += 1
+            return
+        if self.tick is not None:  # a tick came before the previous one could be served
+            counters.skipped_steps += tick.step - self.tick.step
+        self.tick = tick
+        self.tick_deadline_s = now_s + self.timeout_s
+
+    def on_heard(self, heard: Heard, now_s: float, counters: Counters) -> None:
+        if heard.step is None:
+            return
+        if heard.step < self.last_step:
+            counters.rx_stale += 1
+            return
+        self.batches.setdefault(heard.step, []).extend(heard.messages)
+
+    def due(self, now_s: float, state: RobotState, link: VehicleIO) -> StepPlan | None:
+        tick = self.tick
+        if tick is None:
+            return None
+        k = tick.step
+        want_ms = (k * self.period_ms) % _UINT32
+        pos = link.position()
+        have_pos = pos is not None and pos[2] >= want_ms
+        have_batch = (k - 1) in self.batches or not self.needs_batch
+        timed_out = now_s >= self.tick_deadline_s
+        if not ((have_pos and have_batch) or timed_out) or pos is None:
+            return None
+        return StepPlan(
+            step=k,
+            inbox=self.batches.pop(k - 1, []),
+            position_ned=pos,
+            target_time_boot_ms=want_ms,
+            broadcast=tick.broadcast,
+            scheduled_s=now_s,
+            batch_missing=not have_batch,
+        )
+
+    def taken(self, plan: StepPlan, counters: Counters) -> None:
+        if plan.batch_missing:
+            counters.timeouts_rx += 1
+        if plan.position_ned[2] < plan.target_time_boot_ms:
+            counters.timeouts_position += 1
+        self.last_step = plan.step
+        self.tick = None
+        for s in [s for s in self.batches if s < plan.step - 1]:
+            del self.batches[s]
+
+    def wait_s(self, now_s: float) -> float:
+        if self.tick is None:
+            return 0.5
+        return max(0.0, min(0.5, self.tick_deadline_s - now_s))
+
+    def deadline_met(self, plan: StepPlan, done_s: float) -> bool:
+        return True
+
+
+class RealtimePacer:
+    """Steps every period T of wall-clock time on the messages heard since the last step
+    (a neighbour's newest message counts for ``hold_periods`` periods, so that jitter around
+    a period boundary does not make it vanish for a step)."""
+
+    def __init__(self, spec: MissionSpec, hold_periods: float) -> None:
+        self.period_s = spec.period_s
+        self.hold_s = hold_periods * spec.period_s
+        self.t0_s = 0.0
+        self.boot_s = 0.0
+        self.index = 0
+        self.heard: dict[int, tuple[float, RobotMessage]] = {}
+        self._started = False
+
+    def started(self) -> bool:
+        return self._started
+
+    def start(self, now_s: float, link: VehicleIO) -> bool:
+        if link.position() is None:
+            return False
+        self._started = True
+        self.t0_s = now_s
+        self.boot_s = now_s
+        return True
+
+    def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None:
+        counters.clock_stale += 1  # no clock in realtime
+
+    def on_heard(self, heard: Heard, now_s: float, counters: Counters) -> None:
+        for m in heard.messages:
+            seen = self.heard.get(m.sender)
+            if seen is None or m.step >= seen[1].step:
+                self.heard[m.sender] = (now_s, m)
+
+    def due(self, now_s: float, state: RobotState, link: VehicleIO) -> StepPlan | None:
+        scheduled = self.t0_s + self.index * self.period_s
+        if now_s < scheduled:
+            return None
+        pos = link.position()
+        if pos is None:
+            return None
+        fresh = now_s - self.hold_s
+        inbox = [m for t, m in self.heard.values() if t >= fresh]
+        return StepPlan(
+            step=state.step,
+            inbox=inbox,
+            position_ned=pos,
+            target_time_boot_ms=int((now_s - self.boot_s) * 1000.0) % _UINT32,
+            broadcast=None,
+            scheduled_s=scheduled,
+        )
+
+    def taken(self, plan: StepPlan, counters: Counters) -> None:
+        now = time.monotonic()
+        self.index += 1
+        behind = math.floor((now - self.t0_s) / self.period_s) - self.index + 1
+        if behind > 0:  # whole periods went by while stepping: skip them
+            counters.skipped_steps += behind
+            self.index += behind
+        for sender in [s for s, (t, _) in self.heard.items() if t < now - self.hold_s]:
+            del self.heard[sender]
+
+    def wait_s(self, now_s: float) -> float:
+        return max(0.0, self.t0_s + self.index * self.period_s - now_s)
+
+    def deadline_met(self, plan: StepPlan, done_s: float) -> bool:
+        return done_s < plan.scheduled_s + self.period_s
+
+
+# ----------------------------------------------------------------------------------------
+# the robot
+
+
+def cell_json(out: StepOutput) -> dict[str, Any]:
+    cell = out.report.deploy.cell
+    return {
+        "center": list(cell.center),
+        "radius": cell.radius,
+        "vertices": [list(v) for v in cell.vertices],
+        "area": cell.area,
+        "centroid": None if cell.centroid is None else list(cell.centroid),
+    }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+class AgentRuntime:
+    """The robot process's loop.  ``link_factory(spec)`` opens the vehicle link."""
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        link: VehicleIO,
+        log: Log,
+        session: zenoh.Session | None = None,
+    ) -> None:
+        self.config = config
+        self.link = link
+        self.log = log
+        self.session = session
+        self.counters = Counters()
+        self.queue = WakeQueue()
+        self.inbox_source = INBOX_SOURCES[config.inbox]()
+        self.spec: MissionSpec | None = None
+        self.mission_bytes: bytes | None = None
+        self.state: RobotState | None = None
+        self.pacer: LockstepPacer | RealtimePacer | None = None
+        self.stop_reason: str | None = None
+        self._latencies_ms: list[float] = []
+        self._next_initial_s = 0.0
+        self._keep: list[Any] = []  # declared Zenoh entities, alive as long as the loop
+
+    # -- setup
+
+    def _declare(self, session: zenoh.Session) -> None:
+        c = self.config
+        s = c.swarm
+        q = self.queue
+        self._keep.append(session.liveliness().declare_token(topics.alive(s, "agent", c.robot)))
+        self._keep.append(
+            session.declare_subscriber(topics.mission(s), sample_callback(q, "mission"))
+        )
+        self._keep.append(session.declare_subscriber(topics.cmd_all(s), sample_callback(q, "cmd")))
+        self._keep.append(session.declare_subscriber(topics.clock(s), sample_callback(q, "clock")))
+        self._keep.append(
+            session.declare_subscriber(
+                self.inbox_source.key(s, c.robot), sample_callback(q, "heard")
+            )
+        )
+        self._query_mission(session)
+
+    def _query_mission(self, session: zenoh.Session) -> None:
+        session.get(
+            topics.mission(self.config.swarm), reply_callback(self.queue, "mission"), timeout=5.0
+        )
+
+    def _publishers(self, session: zenoh.Session, spec: MissionSpec) -> None:
+        c = self.config
+        lockstep = spec.time_mode is TimeMode.LOCKSTEP
+        # lockstep: nothing may be lost (determinism); realtime: stale state is worthless
+        cc = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+        self.tx_pub = session.declare_publisher(
+            topics.tx(c.swarm, c.robot), congestion_control=cc, express=not lockstep
+        )
+        self.telemetry_pub = session.declare_publisher(
+            topics.telemetry(c.swarm, c.robot), congestion_control=cc
+        )
+
+    # -- events
+
+    def _on_mission(self, event: Event) -> None:
+        try:
+            spec = decode_mission(event.payload)
+        except MissionError as exc:
+            self.counters.mission_malformed += 1
+            self.log(f"dropped a malformed mission: {exc}")
+            return
+        if self.spec is not None:
+            if event.payload != self.mission_bytes:
+                self.counters.mission_rejected += 1
+                self.log("ignored a different mission while one is running")
+            return
+        if spec.swarm != self.config.swarm or not 0 <= self.config.robot < spec.n:
+            self.counters.mission_rejected += 1
+            self.log(f"ignored a mission for swarm {spec.swarm!r} with n = {spec.n}")
+            return
+        if self.config.inbox is InboxMode.DIRECT and spec.time_mode is TimeMode.LOCKSTEP:
+            self.counters.mission_rejected += 1
+            self.log("ignored a lockstep mission: direct mode runs in realtime only")
+            return
+        self.spec = spec
+        self.mission_bytes = event.payload
+        self.state = initial_state(self.config.robot, spec.mission)
+        if spec.time_mode is TimeMode.LOCKSTEP:
+            self.pacer = LockstepPacer(
+                spec, self.config.step_timeout_s, self.config.inbox is InboxMode.RELAYED
+            )
+        else:
+            self.pacer = RealtimePacer(spec, self.config.hold_periods)
+            if spec.mission.method is not Method.PROPOSED:
+                self.log("realtime baseline: no operator broadcast, the robot uses its own pose")
+        assert self.session is not None
+        self._publishers(self.session, spec)
+        self.log(
+            f"mission: n = {spec.n}, {spec.time_mode.value}, T = {spec.period_s} s, "
+            f"{spec.mission.method.value}"
+        )
+
+    def _on_event(self, event: Event, now_s: float) -> None:
+        kind = event.kind
+        if kind == "mission":
+            self._on_mission(event)
+        elif kind == "cmd":
+            try:
+                command = decode_command(event.key, event.payload)
+            except ControlError:
+                self.counters.cmd_malformed += 1
+                return
+            if command.name == "stop":
+                self.stop_reason = command.reason or "stop command"
+        elif kind == "clock":
+            try:
+                tick = decode_tick(event.payload)
+            except WireError:
+                self.counters.clock_malformed += 1
+                return
+            if self.pacer is not None and self.pacer.started():
+                self.pacer.on_tick(tick, now_s, self.counters)
+        elif kind == "heard":
+            heard = self.inbox_source.decode(event, self.config.robot, self.counters)
+            if heard is None or self.spec is None or self.pacer is None:
+                return
+            n = self.spec.n
+            kept = tuple(m for m in heard.messages if m.sender < n)
+            self.counters.rx_foreign += len(heard.messages) - len(kept)
+            if len(kept) != len(heard.messages):
+                heard = Heard(heard.step, kept)
+            now_ns = time.time_ns()
+            self._latencies_ms.extend((now_ns - t) / 1e6 for t in heard.sent_ns)
+            self.pacer.on_heard(heard, now_s, self.counters)
+
+    # -- stepping
+
+    def _publish_message(self, message: RobotMessage) -> None:
+        self.tx_pub.put(encode_message(message), attachment=time.time_ns().to_bytes(8, "little"))
+
+    def _maybe_announce(self, now_s: float) -> None:
+        """Lockstep step -1: (re)publish the initial message until the first tick."""
+        assert self.spec is not None and self.state is not None and self.pacer is not None
+        if not self.pacer.started():
+            if not self.pacer.start(now_s, self.link):
+                return
+            if isinstance(self.pacer, RealtimePacer):
+                self._publish_message(initial_message(self.state, self._position()))
+                return
+        if (
+            isinstance(self.pacer, LockstepPacer)
+            and self.pacer.last_step < 0
+            and self.pacer.tick is None
+            and now_s >= self._next_initial_s
+        ):
+            self._publish_message(initial_message(self.state, self._position()))
+            self._next_initial_s = now_s + self.config.initial_repeat_s
+
+    def _position(self) -> Point:
+        assert self.spec is not None
+        pos = self.link.position()
+        assert pos is not None
+        return from_ned_m(pos[0], pos[1], self.spec.scale_m)
+
+    def _step(self, plan: StepPlan, now_s: float) -> None:
+        spec, state, pacer = self.spec, self.state, self.pacer
+        assert spec is not None and state is not None and pacer is not None
+        c = self.counters
+        if plan.step != state.step:  # the swarm went on without us: catch up
+            c.skipped_steps += max(0, plan.step - state.step)
+            state = replace(state, step=plan.step)
+        mission = spec.mission
+        position = from_ned_m(plan.position_ned[0], plan.position_ned[1], spec.scale_m)
+        broadcast = None
+        if mission.method is Method.LLOYD or (
+            mission.method is Method.FF14 and self.config.robot == mission.leader
+        ):
+            broadcast = plan.broadcast
+        out = step(state, position, plan.inbox, mission, broadcast)
+        north_m, east_m = to_ned_m(out.target, spec.scale_m)
+        down = self.link.down_m()
+        self.link.send_target(north_m, east_m, down if down is not None else 0.0,
+                              plan.target_time_boot_ms)  # fmt: skip
+        self._publish_message(out.message)
+        pacer.taken(plan, c)
+        done_s = time.monotonic()
+        c.steps += 1
+        if not pacer.deadline_met(plan, done_s):
+            c.deadline_missed += 1
+        self.telemetry_pub.put(self._telemetry(plan, position, state, out, done_s - now_s))
+        self.state = out.state
+
+    def _telemetry(
+        self, plan: StepPlan, position: Point, state: RobotState, out: StepOutput, took_s: float
+    ) -> bytes:
+        d = out.report.deploy
+        latencies, self._latencies_ms = self._latencies_ms, []
+        return json.dumps(
+            {
+                "version": 1,
+                "robot": self.config.robot,
+                "step": plan.step,
+                "position": list(position),
+                "position_ned_m": [plan.position_ned[0], plan.position_ned[1]],
+                "time_boot_ms": plan.position_ned[2],
+                "target": list(out.target),
+                "progress": state.progress,
+                "progress_next": out.state.progress,
+                "v": out.state.velocity.x,
+                "o": out.state.overspeed.x,
+                "o_local": out.report.overspeed_local,
+                "v_lim": out.report.v_lim,
+                "n_i": _finite_or_none(d.n_i),
+                "d_i": d.d_i,
+                "e_i": d.e_i,
+                "cell": cell_json(out),
+                "neighbours": out.message.degree,
+                "flood_known": out.state.flood.count(),
+                "step_s": took_s,
+                "rx_latency_ms": [round(x, 3) for x in latencies],
+                "counters": self.counters.as_dict(),
+                "link": _link_stats(self.link),
+            },
+            separators=(",", ":"),
+        ).encode()
+
+    # -- the loop
+
+    def run(self) -> int:
+        """Run until a stop command (0), a mission timeout (1) or an interrupt (raised)."""
+        c = self.config
+        if self.session is None:
+            self.session = open_session(c.zenoh, self.log)
+        self._declare(self.session)
+        self.log(f"up: vehicle {c.vehicle_url} (system {c.system_id}), inbox {c.inbox.value}")
+        started = time.monotonic()
+        next_query = started + 2.0
+        try:
+            while self.stop_reason is None:
+                now = time.monotonic()
+                self.link.poll()
+                self.link.heartbeat_if_due(now)
+                for event in self.queue.drain():
+                    self._on_event(event, now)
+                if self.stop_reason is not None:
+                    break
+                if self.spec is None:
+                    if c.mission_timeout_s and now - started > c.mission_timeout_s:
+                        self.log(f"no mission within {c.mission_timeout_s} s")
+                        return 1
+                    if now >= next_query:  # nobody served it yet: ask again
+                        self._query_mission(self.session)
+                        next_query = now + 2.0
+                    self.queue.wait(0.5, [self.link.fileno()])
+                    continue
+                assert self.pacer is not None and self.state is not None
+                self._maybe_announce(now)
+                if self.pacer.started():
+                    plan = self.pacer.due(now, self.state, self.link)
+                    if plan is not None:
+                        self._step(plan, now)
+                        continue
+                wait = self.pacer.wait_s(now) if self.pacer.started() else 0.1
+                if isinstance(self.pacer, LockstepPacer) and self.pacer.last_step < 0:
+                    wait = min(wait, max(0.0, self._next_initial_s - now))
+                self.queue.wait(min(wait, 1.0), [self.link.fileno()])
+            self.log(f"stopped: {self.stop_reason}")
+            return 0
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        for entity in reversed(self._keep):
+            with contextlib.suppress(Exception):  # closing: nothing useful to do with it
+                entity.undeclare()
+        self._keep.clear()
+        self.queue.close()
+
+
+def _link_stats(link: VehicleIO) -> dict[str, int]:
+    stats = getattr(link, "stats", None)
+    as_dict = getattr(stats, "as_dict", None)
+    return as_dict() if callable(as_dict) else {}

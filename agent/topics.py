@@ -1,0 +1,135 @@
+"""Zenoh key expressions of one swarm, in one place (the table of docs/runtime.md).
+
+``<s>`` is the swarm id (:data:`agent.mission_codec.SWARM_ID`), ``<i>`` a robot id.  Control
+payloads that are not hot-path (commands) are small JSON objects, decoded strictly here.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+
+MAX_CONTROL_BYTES = 64 * 1024
+
+
+def mission(s: str) -> str:
+    return f"swarm/{s}/mission"
+
+
+def tx(s: str, i: int) -> str:
+    return f"swarm/{s}/agent/{i}/tx"
+
+
+def tx_all(s: str) -> str:
+    return f"swarm/{s}/agent/*/tx"
+
+
+def rx(s: str, i: int) -> str:
+    return f"swarm/{s}/agent/{i}/rx"
+
+
+def rx_all(s: str) -> str:
+    return f"swarm/{s}/agent/*/rx"
+
+
+def telemetry(s: str, i: int) -> str:
+    return f"swarm/{s}/agent/{i}/telemetry"
+
+
+def telemetry_all(s: str) -> str:
+    return f"swarm/{s}/agent/*/telemetry"
+
+
+def truth(s: str) -> str:
+    return f"swarm/{s}/truth"
+
+
+def clock(s: str) -> str:
+    return f"swarm/{s}/clock"
+
+
+def relay_done(s: str) -> str:
+    return f"swarm/{s}/relay/done"
+
+
+def relay_stats(s: str) -> str:
+    return f"swarm/{s}/relay/stats"
+
+
+def cmd(s: str, name: str) -> str:
+    return f"swarm/{s}/cmd/{name}"
+
+
+def cmd_all(s: str) -> str:
+    return f"swarm/{s}/cmd/**"
+
+
+def alive(s: str, role: str, i: int) -> str:
+    return f"swarm/{s}/alive/{role}/{i}"
+
+
+def alive_all(s: str, role: str = "*") -> str:
+    return f"swarm/{s}/alive/{role}/*"
+
+
+_AGENT_KEY = re.compile(r"swarm/[^/]+/agent/(\d{1,9})/[a-z]+")
+_ALIVE_KEY = re.compile(r"swarm/[^/]+/alive/([a-z]+)/(\d{1,9})")
+
+
+def agent_of(key: str) -> int | None:
+    """The robot id in ``swarm/<s>/agent/<i>/...``, or None."""
+    m = _AGENT_KEY.fullmatch(key)
+    return int(m.group(1)) if m else None
+
+
+def alive_of(key: str) -> tuple[str, int] | None:
+    """(role, id) of a liveliness key ``swarm/<s>/alive/<role>/<i>``, or None."""
+    m = _ALIVE_KEY.fullmatch(key)
+    return (m.group(1), int(m.group(2))) if m else None
+
+
+class ControlError(ValueError):
+    """A control payload (command, relay report) that is not valid."""
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """``swarm/<s>/cmd/<name>``: ``{"cmd": name, "reason": text}``."""
+
+    name: str
+    reason: str = ""
+
+
+COMMANDS = frozenset({"stop"})
+
+
+def encode_command(command: Command) -> bytes:
+    return json.dumps({"cmd": command.name, "reason": command.reason}).encode()
+
+
+def decode_json_object(payload: bytes, what: str) -> dict:
+    """A JSON object from a control payload, or ControlError."""
+    if len(payload) > MAX_CONTROL_BYTES:
+        raise ControlError(f"{what}: {len(payload)} bytes exceeds {MAX_CONTROL_BYTES}")
+    try:
+        data = json.loads(bytes(payload).decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ControlError(f"{what}: not JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ControlError(f"{what}: must be a JSON object")
+    return data
+
+
+def decode_command(key: str, payload: bytes) -> Command:
+    """The command of a ``cmd/<name>`` sample (the key and the payload must agree)."""
+    data = decode_json_object(payload, "command")
+    if set(data) - {"cmd", "reason"} or not isinstance(data.get("cmd"), str):
+        raise ControlError("command: expected {'cmd': name, 'reason': text}")
+    reason = data.get("reason", "")
+    if not isinstance(reason, str):
+        raise ControlError("command: reason must be a string")
+    name = data["cmd"]
+    if name not in COMMANDS or not key.endswith(f"/cmd/{name}"):
+        raise ControlError(f"command: unknown command {name!r} on {key}")
+    return Command(name, reason)

@@ -1,0 +1,564 @@
+"""``swarm up SCENARIO -n N``: the whole swarm as real processes, from one command.
+
+It computes the initial CVT deployment exactly as ``netsim.sim.run`` does (same seed, same
+start; positions through ``agent.units.vehicle_roundtrip``), then starts, each as its own OS
+process in its own process group: the embedded Zenoh router, the vehicle emulator, the relay
+(with the lockstep clock) and N agents.  It serves the mission on ``swarm/<s>/mission``,
+watches truth and telemetry (:mod:`groundstation.monitor`), injects the scenario's fault (or
+``--kill-at``) by SIGKILLing agents, decides the end as the simulator does, sends
+``swarm/<s>/cmd/stop``, stops everything and prints the same summary as ``swarm sim``.
+
+Exit code: 0 mission success, 1 mission failure (or a child that crashed, or a stalled run),
+2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child; a child that dies on its own
+brings the rest down; children also get SIGTERM from the kernel if this process dies
+(PR_SET_PDEATHSIG), so none is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+import numpy as np
+import zenoh
+
+from agent import topics
+from agent.controller import Method, Mission
+from agent.events import WakeQueue, sample_callback
+from agent.mission_codec import MissionSpec, TimeMode, encode_mission
+from agent.topics import Command, encode_command
+from agent.units import to_ned_m, vehicle_roundtrip
+from agent.zenoh_config import ZenohOptions, open_session
+from groundstation.monitor import Monitor
+from netsim.sim import METRIC_COLUMNS, SimConfig, SimResult, initial_deployment
+
+#: metres of the communication radius r (the mission's scale makes normalised r this long)
+DEFAULT_RANGE_M = 100.0
+
+
+class UsageError(ValueError):
+    """Bad flags: one line, exit code 2."""
+
+
+# ----------------------------------------------------------------------------------------
+# children
+
+
+def _pdeathsig() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: die with the parent
+    except OSError:
+        pass
+
+
+@dataclass
+class Child:
+    role: str
+    index: int | None
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    killed: bool = False  #: we SIGKILLed it on purpose (fault injection)
+
+    @property
+    def name(self) -> str:
+        return self.role if self.index is None else f"{self.role} {self.index}"
+
+
+@dataclass
+class Supervisor:
+    """Starts children in their own process groups and makes sure none outlives us."""
+
+    log_dir: Path
+    log: Any
+    children: list[Child] = field(default_factory=list)
+
+    def start(self, role: str, index: int | None, argv: list[str]) -> Child:
+        name = role if index is None else f"{role}-{index}"
+        log_path = self.log_dir / f"{name}.log"
+        out: IO[bytes] = log_path.open("wb")
+        try:
+            popen = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,  # its own process group: Ctrl-C reaches only us
+                preexec_fn=_pdeathsig,
+            )
+        finally:
+            out.close()
+        child = Child(role, index, popen, log_path)
+        self.children.append(child)
+        return child
+
+    def crashed(self) -> list[Child]:
+        """Children that exited without being told to."""
+        return [c for c in self.children if not c.killed and c.popen.poll() is not None]
+
+    def kill(self, child: Child, sig: int = signal.SIGKILL) -> None:
+        child.killed = True
+        self._signal(child, sig)
+
+    @staticmethod
+    def _signal(child: Child, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(child.popen.pid, sig)
+
+    def wait(self, children: Sequence[Child], timeout_s: float) -> list[Child]:
+        """Wait until these have exited; returns those still running after the timeout."""
+        deadline = time.monotonic() + timeout_s
+        for c in children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+        return [c for c in children if c.popen.poll() is None]
+
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        """SIGTERM every group (router last), then SIGKILL what is left; reap everything."""
+        order = [c for c in self.children if c.role != "router"] + [
+            c for c in self.children if c.role == "router"
+        ]
+        for group in (order[:-1] if len(order) > 1 else order, order[-1:]):
+            running = [c for c in group if c.popen.poll() is None]
+            for c in running:
+                c.killed = True
+                self._signal(c, signal.SIGTERM)
+            for c in self.wait(running, grace_s):
+                self._signal(c, signal.SIGKILL)
+        for c in self.children:  # also kill any grandchildren left in the groups
+            self._signal(c, signal.SIGKILL)
+            try:
+                c.popen.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self.log(f"{c.name} (pid {c.popen.pid}) would not die")
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_ports(count: int) -> list[int]:
+    socks = []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+# ----------------------------------------------------------------------------------------
+# configuration
+
+
+@dataclass(frozen=True)
+class UpConfig:
+    sim: SimConfig
+    spec: MissionSpec
+    start_positions: np.ndarray  #: (n, 2) normalised, after the vehicle round trip
+    kill_at: int | None
+    kill_fraction: float
+    use_scenario_fault: bool
+    endpoint: str
+    log_dir: Path
+    out: Path | None
+    positions_out: Path | None
+    report_out: Path | None
+    json_output: bool
+    scenario_name: str
+    relay_args: tuple[str, ...] = ()
+    vehicle_args: tuple[str, ...] = ()
+    step_timeout_s: float = 5.0
+    stall_s: float = 60.0
+    start_timeout_s: float = 180.0
+    direct: bool = False
+
+
+def _leader(positions: np.ndarray, region: np.ndarray) -> int:
+    centre = region.mean(axis=0)
+    return int(np.argmin(np.hypot(*(positions - centre).T)))
+
+
+def build_config(args: argparse.Namespace) -> UpConfig:
+    from groundstation.cli import scenario_path
+    from netsim.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path(args.scenario))
+    n = args.n or scenario.n
+    overrides = (
+        {"eta": args.eta} if (args.eta is not None and args.method is Method.PROPOSED) else {}
+    )
+    params = scenario.mission_params(n=n, **overrides)
+    time_mode = TimeMode.REALTIME if args.realtime else TimeMode.LOCKSTEP
+    if time_mode is TimeMode.REALTIME and args.method is not Method.PROPOSED:
+        raise UsageError("--realtime runs the proposed method only (baselines need the clock)")
+    if args.direct and time_mode is TimeMode.LOCKSTEP:
+        raise UsageError("--direct needs --realtime (no relay, no clock)")
+    period_s = args.period_s if args.period_s is not None else (
+        0.1 if time_mode is TimeMode.REALTIME else 1.0
+    )  # fmt: skip
+    if not (period_s > 0 and abs(period_s * 1000 - round(period_s * 1000)) < 1e-6):
+        raise UsageError(f"--period-s must be a positive whole number of ms, got {period_s}")
+    scale_m = args.scale_m if args.scale_m is not None else DEFAULT_RANGE_M / params.r
+    if not (scale_m > 0 and math.isfinite(scale_m)):
+        raise UsageError(f"--scale-m must be positive, got {scale_m}")
+    seed = scenario.seed if args.seed is None else args.seed
+    constant_eta = args.eta if args.eta is not None else 0.1
+    sim = SimConfig(
+        trajectory=scenario.trajectory,
+        params=params,
+        method=args.method,
+        seed=seed,
+        constant_eta=constant_eta,
+        fault=scenario.fault,
+        max_steps=args.max_steps or scenario.max_steps,
+        cvt_tolerance=scenario.cvt_tolerance,
+        vehicle_scale_m=scale_m,
+    )
+    deployed, _ = initial_deployment(sim)
+    start = np.array([vehicle_roundtrip(tuple(q), scale_m) for q in deployed])
+    q0 = scenario.trajectory.vertices_at(0.0)
+    mission = Mission(scenario.trajectory, params, args.method, leader=_leader(start, q0))
+    swarm = args.swarm or f"up{os.getpid()}"
+    spec = MissionSpec(
+        mission,
+        swarm,
+        time_mode,
+        period_s,
+        scale_m,
+        constant_eta if args.method is not Method.PROPOSED else None,
+    )
+    if args.kill_at is not None and args.kill_at < 0:
+        raise UsageError("--kill-at must be >= 0")
+    if not 0.0 < args.kill_fraction < 1.0:
+        raise UsageError("--kill-fraction must be in (0, 1)")
+    endpoint = args.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
+    log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    relay_args: list[str] = []
+    if args.loss:
+        relay_args += ["--loss", str(args.loss)]
+    if args.latency_steps:
+        relay_args += ["--latency-steps", str(args.latency_steps)]
+    if args.latency_ms:
+        relay_args += ["--latency-ms", str(args.latency_ms)]
+    vehicle_args: list[str] = []
+    if time_mode is TimeMode.REALTIME:
+        speed = args.max_speed_mps or 2.0 * params.r * scale_m / period_s
+        vehicle_args += [
+            "--max-speed-mps",
+            repr(speed),
+            "--max-accel-mps2",
+            repr(args.max_accel_mps2 or 20.0 * speed / period_s),
+            "--rate-hz",
+            repr(max(20.0, 2.0 / period_s)),
+        ]
+    return UpConfig(
+        sim=sim,
+        spec=spec,
+        start_positions=start,
+        kill_at=args.kill_at,
+        kill_fraction=args.kill_fraction,
+        use_scenario_fault=not args.no_fault and args.kill_at is None,
+        endpoint=endpoint,
+        log_dir=log_dir,
+        out=args.out,
+        positions_out=args.positions_out,
+        report_out=args.report,
+        json_output=args.json,
+        scenario_name=scenario.name,
+        relay_args=tuple(relay_args),
+        vehicle_args=tuple(vehicle_args),
+        step_timeout_s=args.step_timeout_s,
+        stall_s=args.stall_s,
+        direct=args.direct,
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# the run
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _on_signal(signum: int, frame: FrameType | None) -> None:
+    raise _Interrupted
+
+
+@dataclass
+class Outcome:
+    result: SimResult | None
+    failure: str = ""
+    crashed: list[str] = field(default_factory=list)
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def run(config: UpConfig, log: Any) -> Outcome:
+    spec = config.spec
+    n = spec.n
+    py = sys.executable
+    ep = config.endpoint
+    zargs = ["--connect", ep]
+    sup = Supervisor(config.log_dir, log)
+    session = None
+    keep: list[Any] = []
+    q = WakeQueue()
+    outcome = Outcome(None)
+    killed: list[int] = []
+    removed_at: int | None = None
+    relay_stats: dict[str, Any] = {}
+    try:
+        sup.start("router", None, [py, "-m", "groundstation.router", "--listen", ep])
+        session = open_session(
+            ZenohOptions("client", (ep,)), lambda text: log(f"up: {text}"), give_up_s=30.0
+        )
+        s = spec.swarm
+        mission_bytes = encode_mission(spec)
+
+        def serve_mission(query: zenoh.Query) -> None:  # replies with data we already hold
+            query.reply(topics.mission(s), mission_bytes)
+
+        keep += [
+            session.declare_queryable(topics.mission(s), serve_mission),
+            session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
+            session.declare_subscriber(topics.telemetry_all(s), sample_callback(q, "telemetry")),
+            session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
+            session.liveliness().declare_subscriber(
+                f"swarm/{s}/alive/**", sample_callback(q, "alive"), history=True
+            ),
+        ]
+        positions_m = [list(to_ned_m(tuple(p), spec.scale_m)) for p in config.start_positions]
+        positions_file = config.log_dir / "positions.json"
+        positions_file.write_text(json.dumps(positions_m))
+        ports = free_udp_ports(n)
+        mode_flag = "--lockstep" if spec.time_mode is TimeMode.LOCKSTEP else "--realtime"
+        sup.start(
+            "vehicles",
+            None,
+            [py, "-m", "netsim.vehicles", "--positions", str(positions_file),
+             "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
+             "--swarm", s, *config.vehicle_args, *zargs],
+        )  # fmt: skip
+        if not config.direct:
+            sup.start(
+                "netsim",
+                None,
+                [py, "-m", "netsim.relay", "--swarm", s, "--step-deadline-s",
+                 repr(config.step_timeout_s), *config.relay_args, *zargs],
+            )  # fmt: skip
+        for i in range(n):
+            sup.start(
+                "agent",
+                i,
+                [py, "-m", "agent.main", "--id", str(i), "--swarm", s,
+                 "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
+                 "--step-timeout-s", repr(config.step_timeout_s),
+                 *(["--direct"] if config.direct else []), *zargs],
+            )  # fmt: skip
+        agents = {c.index: c for c in sup.children if c.role == "agent"}
+        session.put(
+            topics.mission(s), mission_bytes, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        log(
+            f"up: {n} agents, {spec.time_mode.value}, swarm {s}, router {ep}, logs {config.log_dir}"
+        )
+        monitor = Monitor(spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0)
+        started = time.monotonic()
+        last_progress = started
+        while not monitor.done():
+            crashed = sup.crashed()
+            if crashed:
+                outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
+                                   for c in crashed]  # fmt: skip
+                outcome.failure = "crashed: " + "; ".join(outcome.crashed)
+                break
+            now = time.monotonic()
+            for event in q.drain():
+                if event.kind == "truth":
+                    monitor.on_truth(event.payload)
+                elif event.kind == "telemetry":
+                    monitor.on_telemetry(event.key, event.payload, now)
+                elif event.kind == "alive":
+                    monitor.on_alive(event.key, event.deleted)
+                elif event.kind == "stats":
+                    with contextlib.suppress(ValueError):
+                        relay_stats = json.loads(event.payload)
+            rows = monitor.poll(time.monotonic())
+            if rows:
+                last_progress = time.monotonic()
+            for row in rows:
+                if removed_at is None and _fault_due(config, row.step, row.true_sigma):
+                    killed = _victims(config, list(row.live), spec.mission.leader)
+                    removed_at = row.step
+                    for i in killed:
+                        sup.kill(agents[i])
+                    monitor.mark_dead(killed)
+                    log(f"up: step {row.step}: SIGKILLed agents {killed}")
+            if not monitor.result.metrics["step"]:
+                if time.monotonic() - started > config.start_timeout_s:
+                    outcome.failure = f"no step within {config.start_timeout_s} s of the start"
+                    break
+            elif time.monotonic() - last_progress > config.stall_s:
+                outcome.failure = f"stalled: no step for {config.stall_s} s"
+                break
+            q.wait(0.2)
+        session.put(
+            topics.cmd(s, "stop"),
+            encode_command(Command("stop", "mission ended")),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        outcome.result = monitor.finish(killed, removed_at, outcome.failure)
+        outcome.report = {
+            **monitor.report(),
+            "killed": killed,
+            "removed_at": removed_at,
+            "crashed": outcome.crashed,
+            "relay": relay_stats,
+            "log_dir": str(config.log_dir),
+            "wall_s": time.monotonic() - started,
+        }
+        # give the agents and the relay a moment to stop on the command
+        sup.wait([c for c in sup.children if c.role in ("agent", "netsim")], 3.0)
+        return outcome
+    finally:
+        _ignore_signals()  # a second Ctrl-C must not interrupt the cleanup
+        for entity in keep:
+            with contextlib.suppress(zenoh.ZError):
+                entity.undeclare()
+        if session is not None:
+            session.close()
+        sup.stop_all()
+        q.close()
+
+
+def _ignore_signals() -> None:
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        pass
+
+
+def _fault_due(config: UpConfig, step: int, true_sigma: float) -> bool:
+    if config.kill_at is not None:
+        return step >= config.kill_at
+    fault = config.sim.fault
+    return config.use_scenario_fault and fault is not None and true_sigma >= fault.at_progress
+
+
+def _victims(config: UpConfig, live: list[int], leader: int) -> list[int]:
+    """The robots to remove, drawn as ``netsim.sim.run`` draws them."""
+    fraction = config.kill_fraction if config.kill_at is not None else config.sim.fault.fraction  # type: ignore[union-attr]
+    rng = np.random.default_rng([config.sim.seed, 1])
+    candidates = [i for i in live if not (config.sim.method is Method.FF14 and i == leader)]
+    count = min(len(candidates) - 1, round(fraction * len(live)))
+    return sorted(rng.choice(candidates, size=max(count, 0), replace=False).tolist())
+
+
+# ----------------------------------------------------------------------------------------
+# command line
+
+
+def add_arguments(up: argparse.ArgumentParser) -> None:
+    from groundstation.cli import _eta, _positive_int
+
+    up.add_argument("scenario", help="scenario file, or a shipped scenario's name")
+    up.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    mode = up.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="clock-driven steps (default)")
+    mode.add_argument("--realtime", action="store_true", help="wall-clock period T")
+    up.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    up.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
+    up.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
+    up.add_argument("--max-steps", type=_positive_int)
+    up.add_argument("--period-s", type=float, help="T [s] (lockstep 1.0, realtime 0.1)")
+    up.add_argument(
+        "--scale-m", type=float, help=f"metres per unit (default r = {DEFAULT_RANGE_M:g} m)"
+    )
+    up.add_argument("--kill-at", type=int, metavar="STEP", help="SIGKILL agents at this step")
+    up.add_argument("--kill-fraction", type=float, default=0.1)
+    up.add_argument("--no-fault", action="store_true", help="ignore the scenario's [fault]")
+    up.add_argument("--loss", type=float, default=0.0, help="relay: loss probability")
+    up.add_argument("--latency-steps", type=int, default=0)
+    up.add_argument("--latency-ms", type=float, default=0.0)
+    up.add_argument("--direct", action="store_true", help="realtime: agents hear tx directly")
+    up.add_argument("--max-speed-mps", type=float)
+    up.add_argument("--max-accel-mps2", type=float)
+    up.add_argument("--step-timeout-s", type=float, default=5.0)
+    up.add_argument("--stall-s", type=float, default=60.0)
+    up.add_argument("--swarm", help="swarm id (default up<pid>)")
+    up.add_argument("--endpoint", help="router endpoint (default tcp/127.0.0.1:<free port>)")
+    up.add_argument("--log-dir", type=Path, help="children's logs (default a temp folder)")
+    up.add_argument("--out", type=Path, help="folder for the per-step CSV")
+    up.add_argument("--positions-out", type=Path, help="per-step true positions (.npy)")
+    up.add_argument("--report", type=Path, help="counters and run details (JSON)")
+    up.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from groundstation.cli import format_summary
+
+    config = build_config(args)
+
+    def log(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        outcome = run(config, log)
+    except _Interrupted:
+        log("up: interrupted; every child stopped")
+        return 130
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    result = outcome.result
+    assert result is not None
+    summary = result.summary()
+    if config.out is not None:
+        config.out.mkdir(parents=True, exist_ok=True)
+        csv_path = config.out / f"{config.scenario_name}-up-n{config.spec.n}.csv"
+        with csv_path.open("w") as fh:
+            fh.write(",".join(METRIC_COLUMNS) + "\n")
+            for k in range(len(result.metrics["step"])):
+                fh.write(",".join(_fmt(result.metrics[c][k]) for c in METRIC_COLUMNS) + "\n")
+        summary["csv"] = str(csv_path)
+    if config.positions_out is not None:
+        np.save(config.positions_out, np.array(result.positions))
+    if config.report_out is not None:
+        config.report_out.write_text(json.dumps(outcome.report, indent=1, default=str))
+    if outcome.crashed:
+        for line in outcome.crashed:
+            log(f"up: {line}")
+    print(json.dumps(summary) if config.json_output else format_summary(summary))
+    return 0 if result.success else 1
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)

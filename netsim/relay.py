@@ -1,0 +1,605 @@
+"""``swarm netsim``: the simulated radio, a relay that gates every message by TRUE distance.
+
+It hears every robot's ``.../agent/<j>/tx`` and the vehicles' ``.../truth``, and hands robot i,
+on ``.../agent/<i>/rx``, only what robots within r of i (by where the vehicles really are,
+never by what a message claims) sent.  On top of range it can lose messages (probability per
+message and link), delay them (steps in lockstep, milliseconds in realtime) and cut the swarm
+into partitions (groups of ids, or a line across the plane).  Counters of what was delivered
+and dropped, per link, go out on ``.../relay/stats``.
+
+Lockstep (docs/runtime.md): for the messages of step k-1 it waits until every live robot has
+sent its tx(k-1) and its vehicle's truth is stamped k (or a deadline passes: late and dead
+robots are left out and reported), then publishes ONE rx batch (step k-1, maybe empty) to each
+live robot, then ``.../relay/done``; the clock (:mod:`netsim.clock`, in this process by
+default) then ticks k.  Gating uses the positions at step k, so what robot j broadcast at the
+end of step k-1 reaches robot i at step k when ``||p_j,k - p_i,k|| <= r``, exactly as
+``netsim.sim`` does.
+
+Realtime: every tx is gated on the latest truth when it arrives and forwarded (after the
+latency) in a batch of one loop round.
+
+:class:`Relay` is the protocol logic, fed events and returning what to publish; only
+:func:`run` owns the Zenoh session.  Its callbacks only enqueue.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import json
+import signal
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from agent import topics
+from agent.events import Event, WakeQueue, reply_callback, sample_callback
+from agent.mission_codec import SWARM_ID, MissionError, MissionSpec, TimeMode, decode_mission
+from agent.topics import ControlError, decode_command
+from agent.units import from_ned_m
+from agent.wire import WireError, decode_message, encode_batch
+from agent.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
+from netsim.clock import Clock, encode_done
+from netsim.truth import decode_truth
+
+Log = Callable[[str], None]
+Point = tuple[float, float]
+
+
+# ----------------------------------------------------------------------------------------
+# configuration
+
+
+@dataclass(frozen=True)
+class Partition:
+    """Links that do not exist: between different ``groups`` (robots in no group form one
+    more group), or across the line through ``line[0]`` and ``line[1]`` (normalised units),
+    while the step (lockstep) is in ``[from_step, until_step)``."""
+
+    groups: tuple[frozenset[int], ...] = ()
+    line: tuple[Point, Point] | None = None
+    from_step: int = 0
+    until_step: int | None = None
+
+    def active(self, step: int) -> bool:
+        return step >= self.from_step and (self.until_step is None or step < self.until_step)
+
+    def group_of(self, i: int) -> int:
+        for g, members in enumerate(self.groups):
+            if i in members:
+                return g
+        return -1
+
+    def side(self, p: Point) -> bool:
+        assert self.line is not None
+        (ax, ay), (bx, by) = self.line
+        return (bx - ax) * (p[1] - ay) - (by - ay) * (p[0] - ax) >= 0.0
+
+    def cuts(self, j: int, i: int, pj: Point, pi: Point) -> bool:
+        if self.groups and self.group_of(j) != self.group_of(i):
+            return True
+        return self.line is not None and self.side(pj) != self.side(pi)
+
+
+@dataclass(frozen=True)
+class RelayConfig:
+    swarm: str = "default"
+    loss: float = 0.0  #: probability that one message is lost on one link
+    latency_steps: int = 0  #: lockstep: extra steps a message takes
+    latency_ms: float = 0.0  #: realtime: delay of every delivery
+    partition: Partition | None = None
+    seed: int = 0
+    step_deadline_s: float = 5.0  #: lockstep: wait this long for late robots
+    start_deadline_s: float = 120.0  #: lockstep step -1: wait this long for every robot
+    stats_period_s: float = 1.0
+    clock: bool = True  #: lockstep: run the clock in this process
+    range_override: float | None = None  #: r to gate with instead of the mission's
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+
+
+# ----------------------------------------------------------------------------------------
+# the protocol logic
+
+
+@dataclass
+class LinkCount:
+    delivered: int = 0
+    dropped_loss: int = 0
+    dropped_partition: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Publish:
+    key: str
+    payload: bytes
+    attachment: bytes | None = None
+
+
+@dataclass
+class _Pending:
+    payload: bytes
+    sent_ns: int
+
+
+class Relay:
+    """The relay's state machine: feed it events with ``on_*``, collect publications with
+    :meth:`poll`.  Needs the mission (n, r, scale, time mode) before it forwards anything."""
+
+    def __init__(self, config: RelayConfig, log: Log) -> None:
+        self.config = config
+        self.log = log
+        self.spec: MissionSpec | None = None
+        self.mission_bytes: bytes | None = None
+        self.rng = np.random.default_rng([config.seed, 7])
+        self.alive: set[int] = set()
+        self.participants: set[int] = set()  #: robots that sent at least one valid tx
+        self.truth: dict[int, tuple[int, Point]] = {}  #: vehicle -> (stamp, normalised pos)
+        self.links: dict[tuple[int, int], LinkCount] = defaultdict(LinkCount)
+        self.malformed: dict[str, int] = defaultdict(int)
+        self.late_total: dict[int, int] = defaultdict(int)
+        self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0}
+        self.last_report: dict[str, Any] = {}
+        self.stopped = False
+        # lockstep
+        self.step = -1  #: the step whose tx are being collected
+        self.txs: dict[int, dict[int, _Pending]] = defaultdict(dict)
+        self.delayed: dict[int, dict[int, list[_Pending]]] = defaultdict(lambda: defaultdict(list))
+        self.step_started_s = 0.0
+        self.clock: Clock | None = None
+        # realtime
+        self.outbox: list[tuple[float, int, int, bytes, int]] = []  #: heap (due, seq, i, ...)
+        self._seq = 0
+
+    # -- events
+
+    @property
+    def r(self) -> float:
+        assert self.spec is not None
+        if self.config.range_override is not None:
+            return self.config.range_override
+        return self.spec.mission.params.r
+
+    def on_mission(self, payload: bytes, now_s: float) -> None:
+        try:
+            spec = decode_mission(payload)
+        except MissionError as exc:
+            self.malformed["mission"] += 1
+            self.log(f"dropped a malformed mission: {exc}")
+            return
+        if self.spec is not None or spec.swarm != self.config.swarm:
+            if payload != self.mission_bytes:
+                self.malformed["mission_rejected"] += 1
+            return
+        self.spec = spec
+        self.mission_bytes = payload
+        self.step_started_s = now_s
+        if self.config.clock and spec.time_mode is TimeMode.LOCKSTEP:
+            self.clock = Clock(spec)
+        self.log(f"mission: n = {spec.n}, r = {self.r:.6g}, {spec.time_mode.value}")
+
+    def on_alive(self, key: str, deleted: bool) -> None:
+        parsed = topics.alive_of(key)
+        if parsed is None or parsed[0] != "agent":
+            return
+        if deleted:
+            self.alive.discard(parsed[1])
+        else:
+            self.alive.add(parsed[1])
+
+    def on_truth(self, payload: bytes) -> None:
+        try:
+            stamp, items = decode_truth(payload)
+        except ValueError:
+            self.malformed["truth"] += 1
+            return
+        if self.spec is None:
+            return
+        scale = self.spec.scale_m
+        for index, north_m, east_m in items:
+            seen = self.truth.get(index)
+            if seen is None or stamp >= seen[0]:
+                self.truth[index] = (stamp, from_ned_m(north_m, east_m, scale))
+
+    def on_cmd(self, key: str, payload: bytes) -> None:
+        try:
+            command = decode_command(key, payload)
+        except ControlError:
+            self.malformed["cmd"] += 1
+            return
+        if command.name == "stop":
+            self.stopped = True
+
+    def on_tx(self, key: str, payload: bytes, attachment: bytes | None, now_s: float) -> None:
+        self.counts["tx_in"] += 1
+        sender = topics.agent_of(key)
+        try:
+            message = decode_message(payload)
+        except WireError:
+            self.malformed["tx"] += 1
+            return
+        if sender != message.sender:
+            self.malformed["tx_spoofed"] += 1
+            return
+        if self.spec is None:
+            return
+        if message.sender >= self.spec.n:
+            self.malformed["tx_foreign"] += 1
+            return
+        sent_ns = (
+            int.from_bytes(attachment, "little")
+            if attachment is not None and len(attachment) == 8
+            else 0
+        )
+        self.participants.add(message.sender)
+        if self.spec.time_mode is TimeMode.LOCKSTEP:
+            if message.step < self.step:
+                self.counts["stale_tx"] += 1
+                return
+            self.txs[message.step][message.sender] = _Pending(payload, sent_ns)
+        else:
+            self._forward_realtime(message.sender, payload, sent_ns, now_s)
+
+    # -- gating
+
+    def _positions(self, ids: Sequence[int]) -> np.ndarray:
+        return np.array([self.truth[i][1] for i in ids], dtype=float)
+
+    def _gate(
+        self, senders: Sequence[int], receivers: Sequence[int], step: int
+    ) -> list[tuple[int, int]]:
+        """(sender, receiver) links that deliver now: within r by true position, not cut by a
+        partition, not lost.  Distances as ``netsim.metrics.pair_stats`` computes them."""
+        ids = sorted(set(senders) | set(receivers))
+        ids = [i for i in ids if i in self.truth]
+        if not ids:
+            return []
+        row = {i: k for k, i in enumerate(ids)}
+        pos = self._positions(ids)
+        diff = pos[:, None, :] - pos[None, :, :]
+        dist = np.hypot(diff[..., 0], diff[..., 1])
+        r = self.r
+        part = self.config.partition
+        cut_active = part is not None and part.active(step)
+        loss = self.config.loss
+        out = []
+        for i in sorted(receivers):
+            if i not in row:
+                continue
+            for j in sorted(senders):
+                if j == i or j not in row or not dist[row[i], row[j]] <= r:
+                    continue
+                link = self.links[(j, i)]
+                if cut_active and part is not None and part.cuts(j, i, tuple(pos[row[j]]),
+                                                                 tuple(pos[row[i]])):  # fmt: skip
+                    link.dropped_partition += 1
+                    continue
+                if loss > 0.0 and self.rng.random() < loss:
+                    link.dropped_loss += 1
+                    continue
+                link.delivered += 1
+                out.append((j, i))
+        return out
+
+    # -- realtime
+
+    def _forward_realtime(self, sender: int, payload: bytes, sent_ns: int, now_s: float) -> None:
+        if sender not in self.truth:
+            return
+        receivers = [i for i in self.alive if i in self.truth and i != sender]
+        due = now_s + self.config.latency_ms / 1000.0
+        for _, i in self._gate([sender], receivers, 0):
+            self._seq += 1
+            heapq.heappush(self.outbox, (due, self._seq, i, payload, sent_ns))
+
+    def _flush_realtime(self, now_s: float) -> list[Publish]:
+        batches: dict[int, list[tuple[bytes, int]]] = defaultdict(list)
+        while self.outbox and self.outbox[0][0] <= now_s:
+            _, _, i, payload, sent_ns = heapq.heappop(self.outbox)
+            batches[i].append((payload, sent_ns))
+        assert self.spec is not None
+        out = []
+        for i, items in batches.items():
+            out.append(self._batch(i, 0, items))
+        return out
+
+    def _batch(self, i: int, step: int, items: list[tuple[bytes, int]]) -> Publish:
+        assert self.spec is not None
+        self.counts["rx_out"] += 1
+        self.counts["forwarded"] += len(items)
+        attachment = b"".join(t.to_bytes(8, "little") for _, t in items)
+        return Publish(
+            topics.rx(self.spec.swarm, i), encode_batch(step, [p for p, _ in items]), attachment
+        )
+
+    # -- lockstep
+
+    def _complete(self, now_s: float) -> tuple[bool, list[int]]:
+        """Whether step ``self.step`` can be forwarded, and who is still awaited."""
+        assert self.spec is not None
+        s = self.step
+        # step -1: everyone of the mission; then: whoever took part and is still alive
+        awaited = set(range(self.spec.n)) if s < 0 else self.participants & self.alive
+        have = self.txs.get(s, {})
+        waiting = sorted(
+            i
+            for i in awaited
+            if i not in self.alive or i not in have or self.truth.get(i, (-1,))[0] < s + 1
+        )
+        deadline = self.config.start_deadline_s if s < 0 else self.config.step_deadline_s
+        return (not waiting or now_s - self.step_started_s >= deadline), waiting
+
+    def _forward_lockstep(self, now_s: float, waiting: list[int]) -> list[Publish]:
+        assert self.spec is not None
+        s = self.step
+        have = self.txs.pop(s, {})
+        included = sorted(i for i in have if i in self.alive and i in self.truth)
+        late = sorted(waiting)
+        dead = sorted(i for i in have if i not in self.alive)
+        for i in late:
+            self.late_total[i] += 1
+        receivers = sorted(i for i in self.alive if i in self.truth)
+        deliver_at = s + self.config.latency_steps
+        for j, i in self._gate(included, receivers, s + 1):
+            self.delayed[deliver_at][i].append(have[j])
+        due = self.delayed.pop(s, {})
+        out = []
+        for i in receivers:
+            items = [(p.payload, p.sent_ns) for p in due.get(i, [])]
+            out.append(self._batch(i, s, items))
+        self.counts["batches"] += 1
+        out.append(
+            Publish(topics.relay_done(self.spec.swarm), encode_done(s, included, late, dead))
+        )
+        if late or dead:
+            self.log(f"step {s}: left out late {late} dead {dead}")
+        if self.clock is not None:
+            out.append(Publish(topics.clock(self.spec.swarm), self.clock.tick_after(s)))
+        self.step = s + 1
+        self.step_started_s = now_s
+        for old in [k for k in self.txs if k < self.step]:
+            del self.txs[old]
+        return out
+
+    # -- driving
+
+    def poll(self, now_s: float) -> list[Publish]:
+        """What to publish now."""
+        if self.spec is None:
+            return []
+        if self.spec.time_mode is TimeMode.REALTIME:
+            return self._flush_realtime(now_s)
+        out: list[Publish] = []
+        while True:
+            ready, waiting = self._complete(now_s)
+            if not ready:
+                return out
+            out.extend(self._forward_lockstep(now_s, waiting))
+
+    def wait_s(self, now_s: float) -> float:
+        if self.spec is None:
+            return 0.5
+        if self.spec.time_mode is TimeMode.REALTIME:
+            return max(0.0, self.outbox[0][0] - now_s) if self.outbox else 0.5
+        deadline = self.config.start_deadline_s if self.step < 0 else self.config.step_deadline_s
+        return max(0.0, min(0.5, self.step_started_s + deadline - now_s))
+
+    def stats(self) -> dict[str, Any]:
+        delivered = sum(c.delivered for c in self.links.values())
+        lost = sum(c.dropped_loss for c in self.links.values())
+        cut = sum(c.dropped_partition for c in self.links.values())
+        return {
+            "version": 1,
+            "step": self.step,
+            "alive": sorted(self.alive),
+            "delivered": delivered,
+            "dropped_loss": lost,
+            "dropped_partition": cut,
+            "malformed": dict(self.malformed),
+            "late": {str(i): c for i, c in sorted(self.late_total.items())},
+            **self.counts,
+            "links": [
+                [j, i, c.delivered, c.dropped_loss, c.dropped_partition]
+                for (j, i), c in sorted(self.links.items())
+            ],
+        }
+
+
+# ----------------------------------------------------------------------------------------
+# the process
+
+
+def run(config: RelayConfig, log: Log) -> int:
+    """Run the relay until a stop command or an interrupt."""
+    relay = Relay(config, log)
+    q = WakeQueue()
+    session = open_session(config.zenoh, log)
+    s = config.swarm
+    keep = [
+        session.liveliness().declare_token(topics.alive(s, "netsim", 0)),
+        session.declare_subscriber(topics.tx_all(s), sample_callback(q, "tx")),
+        session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
+        session.declare_subscriber(topics.mission(s), sample_callback(q, "mission")),
+        session.declare_subscriber(topics.cmd_all(s), sample_callback(q, "cmd")),
+        session.liveliness().declare_subscriber(
+            topics.alive_all(s, "agent"), sample_callback(q, "alive"), history=True
+        ),
+    ]
+    session.get(topics.mission(s), reply_callback(q, "mission"), timeout=5.0)
+    publishers: dict[str, zenoh.Publisher] = {}
+    block = zenoh.CongestionControl.BLOCK
+
+    def publish(p: Publish, express: bool) -> None:
+        pub = publishers.get(p.key)
+        if pub is None:
+            pub = session.declare_publisher(p.key, congestion_control=block, express=express)
+            publishers[p.key] = pub
+        pub.put(p.payload, attachment=p.attachment)
+
+    stats_pub = session.declare_publisher(topics.relay_stats(s))
+    next_stats = time.monotonic() + config.stats_period_s
+    next_query = time.monotonic() + 2.0
+    log(f"ready: swarm {s}")
+    try:
+        while not relay.stopped:
+            now = time.monotonic()
+            for event in q.drain():
+                _dispatch(relay, event, now)
+            realtime = relay.spec is not None and relay.spec.time_mode is TimeMode.REALTIME
+            for p in relay.poll(time.monotonic()):
+                publish(p, realtime)
+            now = time.monotonic()
+            if relay.spec is None and now >= next_query:
+                session.get(topics.mission(s), reply_callback(q, "mission"), timeout=5.0)
+                next_query = now + 2.0
+            if now >= next_stats:
+                stats_pub.put(json.dumps(relay.stats(), separators=(",", ":")).encode())
+                next_stats = now + config.stats_period_s
+            q.wait(min(relay.wait_s(now), max(0.0, next_stats - now)))
+        log("stopped: stop command")
+        return 0
+    except KeyboardInterrupt:
+        log("interrupted")
+        return 130
+    finally:
+        stats = relay.stats()
+        stats_pub.put(json.dumps(stats, separators=(",", ":")).encode())
+        log(
+            f"totals: delivered {stats['delivered']}, lost {stats['dropped_loss']}, "
+            f"cut {stats['dropped_partition']}, malformed {json.dumps(stats['malformed'])}"
+        )
+        for entity in keep:
+            entity.undeclare()
+        session.close()
+        q.close()
+
+
+def _dispatch(relay: Relay, event: Event, now_s: float) -> None:
+    if event.kind == "tx":
+        relay.on_tx(event.key, event.payload, event.attachment, now_s)
+    elif event.kind == "truth":
+        relay.on_truth(event.payload)
+    elif event.kind == "alive":
+        relay.on_alive(event.key, event.deleted)
+    elif event.kind == "mission":
+        relay.on_mission(event.payload, now_s)
+    elif event.kind == "cmd":
+        relay.on_cmd(event.key, event.payload)
+
+
+# ----------------------------------------------------------------------------------------
+# flags
+
+
+class UsageError(ValueError):
+    """Bad flags: one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(message)
+
+
+def _groups(text: str) -> tuple[frozenset[int], ...]:
+    try:
+        groups = tuple(
+            frozenset(int(x) for x in g.split(",") if x.strip()) for g in text.split("|")
+        )
+    except ValueError:
+        raise UsageError(f"--partition {text!r}: expected ids like 0,1,2|3,4") from None
+    if len(groups) < 2 or any(not g for g in groups):
+        raise UsageError(f"--partition {text!r}: needs at least two non-empty groups")
+    return groups
+
+
+def _line(text: str) -> tuple[Point, Point]:
+    try:
+        x0, y0, x1, y1 = (float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"--cut-line {text!r}: expected x0,y0,x1,y1") from None
+    if (x0, y0) == (x1, y1):
+        raise UsageError("--cut-line: the two points must differ")
+    return (x0, y0), (x1, y1)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="swarm netsim", description=__doc__.splitlines()[0])
+    p.add_argument("--swarm", default="default")
+    p.add_argument("--loss", type=float, default=0.0, help="message loss probability per link")
+    p.add_argument("--latency-steps", type=int, default=0, help="lockstep: delay in steps")
+    p.add_argument("--latency-ms", type=float, default=0.0, help="realtime: delay in ms")
+    p.add_argument("--partition", type=_groups, help="id groups that cannot hear each other")
+    p.add_argument("--cut-line", type=_line, help="x0,y0,x1,y1: no link crosses this line")
+    p.add_argument("--partition-from", type=int, default=0, help="first step of the partition")
+    p.add_argument("--partition-until", type=int, help="step the partition heals at")
+    p.add_argument("--seed", type=int, default=0, help="seed of the loss draws")
+    p.add_argument("--step-deadline-s", type=float, default=5.0)
+    p.add_argument("--start-deadline-s", type=float, default=120.0)
+    p.add_argument("--stats-period-s", type=float, default=1.0)
+    p.add_argument("--range", type=float, dest="range_override", help="r (normalised) to gate")
+    p.add_argument("--no-clock", action="store_true", help="lockstep: run the clock elsewhere")
+    add_zenoh_args(p)
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> RelayConfig:
+    if not SWARM_ID.fullmatch(args.swarm):
+        raise UsageError(f"--swarm {args.swarm!r} is not a valid swarm id")
+    if not 0.0 <= args.loss <= 1.0:
+        raise UsageError(f"--loss must be in [0, 1], got {args.loss}")
+    if args.latency_steps < 0 or not args.latency_ms >= 0:
+        raise UsageError("latencies must be >= 0")
+    for name in ("step_deadline_s", "start_deadline_s", "stats_period_s"):
+        if not getattr(args, name) > 0:
+            raise UsageError(f"--{name.replace('_', '-')} must be > 0")
+    partition = None
+    if args.partition or args.cut_line:
+        partition = Partition(
+            args.partition or (), args.cut_line, args.partition_from, args.partition_until
+        )
+    return RelayConfig(
+        swarm=args.swarm,
+        loss=args.loss,
+        latency_steps=args.latency_steps,
+        latency_ms=args.latency_ms,
+        partition=partition,
+        seed=args.seed,
+        step_deadline_s=args.step_deadline_s,
+        start_deadline_s=args.start_deadline_s,
+        stats_period_s=args.stats_period_s,
+        clock=not args.no_clock,
+        range_override=args.range_override,
+        zenoh=options_from_args(args),
+    )
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        config = config_from_args(build_parser().parse_args(argv))
+    except UsageError as exc:
+        print(f"swarm netsim: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, _interrupt)
+    t0 = time.monotonic()
+
+    def log(text: str) -> None:
+        print(f"netsim [{time.monotonic() - t0:7.3f}s]: {text}", file=sys.stderr, flush=True)
+
+    try:
+        return run(config, log)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
