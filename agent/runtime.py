@@ -41,6 +41,8 @@ from agent.zenoh_config import ZenohOptions, open_session
 Log = Callable[[str], None]
 Point = tuple[float, float]
 _UINT32 = 2**32
+#: how often the robot publishes its status (phase and counters) on ``.../agent/<i>/status``
+STATUS_PERIOD_S = 1.0
 
 
 class InboxMode(StrEnum):
@@ -400,7 +402,6 @@ class AgentRuntime:
         c = self.config
         s = c.swarm
         q = self.queue
-        self._keep.append(session.liveliness().declare_token(topics.alive(s, "agent", c.robot)))
         self._keep.append(
             session.declare_subscriber(topics.mission(s), sample_callback(q, "mission"))
         )
@@ -411,6 +412,9 @@ class AgentRuntime:
                 self.inbox_source.key(s, c.robot), sample_callback(q, "heard")
             )
         )
+        self.status_pub = session.declare_publisher(topics.status(s, c.robot))
+        # the token last: once it is visible, this robot hears everything addressed to it
+        self._keep.append(session.liveliness().declare_token(topics.alive(s, "agent", c.robot)))
         self._query_mission(session)
 
     def _query_mission(self, session: zenoh.Session) -> None:
@@ -605,9 +609,13 @@ class AgentRuntime:
         self.log(f"up: vehicle {c.vehicle_url} (system {c.system_id}), inbox {c.inbox.value}")
         started = time.monotonic()
         next_query = started + 2.0
+        next_status = started
         try:
             while self.stop_reason is None:
                 now = time.monotonic()
+                if now >= next_status:
+                    self._publish_status()
+                    next_status = now + STATUS_PERIOD_S
                 self.link.poll()
                 self.link.heartbeat_if_due(now)
                 for event in self.queue.drain():
@@ -635,9 +643,33 @@ class AgentRuntime:
                     wait = min(wait, max(0.0, self._next_initial_s - now))
                 self.queue.wait(min(wait, 1.0), [self.link.fileno()])
             self.log(f"stopped: {self.stop_reason}")
+            self._publish_status("stopped")
             return 0
         finally:
             self.close()
+
+    def _phase(self) -> str:
+        if self.spec is None:
+            return "waiting_mission"
+        if self.pacer is None or not self.pacer.started():
+            return "waiting_vehicle"
+        return "running"
+
+    def _publish_status(self, phase: str | None = None) -> None:
+        """Counters also when no step runs (waiting for the mission, or stopped)."""
+        self.status_pub.put(
+            json.dumps(
+                {
+                    "version": 1,
+                    "robot": self.config.robot,
+                    "phase": phase or self._phase(),
+                    "step": None if self.state is None else self.state.step,
+                    "counters": self.counters.as_dict(),
+                    "link": _link_stats(self.link),
+                },
+                separators=(",", ":"),
+            ).encode()
+        )
 
     def close(self) -> None:
         for entity in reversed(self._keep):

@@ -37,6 +37,14 @@ def telemetry(s: str, i: int) -> str:
     return f"swarm/{s}/agent/{i}/telemetry"
 
 
+def status(s: str, i: int) -> str:
+    return f"swarm/{s}/agent/{i}/status"
+
+
+def status_all(s: str) -> str:
+    return f"swarm/{s}/agent/*/status"
+
+
 def telemetry_all(s: str) -> str:
     return f"swarm/{s}/agent/*/telemetry"
 
@@ -55,6 +63,10 @@ def relay_done(s: str) -> str:
 
 def relay_stats(s: str) -> str:
     return f"swarm/{s}/relay/stats"
+
+
+def ground_ack(s: str) -> str:
+    return f"swarm/{s}/ground/ack"
 
 
 def cmd(s: str, name: str) -> str:
@@ -133,3 +145,28 @@ def decode_command(key: str, payload: bytes) -> Command:
     if name not in COMMANDS or not key.endswith(f"/cmd/{name}"):
         raise ControlError(f"command: unknown command {name!r} on {key}")
     return Command(name, reason)
+
+
+@dataclass(frozen=True, slots=True)
+class Ack:
+    """``swarm/<s>/ground/ack``: the ground station has taken step ``step`` in, and removed
+    ``removed`` (paced lockstep: the relay forwards step k only after this)."""
+
+    step: int
+    removed: tuple[int, ...] = ()
+
+
+def encode_ack(ack: Ack) -> bytes:
+    return json.dumps({"step": ack.step, "removed": list(ack.removed)}).encode()
+
+
+def decode_ack(payload: bytes) -> Ack:
+    data = decode_json_object(payload, "ack")
+    step, removed = data.get("step"), data.get("removed")
+    if set(data) != {"step", "removed"} or isinstance(step, bool) or not isinstance(step, int):
+        raise ControlError("ack: expected {'step': k, 'removed': [ids]}")
+    if not isinstance(removed, list) or not all(
+        isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in removed
+    ):
+        raise ControlError("ack: removed must be a list of robot ids")
+    return Ack(step, tuple(removed))

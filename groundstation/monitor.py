@@ -225,7 +225,7 @@ class Monitor:
                 k = self.next_step
                 tele = self.telemetry_at.get(k, {})
                 truth = self.truth_at.get(k, {})
-                members = [i for i in sorted(tele) if i in truth]
+                members = [i for i in sorted(tele) if i in truth and i not in self.dead]
                 waiting = self.expected() - set(members)
                 late = k in self.first_seen_s and now_s - self.first_seen_s[k] > self.row_deadline_s
                 if not members or (waiting and not late):

@@ -41,7 +41,7 @@ from agent import topics
 from agent.controller import Method, Mission
 from agent.events import WakeQueue, sample_callback
 from agent.mission_codec import MissionSpec, TimeMode, encode_mission
-from agent.topics import Command, encode_command
+from agent.topics import Ack, Command, encode_ack, encode_command
 from agent.units import to_ned_m, vehicle_roundtrip
 from agent.zenoh_config import ZenohOptions, open_session
 from groundstation.monitor import Monitor
@@ -255,7 +255,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     endpoint = args.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
-    relay_args: list[str] = []
+    relay_args: list[str] = [] if args.unpaced else ["--paced"]
     if args.loss:
         relay_args += ["--loss", str(args.loss)]
     if args.latency_steps:
@@ -345,6 +345,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
             session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
             session.declare_subscriber(topics.telemetry_all(s), sample_callback(q, "telemetry")),
             session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
+            session.declare_subscriber(topics.status_all(s), sample_callback(q, "status")),
             session.liveliness().declare_subscriber(
                 f"swarm/{s}/alive/**", sample_callback(q, "alive"), history=True
             ),
@@ -378,6 +379,9 @@ def run(config: UpConfig, log: Any) -> Outcome:
                  *(["--direct"] if config.direct else []), *zargs],
             )  # fmt: skip
         agents = {c.index: c for c in sup.children if c.role == "agent"}
+        ack_pub = session.declare_publisher(
+            topics.ground_ack(s), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         session.put(
             topics.mission(s), mission_bytes, congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -387,14 +391,10 @@ def run(config: UpConfig, log: Any) -> Outcome:
         monitor = Monitor(spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0)
         started = time.monotonic()
         last_progress = started
-        while not monitor.done():
-            crashed = sup.crashed()
-            if crashed:
-                outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
-                                   for c in crashed]  # fmt: skip
-                outcome.failure = "crashed: " + "; ".join(outcome.crashed)
-                break
-            now = time.monotonic()
+        statuses: dict[str, Any] = {}
+
+        def take_events(now: float) -> None:
+            nonlocal relay_stats
             for event in q.drain():
                 if event.kind == "truth":
                     monitor.on_truth(event.payload)
@@ -405,17 +405,33 @@ def run(config: UpConfig, log: Any) -> Outcome:
                 elif event.kind == "stats":
                     with contextlib.suppress(ValueError):
                         relay_stats = json.loads(event.payload)
+                elif event.kind == "status":
+                    robot = topics.agent_of(event.key)
+                    with contextlib.suppress(ValueError):
+                        statuses[str(robot)] = json.loads(event.payload)
+
+        while not monitor.done():
+            crashed = sup.crashed()
+            if crashed:
+                outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
+                                   for c in crashed]  # fmt: skip
+                outcome.failure = "crashed: " + "; ".join(outcome.crashed)
+                break
+            take_events(time.monotonic())
             rows = monitor.poll(time.monotonic())
             if rows:
                 last_progress = time.monotonic()
             for row in rows:
+                gone: list[int] = []
                 if removed_at is None and _fault_due(config, row.step, row.true_sigma):
-                    killed = _victims(config, list(row.live), spec.mission.leader)
+                    gone = killed = _victims(config, list(row.live), spec.mission.leader)
                     removed_at = row.step
                     for i in killed:
                         sup.kill(agents[i])
                     monitor.mark_dead(killed)
                     log(f"up: step {row.step}: SIGKILLed agents {killed}")
+                if not row.at_cvt:  # paced lockstep: the relay may forward this step now
+                    ack_pub.put(encode_ack(Ack(row.step, tuple(gone))))
             if not monitor.result.metrics["step"]:
                 if time.monotonic() - started > config.start_timeout_s:
                     outcome.failure = f"no step within {config.start_timeout_s} s of the start"
@@ -429,8 +445,17 @@ def run(config: UpConfig, log: Any) -> Outcome:
             encode_command(Command("stop", "mission ended")),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
+        # the agents and the relay stop on the command; their last counters come in meanwhile
+        stopping = [c for c in sup.children if c.role in ("agent", "netsim") and not c.killed]
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and any(c.popen.poll() is None for c in stopping):
+            q.wait(0.05)
+            take_events(time.monotonic())
+        time.sleep(0.05)
+        take_events(time.monotonic())
         outcome.result = monitor.finish(killed, removed_at, outcome.failure)
         outcome.report = {
+            "agent_status": statuses,
             **monitor.report(),
             "killed": killed,
             "removed_at": removed_at,
@@ -438,9 +463,8 @@ def run(config: UpConfig, log: Any) -> Outcome:
             "relay": relay_stats,
             "log_dir": str(config.log_dir),
             "wall_s": time.monotonic() - started,
+            "exit_codes": {c.name: c.popen.poll() for c in sup.children},
         }
-        # give the agents and the relay a moment to stop on the command
-        sup.wait([c for c in sup.children if c.role in ("agent", "netsim")], 3.0)
         return outcome
     finally:
         _ignore_signals()  # a second Ctrl-C must not interrupt the cleanup
@@ -504,6 +528,12 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--latency-steps", type=int, default=0)
     up.add_argument("--latency-ms", type=float, default=0.0)
     up.add_argument("--direct", action="store_true", help="realtime: agents hear tx directly")
+    up.add_argument(
+        "--unpaced",
+        action="store_true",
+        help="lockstep: do not make the relay wait for this ground station (faster; kills "
+        "then land a few steps late)",
+    )
     up.add_argument("--max-speed-mps", type=float)
     up.add_argument("--max-accel-mps2", type=float)
     up.add_argument("--step-timeout-s", type=float, default=5.0)

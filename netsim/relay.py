@@ -42,7 +42,7 @@ import zenoh
 from agent import topics
 from agent.events import Event, WakeQueue, reply_callback, sample_callback
 from agent.mission_codec import SWARM_ID, MissionError, MissionSpec, TimeMode, decode_mission
-from agent.topics import ControlError, decode_command
+from agent.topics import ControlError, decode_ack, decode_command
 from agent.units import from_ned_m
 from agent.wire import WireError, decode_message, encode_batch
 from agent.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
@@ -100,6 +100,9 @@ class RelayConfig:
     start_deadline_s: float = 120.0  #: lockstep step -1: wait this long for every robot
     stats_period_s: float = 1.0
     clock: bool = True  #: lockstep: run the clock in this process
+    #: lockstep: also wait for the ground station's ack of each step (``.../ground/ack``),
+    #: which may remove robots first (fault injection at an exact step)
+    paced: bool = False
     range_override: float | None = None  #: r to gate with instead of the mission's
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
 
@@ -139,6 +142,9 @@ class Relay:
         self.mission_bytes: bytes | None = None
         self.rng = np.random.default_rng([config.seed, 7])
         self.alive: set[int] = set()
+        self.removed: set[int] = set()  #: robots the ground station took out
+        self.acked = -1  #: paced: the last step the ground station acknowledged
+        self.ack_waited = False
         self.participants: set[int] = set()  #: robots that sent at least one valid tx
         self.truth: dict[int, tuple[int, Point]] = {}  #: vehicle -> (stamp, normalised pos)
         self.links: dict[tuple[int, int], LinkCount] = defaultdict(LinkCount)
@@ -190,8 +196,18 @@ class Relay:
             return
         if deleted:
             self.alive.discard(parsed[1])
-        else:
+        elif parsed[1] not in self.removed:
             self.alive.add(parsed[1])
+
+    def on_ack(self, payload: bytes) -> None:
+        try:
+            ack = decode_ack(payload)
+        except ControlError:
+            self.malformed["ack"] += 1
+            return
+        self.removed.update(ack.removed)
+        self.alive.difference_update(ack.removed)
+        self.acked = max(self.acked, ack.step)
 
     def on_truth(self, payload: bytes) -> None:
         try:
@@ -333,7 +349,13 @@ class Relay:
             if i not in self.alive or i not in have or self.truth.get(i, (-1,))[0] < s + 1
         )
         deadline = self.config.start_deadline_s if s < 0 else self.config.step_deadline_s
-        return (not waiting or now_s - self.step_started_s >= deadline), waiting
+        timed_out = now_s - self.step_started_s >= deadline
+        if self.config.paced and s >= 0 and self.acked < s and not timed_out:
+            return False, waiting
+        if self.config.paced and s >= 0 and self.acked < s and not self.ack_waited:
+            self.ack_waited = True
+            self.log(f"step {s}: no ack from the ground station; going on without")
+        return (not waiting or timed_out), waiting
 
     def _forward_lockstep(self, now_s: float, waiting: list[int]) -> list[Publish]:
         assert self.spec is not None
@@ -422,14 +444,15 @@ def run(config: RelayConfig, log: Log) -> int:
     session = open_session(config.zenoh, log)
     s = config.swarm
     keep = [
-        session.liveliness().declare_token(topics.alive(s, "netsim", 0)),
         session.declare_subscriber(topics.tx_all(s), sample_callback(q, "tx")),
         session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
         session.declare_subscriber(topics.mission(s), sample_callback(q, "mission")),
         session.declare_subscriber(topics.cmd_all(s), sample_callback(q, "cmd")),
+        session.declare_subscriber(topics.ground_ack(s), sample_callback(q, "ack")),
         session.liveliness().declare_subscriber(
             topics.alive_all(s, "agent"), sample_callback(q, "alive"), history=True
         ),
+        session.liveliness().declare_token(topics.alive(s, "netsim", 0)),  # last: ready
     ]
     session.get(topics.mission(s), reply_callback(q, "mission"), timeout=5.0)
     publishers: dict[str, zenoh.Publisher] = {}
@@ -491,6 +514,8 @@ def _dispatch(relay: Relay, event: Event, now_s: float) -> None:
         relay.on_mission(event.payload, now_s)
     elif event.kind == "cmd":
         relay.on_cmd(event.key, event.payload)
+    elif event.kind == "ack":
+        relay.on_ack(event.payload)
 
 
 # ----------------------------------------------------------------------------------------
@@ -544,6 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stats-period-s", type=float, default=1.0)
     p.add_argument("--range", type=float, dest="range_override", help="r (normalised) to gate")
     p.add_argument("--no-clock", action="store_true", help="lockstep: run the clock elsewhere")
+    p.add_argument(
+        "--paced", action="store_true", help="lockstep: wait for the ground station's ack"
+    )
     add_zenoh_args(p)
     return p
 
@@ -574,6 +602,7 @@ def config_from_args(args: argparse.Namespace) -> RelayConfig:
         start_deadline_s=args.start_deadline_s,
         stats_period_s=args.stats_period_s,
         clock=not args.no_clock,
+        paced=args.paced,
         range_override=args.range_override,
         zenoh=options_from_args(args),
     )
