@@ -1,0 +1,125 @@
+"""Helpers for tests that run the swarm as real processes on loopback.
+
+Every process a test starts gets its own process group and is SIGKILLed (group-wide) when the
+test ends, whatever happened.  Readiness is waited for on a signal (a log line, a liveliness
+token, a first message), never by a fixed sleep; :func:`wait_for` polls a condition with a
+timeout.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agent.zenoh_config import ZenohOptions, open_session
+from groundstation.up import free_tcp_port, free_udp_ports
+
+PY = sys.executable
+ROOT = Path(__file__).resolve().parents[2]
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+__all__ = ["PY", "ROOT", "Procs", "alive", "children_of", "free_tcp_port", "free_udp_ports"]
+
+
+def wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    """Poll ``condition`` until it returns something truthy; fail the test after the timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)
+
+
+def children_of(pid: int) -> list[int]:
+    """Direct children of ``pid`` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        if int(fields[1]) == pid:
+            out.append(int(entry))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` exists and is not a zombie."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def cmdline(pid: int) -> list[str]:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+    except OSError:
+        return []
+
+
+class Procs:
+    """Processes of one test, each in its own process group, all killed at the end."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.started: list[subprocess.Popen[bytes]] = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        log = (self.log_dir / f"{name}.log").open("wb")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        popen = subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            cwd=ROOT,
+            env=env,
+        )
+        log.close()
+        self.started.append(popen)
+        return popen
+
+    def log(self, name: str) -> str:
+        path = self.log_dir / f"{name}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def cleanup(self) -> None:
+        for p in self.started:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)
+        for p in self.started:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=10)
+
+
+@contextlib.contextmanager
+def client(endpoint: str) -> Iterator[Any]:
+    """A Zenoh client session of the test itself."""
+    session = open_session(ZenohOptions("client", (endpoint,)), lambda _t: None, give_up_s=30.0)
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def swarm(*args: str) -> list[str]:
+    """The argv of ``swarm ARGS`` (the console script's module, with this interpreter)."""
+    return [PY, "-m", "groundstation.cli", *args]

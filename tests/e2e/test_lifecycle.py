@@ -1,0 +1,119 @@
+"""Processes come and go cleanly: an agent started before its router waits for it (one log
+line) and then works; Ctrl-C of ``swarm up`` leaves no process behind; a child that crashes
+brings the whole run down, reported, with no orphan."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+
+import zenoh
+from e2e_helpers import (
+    PY,
+    ROOT,
+    Procs,
+    alive,
+    children_of,
+    client,
+    cmdline,
+    free_udp_ports,
+    swarm,
+    wait_for,
+)
+
+from agent import topics
+from agent.controller import Method, Mission
+from agent.mission_codec import MissionSpec, TimeMode, encode_mission
+from agent.wire import decode_message
+from netsim.scenario import load_scenario
+
+
+def test_agent_waits_for_the_router_then_works(procs: Procs, endpoint: str) -> None:
+    s = "late"
+    port = free_udp_ports(1)[0]
+    zargs = ["--connect", endpoint]
+    procs.start(
+        "vehicles",
+        [PY, "-m", "netsim.vehicles", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
+         "--lockstep", "--swarm", s, *zargs],
+    )  # fmt: skip
+    agent = procs.start(
+        "agent", swarm("agent", "--id", "0", "--swarm", s, "--vehicle", f"udpout:127.0.0.1:{port}",
+                       *zargs)
+    )  # fmt: skip
+    wait_for(lambda: "retrying with backoff" in procs.log("agent"), 30, "the agent's retry line")
+    assert agent.poll() is None
+    procs.start("router", swarm("router", "--listen", endpoint))
+    wait_for(lambda: "zenoh: connected" in procs.log("agent"), 30, "the agent to connect")
+    assert procs.log("agent").count("retrying") == 1  # one line, not one per attempt
+
+    sc = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    mission = Mission(sc.trajectory, sc.mission_params(n=1), Method.PROPOSED, 0)
+    payload = encode_mission(MissionSpec(mission, s, TimeMode.LOCKSTEP, 1.0, 100.0))
+    heard: list[bytes] = []
+    lock = threading.Lock()
+
+    def on_tx(sample: zenoh.Sample) -> None:
+        with lock:
+            heard.append(sample.payload.to_bytes())
+
+    with client(endpoint) as session:
+        sub = session.declare_subscriber(topics.tx(s, 0), on_tx)
+        queryable = session.declare_queryable(
+            topics.mission(s), lambda q: q.reply(topics.mission(s), payload)
+        )
+        wait_for(lambda: heard, 30, "the agent's first broadcast")
+        with lock:
+            first = decode_message(heard[0])
+        assert first.sender == 0 and first.step == -1
+        # its position is its vehicle's (north 10 m, east 20 m at 100 m per unit)
+        assert first.position == (0.2, 0.1)
+        session.put(topics.cmd(s, "stop"), json.dumps({"cmd": "stop"}).encode())
+        assert agent.wait(timeout=30) == 0
+        sub.undeclare()
+        queryable.undeclare()
+
+
+def _up_long(procs: Procs, endpoint: str, s: str, tmp_path: Path):
+    """``swarm up`` on a mission long enough to interrupt, all N agents alive."""
+    up = procs.start(
+        "up",
+        swarm("up", "corridor", "-n", "10", "--realtime", "--period-s", "0.5", "--no-fault",
+              "--swarm", s, "--endpoint", endpoint, "--log-dir", str(tmp_path / "logs")),
+    )  # fmt: skip
+    alive_keys: set[str] = set()
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            alive_keys.add(str(sample.key_expr))
+
+    session_cm = client(endpoint)
+    session = session_cm.__enter__()
+    sub = session.liveliness().declare_subscriber(f"swarm/{s}/alive/**", on_alive, history=True)
+    wanted = {topics.alive(s, "agent", i) for i in range(10)} | {topics.alive(s, "netsim", 0)}
+    wait_for(lambda: wanted <= alive_keys, 90, "every agent and the relay alive")
+    sub.undeclare()
+    session_cm.__exit__(None, None, None)
+    kids = children_of(up.pid)
+    assert len(kids) == 10 + 3  # router, vehicles, netsim, agents
+    return up, kids
+
+
+def test_ctrl_c_of_swarm_up_leaves_no_orphan(procs: Procs, endpoint: str, tmp_path: Path) -> None:
+    up, kids = _up_long(procs, endpoint, "ctrlc", tmp_path)
+    os.kill(up.pid, signal.SIGINT)  # what Ctrl-C sends to the foreground process (group)
+    assert up.wait(timeout=30) == 130
+    assert [k for k in kids if alive(k)] == []
+    assert "interrupted" in procs.log("up")
+
+
+def test_a_crashing_child_brings_the_run_down(procs: Procs, endpoint: str, tmp_path: Path) -> None:
+    up, kids = _up_long(procs, endpoint, "crash", tmp_path)
+    relay = next(k for k in kids if "netsim.relay" in cmdline(k))
+    os.kill(relay, signal.SIGKILL)
+    assert up.wait(timeout=30) == 1
+    assert [k for k in kids if alive(k)] == []
+    assert "netsim exited with code -9" in procs.log("up")
