@@ -56,16 +56,22 @@ def split_halfplane(robot: int, other: int, p: Point, margin: float) -> HalfPlan
 def toward_within_voronoi(
     position: Point, anchor: Point, voronoi: list[HalfPlane], r: float
 ) -> Point:
-    """Where a robot with an empty cell goes: the point nearest its re-entry point ``anchor``
-    inside its own Voronoi cell (shrunk by the safety distance), at most r/2 away.
+    """Where a robot with an empty cell goes: the point of its own Voronoi cell (shrunk by
+    the safety distance) nearest its re-entry point ``anchor``, pulled back to at most r/2
+    from where it is.
 
     An empty cell happens to a robot outside the region with neighbours between it and the
-    region.  Going straight to the re-entry point would send every such robot behind one
-    vertex to that vertex; staying put would leave it outside for ever.  Voronoi cells of
-    distinct positions are disjoint, so robots that do this never meet.
+    region, or farther out than r/2.  Going straight to the re-entry point would send every
+    such robot behind one vertex to that vertex; staying put would leave it outside for ever.
+    Voronoi cells of distinct positions are disjoint, and the cell is convex and holds the
+    robot, so the pulled-back point is still in it: robots doing this never meet.
     """
-    half = 0.5 * r
     px, py = position
+    # the nearest point lies within 2 e of the robot (the robot itself is in its cell, e
+    # away from the anchor), so a box larger than that changes nothing: the result does not
+    # depend on the box's orientation
+    e = math.hypot(anchor[0] - px, anchor[1] - py)
+    half = 2.0 * e + r
     box: list[Point] = [
         (px - half, py - half),
         (px + half, py - half),
@@ -77,9 +83,12 @@ def toward_within_voronoi(
         box = clip_polygon(box, (nx, ny, c - shrink))
         if len(box) < 3:
             return position
-    if contains(box, anchor):
-        return anchor
-    return closest_boundary_point(box, anchor)[0]
+    qx, qy = anchor if contains(box, anchor) else closest_boundary_point(box, anchor)[0]
+    reach = math.hypot(qx - px, qy - py)
+    if reach > 0.5 * r:
+        scale = 0.5 * r / reach
+        qx, qy = px + (qx - px) * scale, py + (qy - py) * scale
+    return (qx, qy)
 
 
 def deploy_step(
@@ -101,7 +110,8 @@ def deploy_step(
     shrunk cells of [19], for collision avoidance.
 
     Re-entry (l.7-10): a robot outside its region estimate is moved (virtually) to the
-    closest boundary point, and its cell's disk is centred there.  Its Voronoi half-planes
+    closest boundary point, and its cell's disk is centred there (radius r/2 - e_i, see
+    below).  Its Voronoi half-planes
     are still those of the robots' real positions: the closest boundary point is the same
     for every robot outside near a vertex, and a partition built on such coincident points
     sends them all to one centroid, a collision that never undoes itself.  The real
@@ -117,11 +127,16 @@ def deploy_step(
     e_i = 0.0
     if not contains(region, position):  # l.7-9
         anchor, e_i = closest_boundary_point(region, position)
+    # The cell's disk is centred on the re-entry point, with radius r/2 - e_i (r/2 inside the
+    # region, as in the paper).  Robots this one cannot hear are more than r from it, so
+    # ||anchor_i - anchor_j|| > r - e_i - e_j: their disks cannot meet, and neither can the
+    # cells, which a full r/2 disk around the re-entry point would allow.
+    disk_radius = max(0.5 * r - e_i, 0.0)
     halfplanes = list(region_halfplanes)
     for j, q in neighbours:
         h = bisector_halfplane(position, q, margin)
         halfplanes.append(h if h is not None else split_halfplane(robot, j, position, margin))
-    cell = cell_of(anchor, 0.5 * r, halfplanes)  # l.11-14
+    cell = cell_of(anchor, disk_radius, halfplanes)  # l.11-14
     if cell.centroid is not None:
         feedback = cell.centroid
     else:

@@ -72,7 +72,7 @@ def assert_no_overlap(results, region, r):
         # inside the region estimate and inside the disk around the (re-entry) anchor
         assert s.difference(region_shape).area <= 1e-12
         assert math.dist(d.cell.center, d.anchor) == 0.0
-        assert d.cell.radius == 0.5 * r
+        assert d.cell.radius == max(0.5 * r - d.e_i, 0.0)  # r/2 - e_i: see deploy_step
         assert d.cell.area == pytest.approx(
             s.area, abs=2.0 * BUFFER_REL_ERR * math.pi * (0.5 * r) ** 2 + 1e-12
         )
@@ -143,16 +143,10 @@ def test_cells_never_overlap_with_reentry_when_all_hear_each_other(case, scale):
             assert poly.exterior.distance(SPoint(d.anchor)) <= 1e-12  # re-entry on the boundary
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="deploy_step: a robot outside its region centres its disk on the re-entry point but "
-    "takes Voronoi neighbours only within r of its real position, so it can claim the cell of "
-    "a robot it does not hear (cells overlap)",
-)
 def test_cells_never_overlap_with_reentry_robot_out_of_earshot():
     """Robot 0 inside the unit square at (0.5, 0.1); robot 1 outside at (0.5, -0.35), 0.45
-    from robot 0 with r = 0.4: they do not hear each other.  Robot 1 re-enters at (0.5, 0): its
-    cell is the half-disk of radius 0.2 there, which lies almost entirely in robot 0's cell."""
+    from robot 0 with r = 0.4: they do not hear each other.  Robot 1 re-enters at (0.5, 0); a
+    full r/2 half-disk there would lie almost entirely in robot 0's cell (an earlier bug)."""
     robots = [(0.5, 0.1), (0.5, -0.35)]
     r = 0.4
     results = deploy_all(UNIT_SQUARE, robots, r)
@@ -226,7 +220,7 @@ def test_deploy_is_invariant_under_rotation_and_translation(case, r, angle, shif
             _transform(angle, (0.0, 0.0))(motion.shift),
         )
     base = deploy_all(region, robots, r, motion)
-    # an empty cell takes the fallback of toward_within_voronoi: see the xfail below
+    # an empty cell takes the fallback of toward_within_voronoi (tested below)
     assume(all(b.cell.area > 1e-6 * b.cell.radius**2 for b in base))
     moved = deploy_all([move(v) for v in region], [move(p) for p in robots], r, moved_motion)
     tol = 1e-9 * (1.0 + math.hypot(*shift))
@@ -256,22 +250,12 @@ def test_empty_cell_fallback_heads_for_the_reentry_point_inside_its_voronoi_cell
     assert math.dist(t, (1.0, 1.0)) < math.dist(EMPTY_CELL_CASE[1], (1.0, 1.0))  # closer
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="toward_within_voronoi clips an axis-aligned box of half-width r/2, so the fallback "
-    "step can be up to r/sqrt(2), not 'at most r/2' as documented",
-)
 def test_empty_cell_fallback_moves_at_most_half_r():
     res = deploy_all(UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
     assert res[1].cell.area == 0.0
-    assert res[1].d_i <= 0.5 * EMPTY_CELL_R + 1e-12  # got 0.2784 (target (1.25, 1.3275))
+    assert res[1].d_i <= 0.5 * EMPTY_CELL_R + 1e-12  # was 0.2784 with an axis-aligned box
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="toward_within_voronoi's box is axis-aligned: the fallback target of a robot with an "
-    "empty cell does not rotate with the inputs",
-)
 def test_empty_cell_fallback_is_rotation_invariant():
     move = _transform(math.pi / 6, (0.0, 0.0))
     base = deploy_all(UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
@@ -279,7 +263,7 @@ def test_empty_cell_fallback_is_rotation_invariant():
         [move(v) for v in UNIT_SQUARE], [move(p) for p in EMPTY_CELL_CASE], EMPTY_CELL_R
     )
     assert math.dist(moved[0].target, move(base[0].target)) < 1e-12  # the robot with a cell
-    assert math.dist(moved[1].target, move(base[1].target)) < 1e-9  # got 0.056 apart
+    assert math.dist(moved[1].target, move(base[1].target)) < 1e-9  # axis-aligned box: 0.056
 
 
 # ----------------------------------------------------------------------------------------
