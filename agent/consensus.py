@@ -136,3 +136,12 @@ def pi_consensus(
         lx += weight * (own.x - state.x)
         lz += weight * (own.z - state.z)
     return ConsensusState(reference - kp * lx + ki * lz, own.z - ki * lx)
+
+
+def metropolis_average(own: float, neighbours: Sequence[tuple[float, float]]) -> float:
+    """One step of plain average consensus: own + sum_j a_ij (x_j - own).
+
+    ``neighbours`` holds (x_j, a_ij).  With symmetric weights the sum over the robots is
+    preserved and the values agree at the rate of the graph's connectivity.
+    """
+    return own + sum(weight * (value - own) for value, weight in neighbours)

@@ -5,7 +5,13 @@ clock and touches no socket.  Three methods share it, so that they differ only w
 says they do (Sec. V, Fig. 3):
 
 * ``proposed``: Alg. 2.  Each robot advances its own region estimate with its own velocity,
-  regulated by overspeed feedback and agreed on by average consensus.
+  regulated by overspeed feedback and agreed on by average consensus.  The pose itself is
+  "computed by each robot i, at each step k, and consensuated with the others" (Sec. IV-E):
+  before eq. (2) a robot averages its progress with its neighbours' (Metropolis weights),
+  which is first-order dynamic average consensus with v as the input.  Without it the
+  robots' progress integrals drift apart for good (1.3 r at n = 300 on the corridor); the
+  progress has no exogenous reference, so robots that vanish cannot bias it.
+  ``Params.pose_consensus = False`` runs Alg. 2 l.6 literally.
 * ``ff14``: the feedforward method of [14].  An operator gives the true region pose, step by
   step, to one leader robot; it floods through the swarm, so robot i knows it h_i steps late
   and extrapolates it (Def. 3).  The region moves at a constant speed the operator chose.
@@ -20,7 +26,14 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from agent.cell import polygon_halfplanes
-from agent.consensus import ConsensusState, FloodTable, merge_flood, metropolis_weight, pi_consensus
+from agent.consensus import (
+    ConsensusState,
+    FloodTable,
+    merge_flood,
+    metropolis_average,
+    metropolis_weight,
+    pi_consensus,
+)
 from agent.deploy import DeployResult, deploy_step
 from agent.messages import RobotMessage
 from agent.params import Params
@@ -231,7 +244,13 @@ def step(
         )
         v = min(max(v_state.x, 0.0), v_lim)  # eq. (6) saturation, after averaging
         v_state = ConsensusState(v, v_state.z)
-        next_progress = traj.advance(state.progress, v)  # Alg. 2 l.6, eq. (2)
+        # Alg. 2 l.6, eq. (2), from the pose averaged with the neighbours' (module docstring)
+        sigma = state.progress
+        if p.pose_consensus:
+            sigma = metropolis_average(
+                sigma, [(m.progress, w) for m, w in zip(heard, weights, strict=True)]
+            )
+        next_progress = traj.advance(sigma, v)
     else:
         o_state = ConsensusState(o_local, 0.0)
         v_state = state.velocity

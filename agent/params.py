@@ -30,6 +30,9 @@ class Params:
     cell_margin: float = 0.0  #: shrink of Voronoi half-planes / r (collision avoidance, [19])
     consensus_kp: float = 0.5  #: proportional gain of the PI average consensus
     consensus_ki: float = 0.5  #: integral gain of the PI average consensus
+    #: average the region pose (progress) with the neighbours before eq. (2) (module
+    #: agent.controller); False runs Alg. 2 l.6 literally, each robot integrating its own v
+    pose_consensus: bool = True
 
     def __post_init__(self) -> None:
         if self.n < 1:

@@ -378,3 +378,15 @@ def test_pi_consensus_tracks_slowly_varying_references():
     spread = float(np.ptp(REFS[:6])) + 0.6
     assert slower < 0.02 * spread
     assert slower < 0.5 * slow
+
+
+def test_metropolis_average_is_exact_and_preserves_the_sum_on_a_symmetric_pair():
+    from agent.consensus import metropolis_average, metropolis_weight
+
+    w = metropolis_weight(1, 1)  # two robots hearing only each other: a_ij = 1/2
+    a, b = 0.2, 1.0
+    a2 = metropolis_average(a, [(b, w)])
+    b2 = metropolis_average(b, [(a, w)])
+    assert a2 == pytest.approx(0.6, abs=1e-15) and b2 == pytest.approx(0.6, abs=1e-15)
+    assert a2 + b2 == pytest.approx(a + b, abs=1e-15)
+    assert metropolis_average(0.7, []) == 0.7

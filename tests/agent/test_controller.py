@@ -505,3 +505,29 @@ def test_lloyd_every_robot_gets_the_pose_and_no_feedforward():
             heard = [(m.sender, m.position) for m in inboxes[i]]  # announced positions
             ref = deploy_step(i, pos[i], heard, true, polygon_halfplanes(true), None, r)
             assert o.target == ref.target
+
+
+def test_pose_consensus_pulls_progress_toward_the_neighbours():
+    """Alg. 2 with pose consensus: a robot that hears a neighbour further along the
+    trajectory moves its own progress toward it before eq. (2); without it, it does not."""
+    from dataclasses import replace
+
+    from agent.controller import Method, Mission, initial_message, initial_state, step
+    from agent.params import Params
+    from agent.region import Pose, Trajectory
+
+    square = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])
+    traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((4.0, 0.0), 0.0, square)))
+    for on in (False, True):
+        params = Params.for_swarm(2, 1.0, pose_consensus=on)
+        mission = Mission(traj, params, Method.PROPOSED)
+        me = initial_state(0, mission)
+        other = replace(initial_state(1, mission), progress=0.1, progress_prev=0.1)
+        heard = [initial_message(other, (0.2, 0.0))]
+        out = step(me, (-0.2, 0.0), heard, mission)
+        v = out.state.velocity.x
+        if on:
+            # Metropolis weight 1/2 (own degree 1, the neighbour announced degree 0)
+            assert out.state.progress == pytest.approx(traj.advance(0.05, v), abs=1e-15)
+        else:
+            assert out.state.progress == pytest.approx(traj.advance(0.0, v), abs=1e-15)
