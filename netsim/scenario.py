@@ -38,6 +38,7 @@ DEFAULT_CVT_TOLERANCE = 0.05
 
 #: Params fields a [params] table may override (n and r come from [swarm])
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params) if f.name not in ("n", "r"))
+_BOOL_PARAMS = frozenset({"pose_consensus"})
 _INT_PARAMS = frozenset(f.name for f in fields(Params) if f.type in (int, "int"))
 
 _SHAPE_KEYS = {
@@ -444,6 +445,10 @@ class _Parser:
         for k, v in t.items():
             if k in _INT_PARAMS:
                 out[k] = self.integer(v, f"params.{k}", minimum=0)
+            elif k in _BOOL_PARAMS:
+                if not isinstance(v, bool):
+                    raise self.fail(f"params.{k}", f"must be true or false, got {_describe(v)}")
+                out[k] = v
             else:
                 out[k] = self.number(v, f"params.{k}")
         extra: dict[str, float] = {} if radius is None else {"r": radius}

@@ -552,3 +552,12 @@ def test_load_bad_files(tmp_path: Path) -> None:
     good = tmp_path / "good.toml"
     good.write_text(doc())
     assert load_scenario(good).source == str(good)
+
+
+def test_boolean_params_are_booleans():
+    text = (Path(__file__).resolve().parents[2] / "scenarios" / "two_rooms.toml").read_text()
+    ok = parse_scenario(text.replace("[params]", "[params]\npose_consensus = false"))
+    assert ok.mission_params().pose_consensus is False
+    with pytest.raises(ScenarioError, match="must be true or false") as err:
+        parse_scenario(text.replace("[params]", "[params]\npose_consensus = 1"))
+    assert err.value.field == "params.pose_consensus"
