@@ -46,6 +46,7 @@ SWARM_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
 _PARAM_FIELDS = {f.name: f for f in fields(Params)}
 _INT_PARAMS = frozenset(n for n, f in _PARAM_FIELDS.items() if f.type in (int, "int"))
+_BOOL_PARAMS = frozenset(n for n, f in _PARAM_FIELDS.items() if f.type in (bool, "bool"))
 
 
 class MissionError(ValueError):
@@ -206,7 +207,12 @@ def _params(value: Any) -> Params:
     kwargs: dict[str, Any] = {}
     for name, raw in t.items():
         where = f"params.{name}"
-        kwargs[name] = _integer(raw, where) if name in _INT_PARAMS else _number(raw, where)
+        if name in _BOOL_PARAMS:
+            if not isinstance(raw, bool):
+                raise _fail(where, f"must be true or false, got {type(raw).__name__}")
+            kwargs[name] = raw
+        else:
+            kwargs[name] = _integer(raw, where) if name in _INT_PARAMS else _number(raw, where)
     if kwargs["n"] < 1 or kwargs["flood_max_age"] < 1:
         raise _fail("params", "n and flood_max_age must be >= 1")
     try:
