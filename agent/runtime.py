@@ -188,6 +188,8 @@ class StepPlan:
 
 
 class Pacer(Protocol):
+    wake_on_vehicle: bool
+
     def started(self) -> bool: ...
     def start(self, now_s: float, link: VehicleIO) -> bool: ...
     def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None: ...
@@ -204,6 +206,8 @@ class LockstepPacer:
     position stamped ``time_boot_ms >= k * T_ms``; then step; the target goes out stamped
     ``k * T_ms``.
     """
+
+    wake_on_vehicle = True  #: the step waits for the vehicle's position report
 
     def __init__(self, spec: MissionSpec, timeout_s: float, needs_batch: bool) -> None:
         self.period_ms = spec.period_ms
@@ -287,24 +291,36 @@ class RealtimePacer:
     (a neighbour's newest message counts for ``hold_periods`` periods, so that jitter around
     a period boundary does not make it vanish for a step)."""
 
+    wake_on_vehicle = False  #: the latest position is read when the period starts
+
     def __init__(self, spec: MissionSpec, hold_periods: float) -> None:
         self.period_s = spec.period_s
         self.hold_s = hold_periods * spec.period_s
         self.t0_s = 0.0
-        self.boot_s = 0.0
+        self.boot_s = time.monotonic()
         self.index = 0
         self.heard: dict[int, tuple[float, RobotMessage]] = {}
+        self.start_at_s: float | None = None  #: monotonic time of step 0, from cmd/start
         self._started = False
 
     def started(self) -> bool:
         return self._started
 
+    def command_start(self, at_unix_s: float | None, now_s: float) -> None:
+        """``cmd/start``: step 0 at that wall-clock time (now if none), so that robots that
+        share a clock step in phase."""
+        delay = 0.0 if at_unix_s is None else at_unix_s - time.time()
+        if self.start_at_s is None:
+            self.start_at_s = now_s + delay
+
     def start(self, now_s: float, link: VehicleIO) -> bool:
-        if link.position() is None:
+        """Ready once the vehicle has a position and the start command came."""
+        if link.position() is None or self.start_at_s is None:
             return False
         self._started = True
-        self.t0_s = now_s
-        self.boot_s = now_s
+        self.t0_s = self.start_at_s
+        # joining after step 0: take the current period, in phase with the others
+        self.index = max(0, math.ceil((now_s - self.t0_s) / self.period_s))
         return True
 
     def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None:
@@ -486,6 +502,8 @@ class AgentRuntime:
                 return
             if command.name == "stop":
                 self.stop_reason = command.reason or "stop command"
+            elif command.name == "start" and isinstance(self.pacer, RealtimePacer):
+                self.pacer.command_start(command.at_unix_s, now_s)
         elif kind == "clock":
             try:
                 tick = decode_tick(event.payload)
@@ -503,8 +521,8 @@ class AgentRuntime:
             self.counters.rx_foreign += len(heard.messages) - len(kept)
             if len(kept) != len(heard.messages):
                 heard = Heard(heard.step, kept)
-            now_ns = time.time_ns()
-            self._latencies_ms.extend((now_ns - t) / 1e6 for t in heard.sent_ns)
+            got_ns = event.received_ns  # when Zenoh handed it over, not when the loop got to it
+            self._latencies_ms.extend((got_ns - t) / 1e6 for t in heard.sent_ns)
             self.pacer.on_heard(heard, now_s, self.counters)
 
     # -- stepping
@@ -641,7 +659,9 @@ class AgentRuntime:
                 wait = self.pacer.wait_s(now) if self.pacer.started() else 0.1
                 if isinstance(self.pacer, LockstepPacer) and self.pacer.last_step < 0:
                     wait = min(wait, max(0.0, self._next_initial_s - now))
-                self.queue.wait(min(wait, 1.0), [self.link.fileno()])
+                # lockstep waits for the vehicle's report; realtime reads it at step time only
+                wake_on = [self.link.fileno()] if self.pacer.wake_on_vehicle else []
+                self.queue.wait(min(wait, 1.0), wake_on)
             self.log(f"stopped: {self.stop_reason}")
             self._publish_status("stopped")
             return 0
@@ -651,8 +671,10 @@ class AgentRuntime:
     def _phase(self) -> str:
         if self.spec is None:
             return "waiting_mission"
-        if self.pacer is None or not self.pacer.started():
+        if self.pacer is None or self.link.position() is None:
             return "waiting_vehicle"
+        if not self.pacer.started():
+            return "ready"  # realtime: waiting for cmd/start
         return "running"
 
     def _publish_status(self, phase: str | None = None) -> None:

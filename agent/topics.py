@@ -7,6 +7,7 @@ payloads that are not hot-path (commands) are small JSON objects, decoded strict
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 
@@ -107,17 +108,22 @@ class ControlError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class Command:
-    """``swarm/<s>/cmd/<name>``: ``{"cmd": name, "reason": text}``."""
+    """``swarm/<s>/cmd/<name>``: ``{"cmd": name, "reason": text}``, and for ``start``
+    ``"at_unix_s"``: the wall-clock time (s since the epoch) of step 0 (realtime missions)."""
 
     name: str
     reason: str = ""
+    at_unix_s: float | None = None
 
 
-COMMANDS = frozenset({"stop"})
+COMMANDS = frozenset({"stop", "start"})
 
 
 def encode_command(command: Command) -> bytes:
-    return json.dumps({"cmd": command.name, "reason": command.reason}).encode()
+    data: dict[str, object] = {"cmd": command.name, "reason": command.reason}
+    if command.at_unix_s is not None:
+        data["at_unix_s"] = command.at_unix_s
+    return json.dumps(data).encode()
 
 
 def decode_json_object(payload: bytes, what: str) -> dict:
@@ -136,7 +142,7 @@ def decode_json_object(payload: bytes, what: str) -> dict:
 def decode_command(key: str, payload: bytes) -> Command:
     """The command of a ``cmd/<name>`` sample (the key and the payload must agree)."""
     data = decode_json_object(payload, "command")
-    if set(data) - {"cmd", "reason"} or not isinstance(data.get("cmd"), str):
+    if set(data) - {"cmd", "reason", "at_unix_s"} or not isinstance(data.get("cmd"), str):
         raise ControlError("command: expected {'cmd': name, 'reason': text}")
     reason = data.get("reason", "")
     if not isinstance(reason, str):
@@ -144,7 +150,14 @@ def decode_command(key: str, payload: bytes) -> Command:
     name = data["cmd"]
     if name not in COMMANDS or not key.endswith(f"/cmd/{name}"):
         raise ControlError(f"command: unknown command {name!r} on {key}")
-    return Command(name, reason)
+    at = data.get("at_unix_s")
+    if at is not None and (
+        isinstance(at, bool) or not isinstance(at, int | float) or not math.isfinite(at)
+    ):
+        raise ControlError("command: at_unix_s must be a finite number")
+    if at is not None and name != "start":
+        raise ControlError("command: only start takes at_unix_s")
+    return Command(name, reason, None if at is None else float(at))
 
 
 @dataclass(frozen=True, slots=True)

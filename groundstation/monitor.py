@@ -17,7 +17,7 @@ import json
 import math
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -52,6 +52,7 @@ class Telemetry:
     rx_latency_ms: tuple[float, ...]
     step_s: float
     raw: dict[str, Any] = field(repr=False, compare=False)
+    received_s: float = 0.0  #: monotonic time the monitor got it
 
 
 def _num(d: dict[str, Any], key: str) -> float:
@@ -162,6 +163,7 @@ class Monitor:
             else None
         )
         self.last_row_s = time.monotonic()
+        self.row_times_s: list[float] = []  #: monotonic time each row was computed
 
     # -- events
 
@@ -205,6 +207,7 @@ class Monitor:
         if not 0 <= t.robot < self.n:
             self.malformed["telemetry"] += 1
             return
+        t = replace(t, received_s=now_s)
         self.latencies_ms.extend(t.rx_latency_ms)
         self.step_durations_s.append(t.step_s)
         self.telemetry_latest[t.robot] = t
@@ -243,9 +246,13 @@ class Monitor:
             self.last_row_s = now_s
             members = [
                 i
-                for i in sorted(self.alive)
+                for i in sorted(self.alive - self.dead)
                 if i in self.telemetry_latest and i in self.truth_latest
             ]
+            if members and not self.result.metrics["step"]:  # the first row: everyone in
+                first = min(t.received_s for t in self.telemetry_latest.values())
+                if self.expected() - set(members) and now_s - first < self.row_deadline_s:
+                    members = []
             if members:
                 k = self.next_step
                 truth = {i: self.truth_latest[i][1] for i in members}
@@ -305,6 +312,7 @@ class Monitor:
         full[live] = live_pos
         self.result.positions.append(full)
         self.prev_region = region
+        self.row_times_s.append(time.monotonic())
         if not self.result.failure and (not stats.connected or stats.collisions):
             self.result.failure = (
                 f"disconnected at step {k}" if not stats.connected else f"collision at step {k}"
@@ -336,7 +344,10 @@ class Monitor:
         """Counters beyond the summary: what was dropped, who was left out, agent counters."""
         lat = np.asarray(self.latencies_ms) if self.latencies_ms else None
         dur = np.asarray(self.step_durations_s) if self.step_durations_s else None
+        rows = self.row_times_s
         return {
+            "rows": len(rows),
+            "rows_per_s": (len(rows) - 1) / (rows[-1] - rows[0]) if len(rows) > 1 else 0.0,
             "monitor_malformed": dict(self.malformed),
             "left_out": {str(i): c for i, c in sorted(self.left_out.items())},
             "agent_counters": {

@@ -410,6 +410,33 @@ def run(config: UpConfig, log: Any) -> Outcome:
                     with contextlib.suppress(ValueError):
                         statuses[str(robot)] = json.loads(event.payload)
 
+        realtime = spec.time_mode is TimeMode.REALTIME
+        next_start_s = 0.0
+        start_at: float | None = None
+
+        def send_start() -> float:
+            """Realtime: once every agent is ready (mission and position), cmd/start with a
+            common step-0 time, repeated while some agent has not started; returns when to
+            look again."""
+            nonlocal start_at
+            now = time.monotonic()
+            phases = [statuses.get(str(i), {}).get("phase") for i in range(n)]
+            if None not in phases and all(p in ("running", "stopped") for p in phases):
+                return math.inf
+            ready = None not in phases and all(p != "waiting_mission" for p in phases)
+            ready = ready and all(p != "waiting_vehicle" for p in phases)
+            if not ready and now - started < config.start_timeout_s / 2:
+                return now + 0.1
+            if start_at is None:
+                start_at = time.time() + 0.3
+                log(f"up: all {n} agents ready; step 0 in 0.3 s")
+            session.put(
+                topics.cmd(s, "start"),
+                encode_command(Command("start", "all ready", at_unix_s=start_at)),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            return now + 1.0
+
         while not monitor.done():
             crashed = sup.crashed()
             if crashed:
@@ -418,6 +445,8 @@ def run(config: UpConfig, log: Any) -> Outcome:
                 outcome.failure = "crashed: " + "; ".join(outcome.crashed)
                 break
             take_events(time.monotonic())
+            if realtime and time.monotonic() >= next_start_s:
+                next_start_s = send_start()
             rows = monitor.poll(time.monotonic())
             if rows:
                 last_progress = time.monotonic()

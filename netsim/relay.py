@@ -111,13 +111,6 @@ class RelayConfig:
 # the protocol logic
 
 
-@dataclass
-class LinkCount:
-    delivered: int = 0
-    dropped_loss: int = 0
-    dropped_partition: int = 0
-
-
 @dataclass(frozen=True, slots=True)
 class Publish:
     key: str
@@ -146,13 +139,19 @@ class Relay:
         self.acked = -1  #: paced: the last step the ground station acknowledged
         self.ack_waited = False
         self.participants: set[int] = set()  #: robots that sent at least one valid tx
-        self.truth: dict[int, tuple[int, Point]] = {}  #: vehicle -> (stamp, normalised pos)
-        self.links: dict[tuple[int, int], LinkCount] = defaultdict(LinkCount)
+        # per robot: the stamp (-1: none yet) and normalised position of its vehicle's truth
+        self.truth_stamp = np.zeros(0, dtype=np.int64)
+        self.pos = np.zeros((0, 2))
+        # per link [sender, receiver]: messages delivered / lost / cut by a partition
+        self.delivered = np.zeros((0, 0), dtype=np.int64)
+        self.dropped_loss = np.zeros((0, 0), dtype=np.int64)
+        self.dropped_partition = np.zeros((0, 0), dtype=np.int64)
         self.malformed: dict[str, int] = defaultdict(int)
         self.late_total: dict[int, int] = defaultdict(int)
         self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0}
         self.last_report: dict[str, Any] = {}
         self.stopped = False
+        self.first_forward_s: float | None = None  #: monotonic time of the first forwarding
         # lockstep
         self.step = -1  #: the step whose tx are being collected
         self.txs: dict[int, dict[int, _Pending]] = defaultdict(dict)
@@ -164,6 +163,10 @@ class Relay:
         self._seq = 0
 
     # -- events
+
+    @property
+    def spec_n(self) -> int:
+        return 0 if self.spec is None else self.spec.n
 
     @property
     def r(self) -> float:
@@ -186,6 +189,12 @@ class Relay:
         self.spec = spec
         self.mission_bytes = payload
         self.step_started_s = now_s
+        n = spec.n
+        self.truth_stamp = np.full(n, -1, dtype=np.int64)
+        self.pos = np.full((n, 2), np.nan)
+        self.delivered = np.zeros((n, n), dtype=np.int64)
+        self.dropped_loss = np.zeros((n, n), dtype=np.int64)
+        self.dropped_partition = np.zeros((n, n), dtype=np.int64)
         if self.config.clock and spec.time_mode is TimeMode.LOCKSTEP:
             self.clock = Clock(spec)
         self.log(f"mission: n = {spec.n}, r = {self.r:.6g}, {spec.time_mode.value}")
@@ -219,9 +228,9 @@ class Relay:
             return
         scale = self.spec.scale_m
         for index, north_m, east_m in items:
-            seen = self.truth.get(index)
-            if seen is None or stamp >= seen[0]:
-                self.truth[index] = (stamp, from_ned_m(north_m, east_m, scale))
+            if index < self.spec.n and stamp >= self.truth_stamp[index]:
+                self.truth_stamp[index] = stamp
+                self.pos[index] = from_ned_m(north_m, east_m, scale)
 
     def on_cmd(self, key: str, payload: bytes) -> None:
         try:
@@ -264,57 +273,55 @@ class Relay:
 
     # -- gating
 
-    def _positions(self, ids: Sequence[int]) -> np.ndarray:
-        return np.array([self.truth[i][1] for i in ids], dtype=float)
+    def _has_truth(self, i: int) -> bool:
+        return 0 <= i < len(self.truth_stamp) and self.truth_stamp[i] >= 0
 
     def _gate(
         self, senders: Sequence[int], receivers: Sequence[int], step: int
     ) -> list[tuple[int, int]]:
         """(sender, receiver) links that deliver now: within r by true position, not cut by a
-        partition, not lost.  Distances as ``netsim.metrics.pair_stats`` computes them."""
-        ids = sorted(set(senders) | set(receivers))
-        ids = [i for i in ids if i in self.truth]
-        if not ids:
+        partition, not lost; ordered by receiver, then sender.  The distance of a pair is
+        ``hypot(p_i - p_j)``, the very expression of ``netsim.metrics.pair_stats``."""
+        send = np.array([j for j in sorted(senders) if self._has_truth(j)], dtype=np.int64)
+        recv = np.array([i for i in sorted(receivers) if self._has_truth(i)], dtype=np.int64)
+        if not send.size or not recv.size:
             return []
-        row = {i: k for k, i in enumerate(ids)}
-        pos = self._positions(ids)
-        diff = pos[:, None, :] - pos[None, :, :]
-        dist = np.hypot(diff[..., 0], diff[..., 1])
-        r = self.r
+        diff = self.pos[recv][:, None, :] - self.pos[send][None, :, :]
+        ok = np.hypot(diff[..., 0], diff[..., 1]) <= self.r  # (receivers, senders)
+        ok &= recv[:, None] != send[None, :]
         part = self.config.partition
-        cut_active = part is not None and part.active(step)
-        loss = self.config.loss
-        out = []
-        for i in sorted(receivers):
-            if i not in row:
-                continue
-            for j in sorted(senders):
-                if j == i or j not in row or not dist[row[i], row[j]] <= r:
-                    continue
-                link = self.links[(j, i)]
-                if cut_active and part is not None and part.cuts(j, i, tuple(pos[row[j]]),
-                                                                 tuple(pos[row[i]])):  # fmt: skip
-                    link.dropped_partition += 1
-                    continue
-                if loss > 0.0 and self.rng.random() < loss:
-                    link.dropped_loss += 1
-                    continue
-                link.delivered += 1
-                out.append((j, i))
-        return out
+        if part is not None and part.active(step):
+            cut = np.zeros_like(ok)
+            if part.groups:
+                group = np.array([part.group_of(int(i)) for i in range(self.spec_n)])
+                cut |= group[recv][:, None] != group[send][None, :]
+            if part.line is not None:
+                side = np.array([part.side(tuple(self.pos[i])) for i in range(self.spec_n)])
+                cut |= side[recv][:, None] != side[send][None, :]
+            np.add.at(self.dropped_partition, (send[None, :], recv[:, None]), ok & cut)
+            ok &= ~cut
+        if self.config.loss > 0.0:
+            lost = ok & (self.rng.random(ok.shape) < self.config.loss)
+            np.add.at(self.dropped_loss, (send[None, :], recv[:, None]), lost)
+            ok &= ~lost
+        np.add.at(self.delivered, (send[None, :], recv[:, None]), ok)
+        ri, si = np.nonzero(ok)
+        return list(zip(send[si].tolist(), recv[ri].tolist(), strict=True))
 
     # -- realtime
 
     def _forward_realtime(self, sender: int, payload: bytes, sent_ns: int, now_s: float) -> None:
-        if sender not in self.truth:
+        if not self._has_truth(sender):
             return
-        receivers = [i for i in self.alive if i in self.truth and i != sender]
+        receivers = [i for i in self.alive if i != sender]
         due = now_s + self.config.latency_ms / 1000.0
         for _, i in self._gate([sender], receivers, 0):
             self._seq += 1
             heapq.heappush(self.outbox, (due, self._seq, i, payload, sent_ns))
 
     def _flush_realtime(self, now_s: float) -> list[Publish]:
+        if self.outbox and self.first_forward_s is None:
+            self.first_forward_s = now_s
         batches: dict[int, list[tuple[bytes, int]]] = defaultdict(list)
         while self.outbox and self.outbox[0][0] <= now_s:
             _, _, i, payload, sent_ns = heapq.heappop(self.outbox)
@@ -346,7 +353,7 @@ class Relay:
         waiting = sorted(
             i
             for i in awaited
-            if i not in self.alive or i not in have or self.truth.get(i, (-1,))[0] < s + 1
+            if i not in self.alive or i not in have or self.truth_stamp[i] < s + 1
         )
         deadline = self.config.start_deadline_s if s < 0 else self.config.step_deadline_s
         timed_out = now_s - self.step_started_s >= deadline
@@ -361,12 +368,12 @@ class Relay:
         assert self.spec is not None
         s = self.step
         have = self.txs.pop(s, {})
-        included = sorted(i for i in have if i in self.alive and i in self.truth)
+        included = sorted(i for i in have if i in self.alive and self._has_truth(i))
         late = sorted(waiting)
         dead = sorted(i for i in have if i not in self.alive)
         for i in late:
             self.late_total[i] += 1
-        receivers = sorted(i for i in self.alive if i in self.truth)
+        receivers = sorted(i for i in self.alive if self._has_truth(i))
         deliver_at = s + self.config.latency_steps
         for j, i in self._gate(included, receivers, s + 1):
             self.delayed[deliver_at][i].append(have[j])
@@ -376,6 +383,8 @@ class Relay:
             items = [(p.payload, p.sent_ns) for p in due.get(i, [])]
             out.append(self._batch(i, s, items))
         self.counts["batches"] += 1
+        if self.first_forward_s is None:
+            self.first_forward_s = now_s
         out.append(
             Publish(topics.relay_done(self.spec.swarm), encode_done(s, included, late, dead))
         )
@@ -413,12 +422,15 @@ class Relay:
         return max(0.0, min(0.5, self.step_started_s + deadline - now_s))
 
     def stats(self) -> dict[str, Any]:
-        delivered = sum(c.delivered for c in self.links.values())
-        lost = sum(c.dropped_loss for c in self.links.values())
-        cut = sum(c.dropped_partition for c in self.links.values())
+        delivered = int(self.delivered.sum())
+        lost = int(self.dropped_loss.sum())
+        cut = int(self.dropped_partition.sum())
+        used = np.argwhere(self.delivered + self.dropped_loss + self.dropped_partition)
+        elapsed = 0.0 if self.first_forward_s is None else time.monotonic() - self.first_forward_s
         return {
             "version": 1,
             "step": self.step,
+            "elapsed_s": elapsed,  #: since the first forwarding
             "alive": sorted(self.alive),
             "delivered": delivered,
             "dropped_loss": lost,
@@ -426,9 +438,16 @@ class Relay:
             "malformed": dict(self.malformed),
             "late": {str(i): c for i, c in sorted(self.late_total.items())},
             **self.counts,
+            #: [sender, receiver, delivered, lost, cut] of every link that carried something
             "links": [
-                [j, i, c.delivered, c.dropped_loss, c.dropped_partition]
-                for (j, i), c in sorted(self.links.items())
+                [
+                    int(j),
+                    int(i),
+                    int(self.delivered[j, i]),
+                    int(self.dropped_loss[j, i]),
+                    int(self.dropped_partition[j, i]),
+                ]
+                for j, i in used
             ],
         }
 
