@@ -88,7 +88,7 @@ class Supervisor:
     log: Any
     children: list[Child] = field(default_factory=list)
 
-    def start(self, role: str, index: int | None, argv: list[str]) -> Child:
+    def start(self, role: str, index: int | None, argv: list[str], nice: int = 0) -> Child:
         name = role if index is None else f"{role}-{index}"
         log_path = self.log_dir / f"{name}.log"
         out: IO[bytes] = log_path.open("wb")
@@ -99,7 +99,7 @@ class Supervisor:
                 stdout=out,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # its own process group: Ctrl-C reaches only us
-                preexec_fn=_pdeathsig,
+                preexec_fn=_pdeathsig if not nice else lambda: (_pdeathsig(), os.nice(nice)),
             )
         finally:
             out.close()
@@ -192,6 +192,9 @@ class UpConfig:
     stall_s: float = 60.0
     start_timeout_s: float = 180.0
     direct: bool = False
+    #: niceness of the agent processes: the simulated world (router, relay, vehicles) must
+    #: not be starved by the simulated robots when they all share this machine's cores
+    agent_nice: int = 0
 
 
 def _leader(positions: np.ndarray, region: np.ndarray) -> int:
@@ -292,6 +295,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         step_timeout_s=args.step_timeout_s,
         stall_s=args.stall_s,
         direct=args.direct,
+        agent_nice=args.agent_nice,
     )
 
 
@@ -377,6 +381,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
                  "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
                  "--step-timeout-s", repr(config.step_timeout_s),
                  *(["--direct"] if config.direct else []), *zargs],
+                nice=config.agent_nice,
             )  # fmt: skip
         agents = {c.index: c for c in sup.children if c.role == "agent"}
         ack_pub = session.declare_publisher(
@@ -562,6 +567,12 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
         action="store_true",
         help="lockstep: do not make the relay wait for this ground station (faster; kills "
         "then land a few steps late)",
+    )
+    up.add_argument(
+        "--agent-nice",
+        type=int,
+        default=0,
+        help="niceness of agent processes (e.g. 5: router, relay and vehicles go first)",
     )
     up.add_argument("--max-speed-mps", type=float)
     up.add_argument("--max-accel-mps2", type=float)
