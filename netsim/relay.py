@@ -556,9 +556,9 @@ def _groups(text: str) -> tuple[frozenset[int], ...]:
             frozenset(int(x) for x in g.split(",") if x.strip()) for g in text.split("|")
         )
     except ValueError:
-        raise UsageError(f"--partition {text!r}: expected ids like 0,1,2|3,4") from None
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ids like 0,1,2|3,4") from None
     if len(groups) < 2 or any(not g for g in groups):
-        raise UsageError(f"--partition {text!r}: needs at least two non-empty groups")
+        raise argparse.ArgumentTypeError(f"{text!r}: needs at least two non-empty groups")
     return groups
 
 
@@ -566,9 +566,9 @@ def _line(text: str) -> tuple[Point, Point]:
     try:
         x0, y0, x1, y1 = (float(v) for v in text.split(","))
     except ValueError:
-        raise UsageError(f"--cut-line {text!r}: expected x0,y0,x1,y1") from None
+        raise argparse.ArgumentTypeError(f"{text!r}: expected x0,y0,x1,y1") from None
     if (x0, y0) == (x1, y1):
-        raise UsageError("--cut-line: the two points must differ")
+        raise argparse.ArgumentTypeError("the two points must differ")
     return (x0, y0), (x1, y1)
 
 

@@ -1,0 +1,189 @@
+"""netsim.relay.Relay, the protocol logic without Zenoh: gating by TRUE position, the lockstep
+barrier (deadline, dead robots, pacing), loss, partitions, counters."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent import topics
+from agent.controller import Method, Mission, initial_message, initial_state
+from agent.mission_codec import MissionSpec, TimeMode, encode_mission
+from agent.topics import Ack, encode_ack
+from agent.wire import decode_batch, decode_tick, encode_message
+from netsim.clock import decode_done
+from netsim.relay import Partition, Relay, RelayConfig
+from netsim.scenario import load_scenario
+from netsim.truth import encode_truth
+
+SCALE_M = 100.0
+S = "t"
+
+
+def _spec(n: int = 4, time_mode: TimeMode = TimeMode.LOCKSTEP) -> MissionSpec:
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "corridor.toml")
+    params = sc.mission_params(n=n).with_(r=0.5)
+    return MissionSpec(Mission(sc.trajectory, params, Method.PROPOSED, 0), S, time_mode, 1.0, 100.0)
+
+
+#: true positions (normalised): 0-1 and 2-3 within r = 0.5 of each other, the pairs 2 apart
+TRUE = {0: (0.0, 0.0), 1: (0.4, 0.0), 2: (2.0, 0.0), 3: (2.3, 0.0)}
+
+
+def _relay(config: RelayConfig | None = None, n: int = 4, **kw) -> tuple[Relay, MissionSpec]:
+    spec = _spec(n, **kw)
+    relay = Relay(config or RelayConfig(swarm=S), lambda _t: None)
+    relay.on_mission(encode_mission(spec), 0.0)
+    for i in range(n):
+        relay.on_alive(topics.alive(S, "agent", i), False)
+    return relay, spec
+
+
+def _truth(relay: Relay, stamp: int, ids=TRUE) -> None:
+    items = [(i, TRUE[i][1] * SCALE_M, TRUE[i][0] * SCALE_M) for i in ids]
+    relay.on_truth(encode_truth(stamp, items))
+
+
+def _tx(relay: Relay, spec: MissionSpec, i: int, step: int, claimed=(0.0, 0.0)) -> None:
+    state = initial_state(i, spec.mission)
+    message = initial_message(state, claimed)
+    if step != -1:
+        from dataclasses import replace
+
+        message = replace(message, step=step)
+    relay.on_tx(topics.tx(S, i), encode_message(message), None, 0.0)
+
+
+def _batches(out) -> dict[int, list[int]]:
+    got = {}
+    for p in out:
+        i = topics.agent_of(p.key)
+        if i is not None and p.key.endswith("/rx"):
+            got[i] = [m.sender for m in decode_batch(p.payload).messages]
+    return got
+
+
+def test_gates_by_true_position_not_by_what_messages_claim() -> None:
+    relay, spec = _relay()
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1, claimed=(2.0, 0.0))  # everyone claims to be next to robot 2
+    out = relay.poll(1.0)
+    assert _batches(out) == {0: [1], 1: [0], 2: [3], 3: [2]}
+    done = decode_done(next(p.payload for p in out if p.key.endswith("relay/done")))
+    assert done.step == -1 and done.included == (0, 1, 2, 3) and not done.late
+    tick = decode_tick(next(p.payload for p in out if p.key.endswith("/clock")))
+    assert tick.step == 0
+    stats = relay.stats()
+    assert stats["delivered"] == 4 and [0, 1, 1, 0, 0] in stats["links"]
+
+
+def test_waits_for_truth_of_the_next_step_and_for_every_live_robot() -> None:
+    relay, spec = _relay()
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    relay.poll(1.0)
+    for i in range(4):
+        _tx(relay, spec, i, 0)
+    assert relay.poll(1.1) == []  # truth still at stamp 0: the vehicles have not moved yet
+    _truth(relay, 1, ids=[0, 1, 2])
+    assert relay.poll(1.2) == []  # robot 3's vehicle has not reported
+    relay.on_alive(topics.alive(S, "agent", 3), True)  # ... and robot 3 died meanwhile
+    out = relay.poll(1.3)
+    assert _batches(out) == {0: [1], 1: [0], 2: []}
+    done = decode_done(next(p.payload for p in out if p.key.endswith("relay/done")))
+    assert done.included == (0, 1, 2) and done.dead == (3,)
+
+
+def test_a_late_robot_is_left_out_after_the_deadline() -> None:
+    relay, spec = _relay(RelayConfig(swarm=S, step_deadline_s=2.0))
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    relay.poll(1.0)
+    _truth(relay, 1)
+    for i in (0, 2, 3):
+        _tx(relay, spec, i, 0)
+    assert relay.poll(2.9) == []
+    out = relay.poll(3.1)
+    done = decode_done(next(p.payload for p in out if p.key.endswith("relay/done")))
+    assert done.late == (1,) and done.included == (0, 2, 3)
+    assert _batches(out)[1] == [0]  # alive, so it still hears its neighbours
+    assert relay.stats()["late"] == {"1": 1}
+
+
+def test_paced_waits_for_the_ground_station_which_may_remove_robots() -> None:
+    relay, spec = _relay(RelayConfig(swarm=S, paced=True))
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    assert relay.poll(1.0)  # step -1 needs no ack
+    _truth(relay, 1)
+    for i in range(4):
+        _tx(relay, spec, i, 0)
+    assert relay.poll(1.1) == []
+    relay.on_ack(encode_ack(Ack(0, (1,))))
+    assert _batches(relay.poll(1.2)) == {0: [], 2: [3], 3: [2]}
+    relay.on_alive(topics.alive(S, "agent", 1), False)  # a stale token cannot bring it back
+    assert 1 not in relay.alive
+
+
+def test_partitions_and_loss_are_counted_per_link() -> None:
+    cut = Partition(groups=(frozenset({0}), frozenset({1, 2, 3})))
+    relay, spec = _relay(RelayConfig(swarm=S, partition=cut))
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    assert _batches(relay.poll(1.0)) == {0: [], 1: [], 2: [3], 3: [2]}
+    assert relay.stats()["dropped_partition"] == 2
+
+    line = Partition(line=((1.0, -1.0), (1.0, 1.0)), from_step=5)  # x = 1, from step 5 on
+    assert line.cuts(0, 2, TRUE[0], TRUE[2]) and not line.cuts(0, 1, TRUE[0], TRUE[1])
+    assert not line.active(4) and line.active(5)
+
+    relay, spec = _relay(RelayConfig(swarm=S, loss=1.0))
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    assert _batches(relay.poll(1.0)) == {0: [], 1: [], 2: [], 3: []}
+    stats = relay.stats()
+    assert stats["dropped_loss"] == 4 and stats["delivered"] == 0
+
+
+def test_bad_payloads_are_counted() -> None:
+    relay, spec = _relay()
+    relay.on_tx(topics.tx(S, 0), b"junk", None, 0.0)
+    state = initial_state(1, spec.mission)
+    relay.on_tx(topics.tx(S, 0), encode_message(initial_message(state, (0.0, 0.0))), None, 0.0)
+    relay.on_truth(b"\x01")
+    relay.on_mission(b"{", 0.0)
+    relay.on_cmd(topics.cmd(S, "stop"), b"stop!")
+    relay.on_ack(b"[]")
+    assert relay.stats()["malformed"] == {
+        "tx": 1,
+        "tx_spoofed": 1,
+        "truth": 1,
+        "mission": 1,
+        "cmd": 1,
+        "ack": 1,
+    }
+
+
+@pytest.mark.parametrize("latency_ms", [0.0, 50.0])
+def test_realtime_forwards_on_arrival_after_the_latency(latency_ms: float) -> None:
+    relay, spec = _relay(RelayConfig(swarm=S, latency_ms=latency_ms), time_mode=TimeMode.REALTIME)
+    _truth(relay, 123)
+    relay.on_tx(topics.tx(S, 2), _encoded(spec, 2), (7).to_bytes(8, "little"), 10.0)
+    if latency_ms:
+        assert relay.poll(10.0 + latency_ms / 1000.0 - 1e-3) == []
+    out = relay.poll(10.0 + latency_ms / 1000.0)
+    assert _batches(out) == {3: [2]}
+    assert out[0].attachment == (7).to_bytes(8, "little")
+    assert np.isfinite(relay.pos).all()
+
+
+def _encoded(spec: MissionSpec, i: int) -> bytes:
+    return encode_message(initial_message(initial_state(i, spec.mission), (0.0, 0.0)))
