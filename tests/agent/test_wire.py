@@ -216,3 +216,23 @@ def test_encoder_refuses_what_the_decoder_would_reject() -> None:
     )
     with pytest.raises(WireError, match="finite"):
         encode_message(m)
+
+
+def test_the_codec_carries_every_field_of_robot_message() -> None:
+    """A field added to RobotMessage must be added to the wire format (and VERSION bumped):
+    otherwise it would silently not travel, and lockstep runs would stop matching the sim."""
+    from dataclasses import fields
+
+    assert [f.name for f in fields(RobotMessage)] == [
+        "sender",
+        "step",
+        "position",
+        "degree",
+        "progress",
+        "overspeed",
+        "velocity",
+        "flood",
+        "region_stamp",
+        "region_progress",
+        "region_progress_prev",
+    ]
