@@ -87,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, default=Path("out"), help="folder for CSV and PNG")
     sim.add_argument("--no-plot", action="store_true", help="skip the PNG")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sim.add_argument(
+        "--vectorised",
+        action="store_true",
+        help="step all robots at once (netsim.batch: same result as per robot, faster)",
+    )
 
     exp = sub.add_parser("experiment", help="the paper's experiments")
     exp_sub = exp.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
@@ -178,6 +183,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         fault=scenario.fault,
         max_steps=args.max_steps or scenario.max_steps,
         cvt_tolerance=scenario.cvt_tolerance,
+        vectorised=args.vectorised,
     )
     with tqdm(
         total=config.max_steps,

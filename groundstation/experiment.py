@@ -67,6 +67,7 @@ def config_for(scenario: Scenario, trial: Trial, eta: float, max_steps: int) -> 
         max_steps=max_steps,
         cvt_tolerance=scenario.cvt_tolerance,
         stop_on_failure=True,
+        vectorised=True,  # netsim.batch: the per-robot step's numbers, several times faster
     )
 
 

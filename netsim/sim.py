@@ -35,7 +35,7 @@ from agent.messages import RobotMessage
 from agent.params import Params
 from agent.region import Trajectory, as_points, polygon_area, pose_distance
 from agent.units import vehicle_roundtrip
-from netsim.metrics import cell_coverage, pair_stats, true_coverage
+from netsim.metrics import PairStats, cell_coverage, pair_stats, true_coverage
 
 if TYPE_CHECKING:
     from netsim.scenario import Fault
@@ -83,6 +83,9 @@ class SimConfig:
     #: metres per normalised unit: vehicles then land where float32 MAVLink metres put them
     #: (``agent.units.vehicle_roundtrip``), as the multi-process runtime's vehicles do
     vehicle_scale_m: float | None = None
+    #: run all robots of a step at once (``netsim.batch``: the same numbers, several times
+    #: faster); False runs ``agent.controller.step`` per robot, the reference
+    vectorised: bool = False
 
 
 @dataclass
@@ -175,9 +178,10 @@ def initial_deployment(config: SimConfig) -> tuple[np.ndarray, int]:
     dropped uniformly at random (seeded) in Q_0, then static Lloyd until converged."""
     q0 = config.trajectory.vertices_at(0.0)
     start = random_points_in(q0, config.params.n, np.random.default_rng(config.seed))
-    return lloyd_deploy(
-        q0, start, config.params.r, config.deploy_tolerance, config.deploy_max_iterations
-    )
+    deploy = lloyd_deploy
+    if config.vectorised:
+        from netsim.batch import lloyd_deploy as deploy  # the same iterations, all cells at once
+    return deploy(q0, start, config.params.r, config.deploy_tolerance, config.deploy_max_iterations)
 
 
 def constant_speed_schedule(
@@ -191,15 +195,112 @@ def constant_speed_schedule(
     return sigma
 
 
+@dataclass(frozen=True, slots=True)
+class StepView:
+    """What the metrics need of one step of every live robot (rows in live order)."""
+
+    e: np.ndarray  #: e_i of Alg. 1
+    d: np.ndarray  #: d_i of Alg. 1
+    velocity: np.ndarray  #: v after the step (consensus state x)
+    overspeed: np.ndarray  #: o after the step (consensus state x)
+    coverage_disk: float  #: ``true_coverage(...).ratio`` (positions before the step)
+    residual: float  #: ``true_coverage(...).residual``
+    coverage_cell: float  #: ``cell_coverage`` of the cells the robots computed
+    outputs: object  #: the engine's own result, handed back to it
+
+
+class RobotSwarm:
+    """The live robots, each running ``agent.controller.step`` itself (the reference path)."""
+
+    def __init__(self, mission: Mission, positions: np.ndarray, scale_m: float | None) -> None:
+        self.mission = mission
+        self.scale_m = scale_m
+        n = mission.params.n
+        self.states: dict[int, RobotState] = {i: initial_state(i, mission) for i in range(n)}
+        self.pos: dict[int, tuple[float, float]] = {
+            i: (float(x), float(y)) for i, (x, y) in enumerate(positions)
+        }
+        self.outbox: dict[int, RobotMessage] = {
+            i: initial_message(self.states[i], self.pos[i]) for i in range(n)
+        }
+
+    def robots(self) -> list[int]:
+        return sorted(self.states)
+
+    def positions(self) -> np.ndarray:
+        return np.array([self.pos[i] for i in self.robots()])
+
+    def progress(self) -> np.ndarray:
+        return np.array([self.states[i].progress for i in self.robots()])
+
+    def pair_stats(
+        self, positions: np.ndarray, r: float, safety: float
+    ) -> tuple[PairStats, list[np.ndarray]]:
+        """The r-disk graph's metrics, and who hears whom (the radio)."""
+        stats = pair_stats(positions, r, safety)
+        return stats, stats.neighbours
+
+    def step(
+        self,
+        positions: np.ndarray,
+        neighbours: list[np.ndarray],
+        broadcast: float | None,
+        region: np.ndarray,
+    ) -> StepView:
+        """Every live robot's Alg. 2 step, and the step's metrics against the true region."""
+        live = self.robots()
+        mission = self.mission
+        outs = {}
+        for row, i in enumerate(live):
+            inbox = [self.outbox[live[j]] for j in neighbours[row]]
+            told = None
+            if broadcast is not None and (mission.method is Method.LLOYD or i == mission.leader):
+                told = broadcast
+            outs[i] = step(self.states[i], self.pos[i], inbox, mission, told)
+        col = lambda f: np.array([f(outs[i]) for i in live])  # noqa: E731
+        r = mission.params.r
+        cov = true_coverage(positions, neighbours, region, r)
+        cells = [outs[i].report.deploy.cell for i in live]
+        return StepView(
+            col(lambda o: o.report.deploy.e_i),
+            col(lambda o: o.report.deploy.d_i),
+            col(lambda o: o.state.velocity.x),
+            col(lambda o: o.state.overspeed.x),
+            cov.ratio,
+            cov.residual,
+            cell_coverage(cells, polygon_halfplanes(as_points(region)), polygon_area(region)),
+            outs,
+        )
+
+    def advance(self, view: StepView) -> None:
+        """Vehicles reach their targets, messages go on air."""
+        outs = view.outputs
+        for i in self.robots():
+            out = outs[i]  # type: ignore[index]
+            self.states[i] = out.state
+            target = out.target
+            if self.scale_m is not None:
+                target = vehicle_roundtrip(target, self.scale_m)
+            self.pos[i] = target
+            self.outbox[i] = out.message
+
+    def remove(self, gone: list[int]) -> None:
+        for i in gone:
+            del self.states[i], self.pos[i], self.outbox[i]
+
+
 def run(
     config: SimConfig,
     start_positions: np.ndarray | None = None,
     on_step: Callable[[int], None] | None = None,
 ) -> SimResult:
-    """Simulate one mission.  ``start_positions`` skips the initial deployment (already a CVT)."""
+    """Simulate one mission.  ``start_positions`` skips the initial deployment (already a CVT).
+
+    ``config.vectorised`` runs all robots of a step at once (``netsim.batch``), which gives the
+    same result as every robot running ``agent.controller.step`` itself, only faster.
+    """
     p = config.params
     traj = config.trajectory
-    n = p.n
     result = SimResult(config)
     q0 = traj.vertices_at(0.0)
     if start_positions is None:
@@ -213,11 +314,12 @@ def run(
     fault_rng = np.random.default_rng([config.seed, 1])
 
     mission = Mission(traj, p, config.method, leader=_leader(positions, q0))
-    states: dict[int, RobotState] = {i: initial_state(i, mission) for i in range(n)}
-    pos: dict[int, tuple[float, float]] = {
-        i: (float(x), float(y)) for i, (x, y) in enumerate(positions)
-    }
-    outbox: dict[int, RobotMessage] = {i: initial_message(states[i], pos[i]) for i in range(n)}
+    if config.vectorised:
+        from netsim.batch import BatchSwarm  # netsim.batch imports this module
+
+        swarm: RobotSwarm | BatchSwarm = BatchSwarm(mission, positions, config.vehicle_scale_m)
+    else:
+        swarm = RobotSwarm(mission, positions, config.vehicle_scale_m)
     schedule = (
         constant_speed_schedule(traj, config.constant_eta, p.r, config.max_steps + 1)
         if config.method is not Method.PROPOSED
@@ -228,63 +330,49 @@ def run(
     cvt_reached_at: int | None = None
 
     for k in range(config.max_steps + 1):
-        live = sorted(states)
-        live_pos = np.array([pos[i] for i in live])
-        stats = pair_stats(live_pos, p.r, safety)
-        if schedule is not None:
-            true_sigma = schedule[k]
-        else:
-            true_sigma = float(np.mean([states[i].progress for i in live]))
+        live = swarm.robots()
+        live_pos = swarm.positions()
+        sig = swarm.progress()
+        stats, radio = swarm.pair_stats(live_pos, p.r, safety)
+        true_sigma = schedule[k] if schedule is not None else float(np.mean(sig))
         region = traj.vertices_at(true_sigma)
 
+        broadcast = schedule[k] if schedule is not None else None
+        view = swarm.step(live_pos, radio, broadcast, region)  # type: ignore[arg-type]
+
         # the mission has ended once the region is at its final pose and the swarm at a CVT
-        cov = true_coverage(live_pos, stats.neighbours, region, p.r)
         # (proposed: every robot's own estimate has arrived; baselines: the operator's pose)
         at_end = true_sigma >= traj.final and (
-            schedule is not None or all(states[i].progress >= traj.final for i in live)
+            schedule is not None or bool(np.all(sig >= traj.final))
         )
-        if at_end and cov.residual < config.cvt_tolerance:
+        if at_end and view.residual < config.cvt_tolerance:
             cvt_reached_at = k
 
-        outs = {}
-        for row, i in enumerate(live):
-            inbox = [outbox[live[j]] for j in stats.neighbours[row]]
-            broadcast = None
-            if schedule is not None and (config.method is Method.LLOYD or i == mission.leader):
-                broadcast = schedule[k]
-            outs[i] = step(states[i], pos[i], inbox, mission, broadcast)
-
-        region_halfplanes = polygon_halfplanes(as_points(region))
         m = result.metrics
         m["step"].append(k)
         m["alive"].append(len(live))
         m["progress"].append(true_sigma)
-        sig = [states[i].progress for i in live]
-        m["progress_spread"].append(max(sig) - min(sig))
-        m["coverage_disk"].append(cov.ratio)
-        m["coverage_cell"].append(
-            cell_coverage(
-                [outs[i].report.deploy.cell for i in live], region_halfplanes, polygon_area(region)
-            )
-        )
+        m["progress_spread"].append(float(np.max(sig) - np.min(sig)))
+        m["coverage_disk"].append(view.coverage_disk)
+        m["coverage_cell"].append(view.coverage_cell)
         m["n_min"].append(stats.n_min / p.r)
-        m["e_max"].append(max(o.report.deploy.e_i for o in outs.values()) / p.r)
-        m["d_max"].append(max(o.report.deploy.d_i for o in outs.values()) / p.r)
+        m["e_max"].append(float(np.max(view.e)) / p.r)
+        m["d_max"].append(float(np.max(view.d)) / p.r)
         m["region_d"].append(
             0.0 if prev_region is None else pose_distance(prev_region, region) / p.r
         )
         m["connected"].append(stats.connected)
         m["collisions"].append(stats.collisions)
-        m["residual"].append(cov.residual)
+        m["residual"].append(view.residual)
         m["v"].append(
-            float(np.mean([o.state.velocity.x for o in outs.values()]))
+            float(np.mean(view.velocity))
             if schedule is None
             else (schedule[k + 1] - schedule[k])
             if k + 1 < len(schedule)
             else 0.0
         )
-        m["o"].append(float(np.mean([o.state.overspeed.x for o in outs.values()])))
-        full = np.full((n, 2), np.nan)
+        m["o"].append(float(np.mean(view.overspeed)))
+        full = np.full((p.n, 2), np.nan)
         full[live] = live_pos
         result.positions.append(full)
         prev_region = region
@@ -300,14 +388,7 @@ def run(
             if config.stop_on_failure:
                 break
 
-        # advance the world: vehicles reach their targets, messages go on air
-        for i in live:
-            states[i] = outs[i].state
-            target = outs[i].target
-            if config.vehicle_scale_m is not None:
-                target = vehicle_roundtrip(target, config.vehicle_scale_m)
-            pos[i] = target
-            outbox[i] = outs[i].message
+        swarm.advance(view)  # advance the world: vehicles reach their targets, messages go on air
 
         # fault injection: a share of the live robots disappears at once
         if (
@@ -320,8 +401,7 @@ def run(
             ]
             count = min(len(candidates) - 1, round(config.fault.fraction * len(live)))
             gone = sorted(fault_rng.choice(candidates, size=max(count, 0), replace=False).tolist())
-            for i in gone:
-                del states[i], pos[i], outbox[i]
+            swarm.remove(gone)
             result.removed = gone
             result.removed_at = k
 
