@@ -68,7 +68,7 @@ class RobotState:
     robot: int
     step: int  #: the step k this state is for
     progress: float  #: its region estimate Q^i_k, as progress sigma
-    progress_prev: float  #: Q^i_{k-1}, for the feedforward estimate (Alg. 1 l.4)
+    progress_prev: float  #: Q^i_{k-1} (after pose consensus), for the feedforward (Alg. 1 l.4)
     velocity: ConsensusState  #: v, consensus form
     overspeed: ConsensusState  #: o, consensus form
     flood: FloodTable  #: most recent n_j, d_j, e_j of every robot
@@ -251,18 +251,23 @@ def step(
                 sigma, [(m.progress, w) for m, w in zip(heard, weights, strict=True)]
             )
         next_progress = traj.advance(sigma, v)
+        # the feedforward (Alg. 1 l.4) extrapolates the region's motion, sigma -> sigma + v,
+        # not the consensus correction: neighbours corrected by different amounts would
+        # otherwise extrapolate different motions and drive into each other
+        motion_from = sigma
     else:
         o_state = ConsensusState(o_local, 0.0)
         v_state = state.velocity
         # what the robot believes the true pose is: the operator's word, or the flooded one
         known_progress = stamp_progress if mission.method is Method.FF14 else state.progress
         next_progress = broadcast if broadcast is not None else known_progress
+        motion_from = state.progress
 
     new_state = RobotState(
         robot=state.robot,
         step=k + 1,
         progress=next_progress,
-        progress_prev=state.progress,
+        progress_prev=motion_from,
         velocity=v_state,
         overspeed=o_state,
         flood=flood,

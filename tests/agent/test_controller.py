@@ -531,3 +531,25 @@ def test_pose_consensus_pulls_progress_toward_the_neighbours():
             assert out.state.progress == pytest.approx(traj.advance(0.05, v), abs=1e-15)
         else:
             assert out.state.progress == pytest.approx(traj.advance(0.0, v), abs=1e-15)
+
+
+def test_feedforward_extrapolates_the_region_motion_not_the_consensus_correction():
+    """After a pose-consensus correction, the next step's feedforward must be the motion at
+    speed v alone: progress_prev is the averaged pose, so next step estimates the motion
+    from it to advance(averaged, v).  (With the raw pose, neighbours corrected by different
+    amounts extrapolated different motions: a collision on a back-and-forth patrol.)"""
+    from dataclasses import replace
+
+    from agent.controller import Method, Mission, initial_message, initial_state, step
+    from agent.params import Params
+    from agent.region import Pose, Trajectory
+
+    square = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])
+    traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((4.0, 0.0), 0.0, square)))
+    mission = Mission(traj, Params.for_swarm(2, 1.0), Method.PROPOSED)
+    me = initial_state(0, mission)
+    other = replace(initial_state(1, mission), progress=0.1, progress_prev=0.1)
+    out = step(me, (-0.2, 0.0), [initial_message(other, (0.2, 0.0))], mission)
+    averaged = 0.05  # Metropolis weight 1/2 toward the neighbour's 0.1
+    assert out.state.progress_prev == pytest.approx(averaged, abs=1e-15)
+    assert out.state.progress == pytest.approx(traj.advance(averaged, out.state.velocity.x))
