@@ -1,4 +1,5 @@
-# Two entry points: `make demo` runs a demo mission, `make test` runs the tests.
+# Two entry points: `make demo` runs a demo mission (50 robot processes over an embedded
+# Zenoh router, MAVLink vehicles, the range-gated relay), `make test` runs the tests.
 # Both create the virtual environment in .venv on first use (python3 >= 3.11 with venv).
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -13,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/swarm sim corridor --out out/demo
+	$(VENV)/bin/swarm up corridor --out out/demo --log-dir out/demo/logs
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
