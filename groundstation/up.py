@@ -195,6 +195,7 @@ class UpConfig:
     #: niceness of the agent processes: the simulated world (router, relay, vehicles) must
     #: not be starved by the simulated robots when they all share this machine's cores
     agent_nice: int = 0
+    record: Path | None = None  #: ``--record``: an MCAP file (groundstation.recorder)
 
 
 def _leader(positions: np.ndarray, region: np.ndarray) -> int:
@@ -296,6 +297,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         stall_s=args.stall_s,
         direct=args.direct,
         agent_nice=args.agent_nice,
+        record=args.record,
     )
 
 
@@ -340,6 +342,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
         )
         s = spec.swarm
         mission_bytes = encode_mission(spec)
+        recorder = _start_recorder(config, sup, session, s, zargs, log)
 
         def serve_mission(query: zenoh.Query) -> None:  # replies with data we already hold
             query.reply(topics.mission(s), mission_bytes)
@@ -487,6 +490,10 @@ def run(config: UpConfig, log: Any) -> Outcome:
             take_events(time.monotonic())
         time.sleep(0.05)
         take_events(time.monotonic())
+        if recorder is not None:  # SIGINT: it finishes the file (index, footer) and exits
+            sup.kill(recorder, signal.SIGINT)
+            if sup.wait([recorder], 20.0):
+                log("up: the recorder did not finish its file within 20 s")
         outcome.result = monitor.finish(killed, removed_at, outcome.failure)
         outcome.report = {
             "agent_status": statuses,
@@ -509,6 +516,21 @@ def run(config: UpConfig, log: Any) -> Outcome:
             session.close()
         sup.stop_all()
         q.close()
+
+
+def _start_recorder(
+    config: UpConfig, sup: Supervisor, session: zenoh.Session, s: str, zargs: list[str], log: Any
+) -> Child | None:
+    """``--record``: the recorder as a child, subscribed before anything else starts."""
+    if config.record is None:
+        return None
+    from groundstation.recorder import wait_ready
+
+    argv = [sys.executable, "-m", "groundstation.recorder", "record", str(config.record)]
+    child = sup.start("recorder", None, [*argv, "--swarm", s, *zargs])
+    if not wait_ready(session, s, 30.0):
+        log(f"up: the recorder is not subscribed after 30 s (see {child.log_path})")
+    return child
 
 
 def _ignore_signals() -> None:
@@ -585,6 +607,7 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--positions-out", type=Path, help="per-step true positions (.npy)")
     up.add_argument("--report", type=Path, help="counters and run details (JSON)")
     up.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    up.add_argument("--record", type=Path, metavar="FILE", help="record every topic (MCAP)")
 
 
 def cmd_up(args: argparse.Namespace) -> int:

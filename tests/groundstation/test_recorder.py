@@ -1,0 +1,329 @@
+"""The MCAP recorder against a real Zenoh router on loopback: channels and counts, SIGTERM
+finishes the file, SIGKILL loses at most about a second and ``recover`` repairs the rest, and
+``swarm up --record`` records a small lockstep run."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+
+from agent import topics, wire
+from agent.consensus import ConsensusState, FloodTable
+from agent.messages import RobotMessage
+from agent.zenoh_config import ZenohOptions, open_session
+from groundstation.recorder import WIRE_ENCODING, wait_ready
+from netsim.truth import encode_truth
+
+ROOT = Path(__file__).resolve().parents[2]
+PY = sys.executable
+SWARM = "rec"
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)
+
+
+class _Procs:
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.started: list[subprocess.Popen[bytes]] = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        with (self.log_dir / f"{name}.log").open("wb") as log:
+            p = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=log,
+                start_new_session=True,
+                cwd=ROOT,
+            )
+        self.started.append(p)
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.log_dir / f"{name}.log").read_text(errors="replace")
+
+    def cleanup(self) -> None:
+        for p in self.started:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)
+        for p in self.started:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=10)
+
+
+@pytest.fixture
+def swarm_net(tmp_path: Path) -> Iterator[tuple[_Procs, str, zenoh.Session]]:
+    procs = _Procs(tmp_path)
+    ep = f"tcp/127.0.0.1:{_port()}"
+    session = None
+    try:
+        procs.start("router", [PY, "-m", "groundstation.router", "--listen", ep])
+        session = open_session(ZenohOptions("client", (ep,)), lambda _t: None, give_up_s=30.0)
+        yield procs, ep, session
+    finally:
+        if session is not None:
+            session.close()
+        procs.cleanup()
+
+
+def _start_recorder(procs: _Procs, ep: str, session: zenoh.Session, path: Path) -> Any:
+    p = procs.start(
+        "recorder",
+        [
+            PY,
+            "-m",
+            "groundstation.recorder",
+            "record",
+            str(path),
+            "--swarm",
+            SWARM,
+            "--connect",
+            ep,
+        ],
+    )
+    assert wait_ready(session, SWARM, 30.0), procs.log("recorder")
+    return p
+
+
+def _readable(path: Path) -> Counter[str]:
+    """Messages per topic in the readable part of a (possibly unfinished) file."""
+    counts: Counter[str] = Counter()
+    try:
+        with path.open("rb") as f:
+            for _s, channel, _m in NonSeekingReader(f).iter_messages(log_time_order=False):
+                counts[channel.topic] += 1
+    except (McapError, EOFError, ValueError):
+        pass
+    return counts
+
+
+def _summary_counts(path: Path) -> dict[str, int]:
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.chunk_indexes, "indexed"
+    topic = {c.id: c.topic for c in summary.channels.values()}
+    return {topic[i]: n for i, n in summary.statistics.channel_message_counts.items()}
+
+
+def _message(sender: int, step: int) -> bytes:
+    return wire.encode_message(
+        RobotMessage(
+            sender,
+            step,
+            (0.1 * step, 0.2),
+            1,
+            0.01 * step,
+            ConsensusState(0.5, 0.1),
+            ConsensusState(),
+            FloodTable.empty(3),
+        )
+    )
+
+
+def test_channels_and_counts_and_sigterm_finishes(
+    swarm_net: tuple[_Procs, str, zenoh.Session], tmp_path: Path
+) -> None:
+    procs, ep, session = swarm_net
+    path = tmp_path / "run.mcap"
+    rec = _start_recorder(procs, ep, session, path)
+    block = {"congestion_control": zenoh.CongestionControl.BLOCK}
+    for k in range(5):
+        stamp = time.time_ns().to_bytes(8, "little")
+        session.put(topics.tx(SWARM, 1), _message(1, k), attachment=stamp, **block)
+    session.put(topics.tx(SWARM, 2), b"not a wire message", **block)
+    for k in range(3):
+        session.put(topics.truth(SWARM), encode_truth(k, [(0, 1.0, 2.0), (1, 3.0, 4.0)]), **block)
+    for k in range(4):
+        session.put(topics.telemetry(SWARM, 0), json.dumps({"step": k}).encode(), **block)
+    for _ in range(2):
+        session.put(topics.cmd(SWARM, "stop"), b'{"cmd":"stop","reason":"test"}', **block)
+    batch = wire.encode_batch(4, [_message(1, 4), _message(2, 4)])
+    session.put(topics.rx(SWARM, 0), batch, **block)
+    expected = {
+        "/agent/1/tx": 5,
+        "/agent/1/tx/decoded": 5,
+        "/agent/2/tx": 1,
+        "/truth": 3,
+        "/truth/decoded": 3,
+        "/agent/0/telemetry": 4,
+        "/cmd/stop": 2,
+        "/agent/0/rx": 1,
+        "/agent/0/rx/decoded": 1,
+    }
+
+    def arrived() -> bool:
+        got = _readable(path)
+        return all(got[t] >= n for t, n in expected.items())
+
+    _wait(arrived, 15.0, "the messages in the file (flushed while recording)")
+    rec.send_signal(signal.SIGTERM)
+    assert rec.wait(timeout=15) == 0, procs.log("recorder")
+    counts = _summary_counts(path)
+    for t, n in expected.items():
+        assert counts.get(t) == n, (t, counts)
+    assert "/agent/2/tx/decoded" not in counts  # undecodable: raw only
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        by_topic = {c.topic: c for c in summary.channels.values()}
+        tx = by_topic["/agent/1/tx"]
+        assert tx.message_encoding == WIRE_ENCODING
+        assert summary.schemas[tx.schema_id].name == "cvt_swarm.wire.Message"
+        assert by_topic["/agent/0/telemetry"].message_encoding == "json"
+        assert summary.schemas[by_topic["/agent/0/telemetry"].schema_id].encoding == "jsonschema"
+        decoded = [
+            json.loads(m.data) for _s, _c, m in reader.iter_messages(topics=["/agent/0/rx/decoded"])
+        ]
+    assert decoded == [{"step": 4, "receiver": 0, "senders": [1, 2], "sent_ns": []}]
+
+
+def test_sigkill_loses_at_most_a_second_and_recover_repairs(
+    swarm_net: tuple[_Procs, str, zenoh.Session], tmp_path: Path
+) -> None:
+    procs, ep, session = swarm_net
+    path = tmp_path / "killed.mcap"
+    rec = _start_recorder(procs, ep, session, path)
+    pub = session.declare_publisher(
+        topics.relay_stats(SWARM), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    sent: list[float] = []
+    start = time.monotonic()
+    seq = 0
+    while time.monotonic() - start < 2.5:  # about 400 messages/s for 2.5 s
+        pub.put(json.dumps({"seq": seq, "delivered": seq}).encode())
+        sent.append(time.monotonic())
+        seq += 1
+        time.sleep(0.0025)
+    os.killpg(rec.pid, signal.SIGKILL)
+    killed_at = time.monotonic()
+    rec.wait(timeout=10)
+    readable = _readable(path)["/relay/stats"]
+    must_have = sum(1 for t in sent if t < killed_at - 1.0)
+    assert must_have > 100
+    assert readable >= must_have, (readable, must_have, len(sent))
+    with path.open("rb") as f, pytest.raises(McapError):
+        make_reader(f).get_summary()  # no footer: not a finished file
+    fixed = tmp_path / "fixed.mcap"
+    done = subprocess.run(
+        [PY, "-m", "groundstation.cli", "gs", "recover", str(path), str(fixed)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "truncated" in done.stderr or "complete" in done.stderr
+    assert _summary_counts(fixed)["/relay/stats"] == readable
+    with fixed.open("rb") as f:
+        seqs = [
+            json.loads(m.data)["seq"]
+            for _s, _c, m in make_reader(f).iter_messages(
+                topics=["/relay/stats"], log_time_order=False
+            )
+        ]
+    assert seqs == list(range(readable))
+
+
+def test_recover_rejects_bad_input(tmp_path: Path) -> None:
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"this is not mcap at all")
+    for src in (garbage, tmp_path / "missing.mcap"):
+        done = subprocess.run(
+            [PY, "-m", "groundstation.cli", "gs", "recover", str(src), str(tmp_path / "o.mcap")],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=60,
+        )
+        assert done.returncode == 2
+        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
+    path = tmp_path / "up.mcap"
+    done = subprocess.run(
+        [
+            PY,
+            "-m",
+            "groundstation.cli",
+            "up",
+            str(ROOT / "scenarios" / "corridor.toml"),
+            "-n",
+            "3",
+            "--no-fault",
+            "--max-steps",
+            "6",
+            "--json",
+            "--record",
+            str(path),
+            "--log-dir",
+            str(tmp_path / "logs"),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+        start_new_session=True,
+    )
+    assert done.returncode in (0, 1), done.stderr
+    assert json.loads(done.stdout)["steps"] >= 1
+    counts = _summary_counts(path)  # finished: summary and indexes present
+    assert counts["/truth"] >= 7
+    assert counts["/truth/decoded"] == counts["/truth"]
+    for i in range(3):
+        assert counts[f"/agent/{i}/telemetry"] >= 7
+        assert counts[f"/agent/{i}/tx/decoded"] >= 7
+        assert counts[f"/agent/{i}/rx/decoded"] >= 6
+    assert counts["/mission"] >= 1
+    assert counts["/clock/decoded"] >= 6
+    assert counts["/cmd/stop"] == 1
+    with path.open("rb") as f:
+        rows = [
+            json.loads(m.data)
+            for _s, _c, m in make_reader(f).iter_messages(topics=["/derived/metrics"])
+        ]
+    # steps 0..6 at least (the swarm may take one more step before the stop lands)
+    assert [r["step"] for r in rows] == list(range(len(rows))) and len(rows) >= 7
+    assert all(r["connected"] and 0 < r["coverage_disk"] <= 1 for r in rows)
+    # the same numbers as swarm up's own monitor (its CSV, %.6g)
+    (csv,) = (tmp_path / "out").glob("*.csv")
+    lines = csv.read_text().splitlines()
+    header = lines[0].split(",")
+    for line, row in zip(lines[1:], rows, strict=False):
+        values = dict(zip(header, line.split(","), strict=True))
+        for column in ("coverage_disk", "n_min", "e_max", "v", "residual"):
+            assert float(values[column]) == pytest.approx(row[column], rel=1e-5, abs=1e-9)
