@@ -11,8 +11,9 @@ Channels (MCAP topic = the Zenoh key without ``swarm/<s>``; the swarm id is file
 * one channel per key, one schema per key family: ``/agent/<i>/tx`` (wire message),
   ``/agent/<i>/rx`` (wire batch), ``/clock`` (wire tick), ``/truth`` (truth codec), all raw;
   ``/agent/<i>/telemetry``, ``/agent/<i>/status``, ``/mission``, ``/relay/done``,
-  ``/relay/stats``, ``/ground/ack``, ``/cmd/<name>`` as JSON with a JSON Schema.  Per key, not
-  per family, because the receiver of an rx batch is only in its key.
+  ``/relay/stats``, ``/vehicles/stats``, ``/ground/ack``, ``/cmd/<name>`` as JSON with a
+  JSON Schema.  Per key, not per family, because the receiver of an rx batch is only in its
+  key.
 * decoded mirrors (JSON): ``/agent/<i>/tx/decoded``, ``/agent/<i>/rx/decoded`` (step,
   receiver, senders: the relay's delivery graph), ``/truth/decoded``, ``/clock/decoded``.
 * ``/alive``: liveliness changes; ``/derived/metrics``: one row per step (coverage, n_min,
@@ -108,6 +109,7 @@ _JSON_FAMILIES: list[tuple[str, str, dict[str, Any]]] = [
     ("cvt_swarm.RelayDone", r"relay/done", _obj(step=_INT, included=_INTS, late=_INTS, dead=_INTS)),
     ("cvt_swarm.RelayStats", r"relay/stats", _obj(delivered=_INT, lost=_INT, cut=_INT)),
     ("cvt_swarm.Ack", r"ground/ack", _obj(step=_INT, removed=_INTS)),
+    ("cvt_swarm.VehicleStats", r"vehicles/stats", {"type": "object"}),
     ("cvt_swarm.Command", r"cmd/[A-Za-z0-9_]+", _obj(cmd=_STR, reason=_STR, at_unix_s=_NUM)),
 ]
 
