@@ -35,7 +35,7 @@ def replay(samples: list[tuple[int, str, bytes]], swarm: str, out: Path, derived
             if key == "alive":
                 continue
             rec.on_sample(log_ns, key, data)
-            rec.poll_derived(log_ns)
+            rec.poll_derived()
         rec.finish()
         dt = time.perf_counter() - t0
     payload = sum(len(d) for _t, _k, d in samples)
@@ -101,7 +101,8 @@ def main() -> int:
         f"{per_robot_step * 600 / 1e6:.1f} MB per robot-minute at T = 0.1 s"
     )
     for derived in (True, False):
-        r = replay(samples, swarm, tmp / f"replay-{derived}.mcap", derived)
+        runs = [replay(samples, swarm, tmp / f"replay-{derived}.mcap", derived) for _ in range(3)]
+        r = min(runs, key=lambda x: x["s"])  # the best of 3: the least disturbed by other load
         label = "mirrors + derived metrics" if derived else "mirrors, no metrics"
         print(
             f"writer ({label}): {r['msg_per_s']:,.0f} received messages/s, "

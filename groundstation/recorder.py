@@ -56,6 +56,7 @@ from agent import topics, wire
 from agent.consensus import UNKNOWN_AGE
 from agent.events import WakeQueue, sample_callback
 from agent.mission_codec import SWARM_ID, MissionError, decode_mission
+from agent.topics import ControlError, decode_ack
 from agent.zenoh_config import add_zenoh_args, open_session, options_from_args
 from netsim.truth import decode_truth
 
@@ -63,6 +64,9 @@ FLUSH_S = 0.5  #: close and write the chunk in progress at least this often
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
 WIRE_ENCODING = f"cvt-swarm-wire/{wire.VERSION}"
 TRUTH_ENCODING = "cvt-swarm-truth/1"
+#: a robot's liveliness end counts for the derived metrics only this long after it came: Zenoh
+#: delivers liveliness ahead of queued data, so the robot's last samples may still be coming
+DEAD_GRACE_S = 1.0
 READY_ROLE = "recorder"  #: liveliness ``swarm/<s>/alive/recorder/0`` once subscribed
 
 
@@ -270,6 +274,9 @@ class Recorder:
         self.derived = derived
         self.monitor: Any = None
         self.derived_error = ""
+        self.latest_ns = 0  #: receive time of the newest sample so far
+        self.pending_dead: dict[str, float] = {}  #: liveliness key -> when its end came
+        self.pending_removed: list[tuple[int, list[int]]] = []  #: ground/ack (step, removed)
 
     # -- channels
 
@@ -303,6 +310,7 @@ class Recorder:
     def on_sample(
         self, received_ns: int, key: str, payload: bytes, attachment: bytes | None = None
     ) -> None:
+        self.latest_ns = max(self.latest_ns, received_ns)
         rel = key[len(self.prefix) :] if key.startswith(self.prefix) else key
         topic = "/" + rel
         pub_ns = received_ns
@@ -334,6 +342,7 @@ class Recorder:
             self._feed_monitor(family.name, key, payload)
 
     def on_alive(self, received_ns: int, key: str, deleted: bool) -> None:
+        self.latest_ns = max(self.latest_ns, received_ns)
         parsed = topics.alive_of(key)
         role, index = parsed if parsed is not None else ("", -1)
         obj = {"key": key, "role": role, "id": index, "alive": not deleted}
@@ -345,7 +354,11 @@ class Recorder:
             received_ns,
         )
         if self.monitor is not None:
-            self.monitor.on_alive(key, deleted)
+            if deleted:  # later: the router may deliver a token's end before its last data
+                self.pending_dead.setdefault(key, time.monotonic())
+            else:
+                self.pending_dead.pop(key, None)
+                self.monitor.on_alive(key, deleted)
 
     # -- derived metrics
 
@@ -359,6 +372,13 @@ class Recorder:
                 self.monitor.on_truth(payload)
             elif family == "cvt_swarm.Telemetry":
                 self.monitor.on_telemetry(key, payload, time.monotonic())
+            elif family == "cvt_swarm.Ack":  # removed after row ack.step, as swarm up does
+                ack = decode_ack(payload)
+                removed = [i for i in ack.removed if 0 <= i < self.monitor.n]
+                if removed:
+                    self.pending_removed.append((ack.step, removed))
+        except ControlError:
+            self.malformed[key] += 1
         except Exception as exc:  # the metrics must never stop the recording
             self._derived_failed(exc)
 
@@ -385,13 +405,29 @@ class Recorder:
         self.derived = False
         self.monitor = None
 
-    def poll_derived(self, now_ns: int) -> None:
+    def poll_derived(self) -> None:
+        """Rows the data so far completes, stamped with the receive time of the latest sample
+        (the one that completed them), so the channel's log times never go back."""
         if self.monitor is None:
             return
+        now_ns = self.latest_ns
         from netsim.sim import METRIC_COLUMNS
 
         try:
-            rows = self.monitor.poll(time.monotonic())
+            now_s = time.monotonic()
+            rows = self.monitor.poll(now_s)
+            while True:
+                due = [a for a in self.pending_removed if a[0] < self.monitor.next_step]
+                for ack in due:
+                    self.pending_removed.remove(ack)
+                    self.monitor.mark_dead(ack[1])
+                gone = [k for k, t in self.pending_dead.items() if now_s - t >= DEAD_GRACE_S]
+                for key in gone:
+                    del self.pending_dead[key]
+                    self.monitor.on_alive(key, True)
+                if not (due or gone):
+                    break
+                rows += self.monitor.poll(now_s)
             metrics = self.monitor.result.metrics
             for row in rows:
                 k = metrics["step"].index(row.step)
@@ -440,11 +476,17 @@ class _Stop(Exception):
     pass
 
 
-def wait_ready(session: zenoh.Session, swarm: str, timeout_s: float) -> bool:
-    """Whether a recorder of this swarm has declared it is subscribed, within the timeout."""
+def wait_ready(
+    session: zenoh.Session,
+    swarm: str,
+    timeout_s: float,
+    still_running: Callable[[], bool] = lambda: True,
+) -> bool:
+    """Whether a recorder of this swarm has declared it is subscribed, within the timeout
+    (and while ``still_running()``)."""
     key = topics.alive(swarm, READY_ROLE, 0)
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and still_running():
         replies = session.liveliness().get(key, timeout=0.5)
         if any(r.ok is not None for r in replies):
             return True
@@ -492,14 +534,14 @@ def record(
         while not stop.is_set():
             q.wait(0.1)
             take()
-            rec.poll_derived(time.time_ns())
+            rec.poll_derived()
             rec.maybe_flush(time.monotonic())
         for entity in reversed(keep):
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
         keep.clear()
         take()
-        rec.poll_derived(time.time_ns())
+        rec.poll_derived()
     finally:
         for entity in reversed(keep):
             with contextlib.suppress(zenoh.ZError):

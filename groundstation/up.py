@@ -256,6 +256,8 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         raise UsageError("--kill-at must be >= 0")
     if not 0.0 < args.kill_fraction < 1.0:
         raise UsageError("--kill-fraction must be in (0, 1)")
+    if args.record is not None and not args.record.parent.is_dir():
+        raise UsageError(f"--record: no such folder {args.record.parent}")
     endpoint = args.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -528,8 +530,8 @@ def _start_recorder(
 
     argv = [sys.executable, "-m", "groundstation.recorder", "record", str(config.record)]
     child = sup.start("recorder", None, [*argv, "--swarm", s, *zargs])
-    if not wait_ready(session, s, 30.0):
-        log(f"up: the recorder is not subscribed after 30 s (see {child.log_path})")
+    if not wait_ready(session, s, 30.0, lambda: child.popen.poll() is None):
+        log(f"up: the recorder is not subscribed (see {child.log_path})")
     return child
 
 

@@ -282,7 +282,10 @@ def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
             str(ROOT / "scenarios" / "corridor.toml"),
             "-n",
             "3",
-            "--no-fault",
+            "--kill-at",
+            "3",
+            "--kill-fraction",
+            "0.34",
             "--max-steps",
             "6",
             "--json",
@@ -304,10 +307,12 @@ def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
     counts = _summary_counts(path)  # finished: summary and indexes present
     assert counts["/truth"] >= 7
     assert counts["/truth/decoded"] == counts["/truth"]
+    # one robot is SIGKILLed at step 3 (after its telemetry 3), the others go on
+    tele = sorted(counts[f"/agent/{i}/telemetry"] for i in range(3))
+    assert tele[0] >= 4 and tele[1] >= 7
     for i in range(3):
-        assert counts[f"/agent/{i}/telemetry"] >= 7
-        assert counts[f"/agent/{i}/tx/decoded"] >= 7
-        assert counts[f"/agent/{i}/rx/decoded"] >= 6
+        assert counts[f"/agent/{i}/tx/decoded"] >= 4
+        assert counts[f"/agent/{i}/rx/decoded"] >= 3
     assert counts["/mission"] >= 1
     assert counts["/clock/decoded"] >= 6
     assert counts["/cmd/stop"] == 1
@@ -318,12 +323,18 @@ def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
         ]
     # steps 0..6 at least (the swarm may take one more step before the stop lands)
     assert [r["step"] for r in rows] == list(range(len(rows))) and len(rows) >= 7
-    assert all(r["connected"] and 0 < r["coverage_disk"] <= 1 for r in rows)
+    assert all(0 < r["coverage_disk"] <= 1 for r in rows)
+    assert [r["alive"] for r in rows[:7]] == [3, 3, 3, 3, 2, 2, 2]
     # the same numbers as swarm up's own monitor (its CSV, %.6g)
     (csv,) = (tmp_path / "out").glob("*.csv")
     lines = csv.read_text().splitlines()
     header = lines[0].split(",")
+    assert len(rows) >= len(lines) - 1
     for line, row in zip(lines[1:], rows, strict=False):
         values = dict(zip(header, line.split(","), strict=True))
-        for column in ("coverage_disk", "n_min", "e_max", "v", "residual"):
-            assert float(values[column]) == pytest.approx(row[column], rel=1e-5, abs=1e-9)
+        for column in ("alive", "coverage_disk", "n_min", "e_max", "v", "residual", "connected"):
+            assert float(values[column]) == pytest.approx(float(row[column]), rel=1e-5, abs=1e-9), (
+                column,
+                values,
+                row,
+            )
