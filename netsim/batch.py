@@ -14,7 +14,16 @@ overhead (about 0.1 ms per robot-step) dominates.  The stages of one step:
 1. region estimate Q^i_k and feedforward motion A^_{k+1} per robot (Alg. 1 l.3-6),
 2. Alg. 1 itself: neighbours, re-entry, cell, centroid, target (l.1-2, 7-16),
 3. flooding of n, d, e (Alg. 2 l.2) as an (m, n) table of ages,
-4. overspeed, drag, velocity and the PI average consensus (Alg. 2 l.3-6).
+4. overspeed, drag, velocity, the PI average consensus and the pose consensus
+   (Alg. 2 l.3-6).
+
+With the true region given, the same pass also computes the simulator's metrics against it
+(``netsim.metrics``: coverage by disks, CVT residual, coverage by cells), and
+:class:`BatchSwarm` is ``netsim.sim``'s vectorised engine.
+
+This module mirrors ``agent.controller.step`` and ``agent.deploy.deploy_step`` line by line:
+a change there needs the same change here, and ``tests/netsim/test_batch.py`` fails (naming
+the first field that differs) until it is made.
 """
 
 from __future__ import annotations
@@ -77,7 +86,7 @@ class BatchState:
     overspeed_x: FloatArray
     overspeed_z: FloatArray
     flood_ages: IntArray  #: (m, n) int32
-    flood_values: FloatArray  #: (m, n, 3)
+    flood_values: FloatArray  #: (3, m, n): planes of n_j, d_j, e_j
     region_stamp: IntArray
     region_progress: FloatArray
     region_progress_prev: FloatArray
@@ -98,7 +107,9 @@ class BatchState:
             overspeed_x=col(lambda s: s.overspeed.x),
             overspeed_z=col(lambda s: s.overspeed.z),
             flood_ages=np.stack([s.flood.ages for s in states]).astype(np.int32),
-            flood_values=np.stack([s.flood.values for s in states]).astype(float),
+            flood_values=np.ascontiguousarray(
+                np.stack([s.flood.values for s in states]).astype(float).transpose(2, 0, 1)
+            ),
             region_stamp=np.array([s.region_stamp for s in states], dtype=np.int64),
             region_progress=col(lambda s: s.region_progress),
             region_progress_prev=col(lambda s: s.region_progress_prev),
@@ -113,7 +124,9 @@ class BatchState:
             progress_prev=float(self.progress_prev[row]),
             velocity=ConsensusState(float(self.velocity_x[row]), float(self.velocity_z[row])),
             overspeed=ConsensusState(float(self.overspeed_x[row]), float(self.overspeed_z[row])),
-            flood=FloodTable(self.flood_ages[row].copy(), self.flood_values[row].copy()),
+            flood=FloodTable(
+                self.flood_ages[row].copy(), np.ascontiguousarray(self.flood_values[:, row].T)
+            ),
             region_stamp=int(self.region_stamp[row]),
             region_progress=float(self.region_progress[row]),
             region_progress_prev=float(self.region_progress_prev[row]),
@@ -127,22 +140,17 @@ class BatchState:
         return BatchState(
             self.robots[rows],
             self.step,
-            *(
-                getattr(self, f)[rows]
-                for f in (
-                    "progress",
-                    "progress_prev",
-                    "velocity_x",
-                    "velocity_z",
-                    "overspeed_x",
-                    "overspeed_z",
-                    "flood_ages",
-                    "flood_values",
-                    "region_stamp",
-                    "region_progress",
-                    "region_progress_prev",
-                )
-            ),
+            self.progress[rows],
+            self.progress_prev[rows],
+            self.velocity_x[rows],
+            self.velocity_z[rows],
+            self.overspeed_x[rows],
+            self.overspeed_z[rows],
+            self.flood_ages[rows],
+            self.flood_values[:, rows],
+            self.region_stamp[rows],
+            self.region_progress[rows],
+            self.region_progress_prev[rows],
         )
 
 
@@ -210,15 +218,6 @@ class BatchMessages:
             region_progress_prev=s.region_progress_prev,
         )
 
-    def take(self, rows: IntArray | BoolArray) -> BatchMessages:
-        return BatchMessages(
-            self.state.take(rows),
-            self.step,
-            self.position_x[rows],
-            self.position_y[rows],
-            self.degree[rows],
-        )
-
 
 def initial_batch(
     robots: Sequence[int], positions: FloatArray, mission: Mission
@@ -240,7 +239,7 @@ def initial_batch(
         z.copy(),
         z.copy(),
         np.full((m, n), UNKNOWN_AGE, dtype=np.int32),
-        np.zeros((m, n, 3)),
+        np.zeros((3, m, n)),
         np.zeros(m, dtype=np.int64),
         z.copy(),
         z.copy(),
@@ -554,37 +553,50 @@ def _merge_flood(
     Each candidate is keyed ``age << bits | rank`` (rank 0 its own table, k + 1 its k-th
     neighbour's), so one running minimum finds the youngest entry and, among equally old
     ones, the first; min(a_j + 1) = min(a_j) + 1, so the tables are aged once, at the end.
-    Padding slots read a sentinel row that never wins.
+    Ages are all <= max_age or unknown, so unknown can be keyed as max_age + 1 (same order,
+    same ties, and aged past max_age it is unknown again): the keys fit in 16 bits.  Rows
+    are taken by decreasing degree, so that those with a k-th neighbour are a prefix.
     """
     m, n = state.flood_ages.shape
     width = heard.index.shape[1]
     bits = int(width + 1).bit_length()
+    key_type = np.int16 if (max_age + 2) << bits <= np.iinfo(np.int16).max else np.int32
     rows = np.arange(m)
-    # one table holding every candidate row: the outbox's, a sentinel, and (unless the outbox
-    # is these very states, as in the simulator) the robots' own
+    # one table holding every candidate row: the outbox's, a sentinel that never wins, and
+    # (unless the outbox is these very states, as in the simulator) the robots' own
     shared = outbox.state is state
-    ages = [outbox.state.flood_ages, np.full((1, n), UNKNOWN_AGE + 1, dtype=np.int32)]
-    table = outbox.state.flood_values  # (the sentinel row is never taken)
+    ages = [outbox.state.flood_ages]
+    table = outbox.state.flood_values
     if not shared:
         ages.append(state.flood_ages)
-        table = np.concatenate((table, np.zeros((1, n, 3)), state.flood_values))
-    keys = np.concatenate(ages) << np.int32(bits)
+        table = np.concatenate((table, state.flood_values), axis=1)
+    capped = np.minimum(np.concatenate(ages), max_age + 1).astype(key_type) << key_type(bits)
+    never = np.full((1, n), np.iinfo(key_type).max, dtype=key_type)
+    keys = np.concatenate((capped[: len(outbox.senders)], never, capped[len(outbox.senders) :]))
     mine = rows if shared else len(outbox.senders) + 1 + rows
-    sources = np.column_stack((mine, np.where(heard.valid, heard.index, len(outbox.senders))))
-    best = keys[mine]
+    sentinel = len(outbox.senders)
+    sources = np.column_stack((mine, np.where(heard.valid, heard.index, sentinel)))
+    degree = heard.degree
+    order = np.argsort(-degree, kind="stable")
+    active = np.searchsorted(-degree[order], -np.arange(width), side="right")
+    by_degree = sources[order]
+    best = keys[by_degree[:, 0]]
     for slot in range(width):
-        cand = keys[sources[:, slot + 1]]
-        cand |= np.int32(slot + 1)
-        np.minimum(best, cand, out=best)
-    rank = best & np.int32((1 << bits) - 1)
-    source = np.take(sources.ravel(), rows[:, None] * (width + 1) + rank)
-    # gather (n_j, d_j, e_j) triples as 24-byte items: much faster than a (.., 3) fancy index
-    triples = np.ascontiguousarray(table).reshape(-1, 3).view(np.dtype((np.void, 24))).ravel()
-    merged = np.take(triples, source * n + np.arange(n)).view(float).reshape(m, n, 3)
-    aged = (best >> np.int32(bits)) + np.int32(1)
+        a = int(active[slot])
+        cand = keys[by_degree[:a, slot + 1]]
+        cand |= key_type(slot + 1)
+        np.minimum(best[:a], cand, out=best[:a])
+    best = best[np.argsort(order)]
+    rank = best & key_type((1 << bits) - 1)
+    source = np.take_along_axis(sources, rank.astype(np.intp), axis=1)
+    # the table has no sentinel row: past it, rows are one further down
+    source -= source > sentinel
+    flat = source * n + np.arange(n)
+    merged = np.stack([np.take(plane.ravel(), flat) for plane in table])
+    aged = ((best >> key_type(bits)) + 1).astype(np.int32)
     aged[aged > max_age] = UNKNOWN_AGE
     aged[rows, state.robots] = 0
-    merged[rows, state.robots] = own
+    merged[:, rows, state.robots] = own.T
     return aged, merged
 
 
@@ -767,8 +779,8 @@ def batch_step(
     own = np.stack([deploy.n_i, deploy.d_i, deploy.e_i], axis=1)
     ages, values = _merge_flood(state, heard, outbox, own, p.flood_max_age)  # Alg. 2 l.2
     known = ages < UNKNOWN_AGE
-    n_min = np.where(known, values[..., 0], np.inf).min(axis=1)
-    e_max = np.where(known, values[..., 2], -np.inf).max(axis=1)
+    n_min = np.where(known, values[0], np.inf).min(axis=1)
+    e_max = np.where(known, values[2], -np.inf).max(axis=1)
     o_local = _overspeed(n_min, e_max, p)  # Alg. 2 l.4, Def. 4
     v_lim = _limit_velocity(traj, state.progress, p.eta, p.r)  # eq. (4)
 
@@ -820,12 +832,17 @@ class TruthMetrics:
     coverage_cell: float  #: ``cell_coverage(...)`` of the robots' own cells
 
 
+#: up to this many robots the cells clipped to the true region share the cells' loop
+_MERGE_CLIPPED_UP_TO = 80
+
+
 def _with_truth_metrics(
     job: CellJob, positions: FloatArray, radio: Heard, region: FloatArray, r: float
 ) -> tuple[Cells, TruthMetrics]:
-    """The robots' cells of ``job`` and the metrics, in one clipping loop of three jobs: the
-    robots' cells, the Voronoi cells of the true positions over the true region, and the
-    robots' cells clipped to the true region."""
+    """The robots' cells of ``job`` and the metrics: the robots' cells and the Voronoi cells
+    of the true positions over the true region are clipped in one loop, the robots' cells
+    clipped to the true region too when the swarm is small (a loop step costs about the same
+    for 50 rows as for 150), after it from the finished cells when it is large."""
     from agent.cell import polygon_halfplanes
     from agent.region import as_points, polygon_area
 
@@ -833,11 +850,15 @@ def _with_truth_metrics(
     true_cells = voronoi_job(
         np.asarray(positions, dtype=float), radio.index, radio.valid, halfplanes, 0.5 * r
     )
-    cells, voronoi, clipped = run_cell_jobs(job, true_cells, clipped_job(job, halfplanes))
+    if len(job.cx) <= _MERGE_CLIPPED_UP_TO:
+        cells, voronoi, clipped = run_cell_jobs(job, true_cells, clipped_job(job, halfplanes))
+        areas = np.where(cells.empty, 0.0, clipped.moments_area)
+    else:
+        cells, voronoi = run_cell_jobs(job, true_cells)
+        areas = clipped_areas(cells, halfplanes)
     area = polygon_area(region)
     ratio, residual = _coverage_and_residual(voronoi, positions, area, r)
-    kept = np.where(cells.empty, 0.0, clipped.moments_area)
-    return cells, TruthMetrics(ratio, residual, min(1.0, sum(kept.tolist()) / area))
+    return cells, TruthMetrics(ratio, residual, min(1.0, sum(areas.tolist()) / area))
 
 
 def _coverage_and_residual(
@@ -939,6 +960,32 @@ def lloyd_deploy(
     return p, max_iterations
 
 
+_malloc_tuned = False
+
+
+def keep_freed_memory() -> None:
+    """Ask glibc's allocator to keep freed memory for reuse (process-wide, once).
+
+    A vectorised step allocates and frees many arrays of 0.1-1 MB; by default glibc serves
+    those with fresh pages (mmap, or a heap it trims back after every step), and the page
+    faults cost about a fifth of a step at n = 300.  Elsewhere (not glibc) this does nothing.
+    """
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3  # <malloc.h>
+    libc.mallopt(m_mmap_threshold, 64 << 20)
+    libc.mallopt(m_trim_threshold, 256 << 20)
+    libc.mallopt(m_top_pad, 64 << 20)
+
+
 class BatchSwarm:
     """The live robots of a simulation, stepped together (``netsim.sim.RobotSwarm``'s twin).
 
@@ -947,6 +994,7 @@ class BatchSwarm:
     """
 
     def __init__(self, mission: Mission, positions: FloatArray, scale_m: float | None) -> None:
+        keep_freed_memory()
         self.mission = mission
         self.scale_m = scale_m
         self.pos = np.array(positions, dtype=float)

@@ -68,10 +68,12 @@ def exact_map_where(
 
 def cumulative_sum(terms: FloatArray, axis: int = 0) -> FloatArray:
     """``acc = 0.0; for t in terms: acc += t`` along ``axis`` (default: the slots of
-    slot-major arrays), in that order, for every other index."""
-    terms = np.moveaxis(terms, axis, 0).copy()
-    terms[0] += 0.0  # 0.0 + (-0.0) is +0.0, as for an accumulator that starts at 0.0
-    return np.add.accumulate(terms, axis=0)[-1]
+    slot-major arrays), in that order, for every other index.
+
+    Starting from the first term instead of 0.0 changes at most the sign of a zero partial
+    sum (0.0 + -0.0 is +0.0), and so of a zero total: the final + 0.0 restores it.
+    """
+    return np.add.accumulate(terms, axis=axis).take(-1, axis=axis) + 0.0
 
 
 # ------------------------------------------------------------------------------------------
@@ -697,6 +699,9 @@ class RegionMemo:
         keys = np.asarray(sigma, dtype=float).tolist()
         get = self.slot.get
         missing = sorted({k for k in keys if get(k) is None})
+        if missing and len(self.slot) + len(missing) > self.capacity:
+            self.slot.clear()  # full: start afresh
+            missing = sorted(set(keys))
         if len(missing) > self.capacity:
             return region_batch(self.traj, np.asarray(sigma, dtype=float))
         if missing:
@@ -704,8 +709,6 @@ class RegionMemo:
         return self.store.take(np.array([self.slot[k] for k in keys], dtype=np.intp))
 
     def _add(self, sigmas: list[float]) -> None:
-        if len(self.slot) + len(sigmas) > self.capacity:
-            self.slot.clear()
         new = region_batch(self.traj, np.array(sigmas))
         start = len(self.slot)
         store = self.store
@@ -724,18 +727,6 @@ class RegionMemo:
         store.x[at], store.y[at] = new.x, new.y
         store.halfplanes[at], store.active[at] = new.halfplanes, new.active
         self.slot.update(zip(sigmas, range(start, start + len(sigmas)), strict=True))
-
-
-def region_from_points(points: list[list[tuple[float, float]]], halfplanes: list) -> RegionBatch:
-    """Rows from per-robot point lists and half-plane lists (same vertex count everywhere)."""
-    xy = np.array(points, dtype=float)
-    width = xy.shape[1]
-    hp = np.zeros((len(points), width, 3))
-    active = np.zeros((len(points), width), dtype=bool)
-    for i, row in enumerate(halfplanes):
-        hp[i, : len(row)] = row
-        active[i, : len(row)] = True
-    return RegionBatch(xy[:, :, 0].copy(), xy[:, :, 1].copy(), hp, active)
 
 
 @dataclass(slots=True)

@@ -431,8 +431,11 @@ def test_region_geometry_and_motion(scenario):
     rng = np.random.default_rng(7)
     sigma = np.concatenate([rng.uniform(-0.1, traj.final + 0.2, 60), np.arange(traj.final + 1)])
     after = sigma + rng.uniform(0.0, 0.05, len(sigma))
-    memo = bg.RegionMemo(traj, capacity=50)  # small: exercises the reset too
+    memo = bg.RegionMemo(traj, capacity=100)  # small: the second call starts it afresh
     now, later = memo.rows(sigma), memo.rows(after)
+    assert len(memo.slot) < len(sigma) + len(after)
+    tiny = bg.RegionMemo(traj, capacity=10)  # too small to hold them at all
+    assert np.array_equal(tiny.rows(sigma).halfplanes, now.halfplanes)
     motions = bg.estimate_motions(now, later, np.ones(len(sigma), dtype=bool))
     for i, (s, t) in enumerate(zip(sigma.tolist(), after.tolist(), strict=True)):
         geo = traj.geometry(s)
