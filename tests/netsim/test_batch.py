@@ -26,7 +26,6 @@ import netsim.sim as sim
 from agent.cell import (
     cell_of,
     clipped_moments,
-    closest_boundary_point,
     contains,
     polygon_halfplanes,
     voronoi_cell,
@@ -202,35 +201,49 @@ def test_robots_outside_their_region_reenter(mid_mission: Captured):
     assert any(o.report.deploy.cell.centroid is None for o in outs)  # an empty cell
 
 
-def test_empty_cell_behind_neighbours(mid_mission: Captured):
-    """A robot just outside the region with its neighbours between it and the region."""
-    pos = list(mid_mission.positions)
-    region = region_of(mid_mission, 10)
-    centre = region.mean(axis=0)
-    (bx, by), _ = closest_boundary_point(
-        [tuple(v) for v in region.tolist()], tuple(np.asarray(pos[10]))
-    )
-    out = np.array([bx, by]) + 0.02 * (np.array([bx, by]) - centre)
-    pos[10] = (float(out[0]), float(out[1]))
-    assert_agree(edited(mid_mission, positions=pos))
+def place(case: Captured, moves: dict[int, tuple[float, float]], pairs=()) -> Captured:
+    """``case`` with robots moved (and announcing where they are), and robot pairs that
+    hear each other."""
+    pos = list(case.positions)
+    outbox = dict(case.outbox)
+    for i, p in moves.items():
+        pos[i] = p
+        if i in outbox:
+            outbox[i] = dataclasses.replace(outbox[i], position=p)
+    hears = [list(h) for h in case.hears]
+    for a, b in pairs:
+        for x, y in ((a, b), (b, a)):
+            if y not in hears[x]:
+                hears[x] = sorted([*hears[x], y])
+    return edited(case, positions=pos, outbox=outbox, hears=hears)
+
+
+def test_empty_cell_behind_a_neighbour(mid_mission: Captured):
+    """Robot 10 just outside an edge of its region with robot 11 between it and the edge:
+    the cell of 10 is empty, and it falls back to agent.deploy.toward_within_voronoi.
+    (The proposed method's estimate is the trajectory at the robot's progress; the
+    baselines' estimates are the operator's or flooded poses, and have empty cells anyway
+    when they lag, see the re-entry test.)"""
+    case = mid_mission
+    if case.mission.method is not Method.PROPOSED:
+        pytest.skip("the region estimate is the robot's progress only for the proposed method")
+    geo = case.mission.trajectory.geometry(case.states[10].progress)
+    (ax, ay), (bx, by) = geo.points[0], geo.points[1]
+    nx, ny, _ = geo.halfplanes[0]  # outward normal of the edge from vertex 0 to vertex 1
+    r = case.mission.params.r
+    mid = np.array([(ax + bx) / 2, (ay + by) / 2])
+    far, near = mid + 0.1 * r * np.array([nx, ny]), mid + 0.03 * r * np.array([nx, ny])
+    edited_case = place(case, {10: tuple(far.tolist()), 11: tuple(near.tolist())}, [(10, 11)])
+    outs = assert_agree(edited_case)
+    assert outs[10].report.deploy.e_i > 0 and outs[10].report.deploy.cell.centroid is None
 
 
 def test_two_coincident_robots(mid_mission: Captured):
     """Robots 3 and 4 at exactly the same point, hearing each other (agent.deploy's split
     half-plane), both as they are and as they announced themselves."""
-    case = mid_mission
-    i, j = 3, 4
-    pos = list(case.positions)
-    pos[j] = pos[i]
-    outbox = dict(case.outbox)
-    for k in (i, j):
-        outbox[k] = dataclasses.replace(outbox[k], position=pos[i])
-    hears = [list(h) for h in case.hears]
-    for a, b in ((i, j), (j, i)):
-        if b not in hears[a]:
-            hears[a] = sorted([*hears[a], b])
-    outs = assert_agree(edited(case, positions=pos, outbox=outbox, hears=hears))
-    assert outs[i].report.deploy.n_i == 0.0 == outs[j].report.deploy.n_i
+    case = place(mid_mission, {4: mid_mission.positions[3], 3: mid_mission.positions[3]}, [(3, 4)])
+    outs = assert_agree(case)
+    assert outs[3].report.deploy.n_i == 0.0 == outs[4].report.deploy.n_i
 
 
 def test_a_robot_that_hears_nobody(mid_mission: Captured):
