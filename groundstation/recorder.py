@@ -563,7 +563,7 @@ def record(
 class Recovered:
     messages: int
     channels: int
-    complete: bool  #: the input had its footer (nothing was lost)
+    complete: bool  #: the whole data section was read (nothing was lost)
     stopped_by: str  #: why reading stopped early ("" when complete)
 
 

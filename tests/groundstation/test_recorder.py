@@ -338,3 +338,35 @@ def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
                 values,
                 row,
             )
+
+
+def test_recover_any_cut_gives_a_prefix(tmp_path: Path) -> None:
+    """Cut a recording anywhere: ``recover`` writes an indexed file holding a prefix of the
+    messages (whole chunks), and of a complete file, everything."""
+    from groundstation.recorder import FLUSH_S, Recorder, recover
+
+    path = tmp_path / "full.mcap"
+    with path.open("wb") as f:
+        rec = Recorder(f, SWARM)
+        for k in range(60):
+            rec.on_sample(k * 10**8, topics.tx(SWARM, k % 3), _message(k % 3, k))
+            rec.on_sample(k * 10**8, topics.truth(SWARM), encode_truth(k, [(0, 1.0, 2.0)]))
+            rec.maybe_flush(rec.last_flush + FLUSH_S if k % 5 == 4 else rec.last_flush)
+        rec.finish()
+    total = sum(_summary_counts(path).values())
+    assert total == 240  # raw + decoded, twice
+    full = recover(path, tmp_path / "same.mcap")
+    assert full.complete and full.messages == total
+    data = path.read_bytes()
+    previous = -1
+    for cut in range(100, len(data), max(1, len(data) // 37)):  # past header + metadata
+        cut_path = tmp_path / "cut.mcap"
+        cut_path.write_bytes(data[:cut])
+        result = recover(cut_path, tmp_path / "fixed.mcap")
+        assert not result.complete or result.messages == total  # cut in the summary: all data
+        counts = _summary_counts(tmp_path / "fixed.mcap") if result.messages else {}
+        assert sum(counts.values()) == result.messages >= previous
+        previous = result.messages
+    assert previous > 0
+    with pytest.raises(ValueError, match="must not be the input"):
+        recover(path, path)
