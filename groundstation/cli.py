@@ -168,7 +168,8 @@ def _load(text: str):
 def cmd_sim(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from netsim.sim import METRIC_COLUMNS, SimConfig, run
+    from groundstation.summary import format_summary
+    from netsim.sim import SimConfig, run, write_metrics_csv
 
     scenario = _load(args.scenario)
     n = args.n or scenario.n
@@ -198,12 +199,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     summary = result.summary()
     args.out.mkdir(parents=True, exist_ok=True)
     stem = f"{scenario.name}-{args.method.value}-n{n}"
-    csv_path = args.out / f"{stem}.csv"
-    with csv_path.open("w") as fh:
-        fh.write(",".join(METRIC_COLUMNS) + "\n")
-        for k in range(len(result.metrics["step"])):
-            fh.write(",".join(_fmt(result.metrics[c][k]) for c in METRIC_COLUMNS) + "\n")
-    summary["csv"] = str(csv_path)
+    summary["csv"] = str(write_metrics_csv(result.metrics, args.out / f"{stem}.csv"))
     if not args.no_plot:
         from groundstation.plots import mission_figure
 
@@ -214,34 +210,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
     else:
         print(format_summary(summary))
     return 0 if result.success else 1
-
-
-def _fmt(value: object) -> str:
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
-def format_summary(summary: dict[str, object]) -> str:
-    """The human-readable summary table of one mission."""
-    pct = lambda key: f"{100 * float(summary[key]):.1f}%"  # noqa: E731
-    lines = [
-        f"success            {'yes' if summary['success'] else 'NO: ' + str(summary['failure'])}",
-        f"steps              {summary['steps']}",
-        f"coverage (cells)   mean {pct('coverage_mean')}, min {pct('coverage_min')}",
-        f"coverage (disks)   mean {pct('coverage_disk_mean')}, min {pct('coverage_disk_min')}",
-        f"n_min / r          {float(summary['n_min']):.3f}",  # type: ignore[arg-type]
-        f"e_max / r          {float(summary['e_max']):.3f}",  # type: ignore[arg-type]
-        f"disconnected steps {summary['disconnected_steps']}",
-        f"collisions         {summary['collisions']}",
-        f"robots             {summary['robots_start']} -> {summary['robots_end']}",
-    ]
-    for key in ("csv", "png"):
-        if key in summary:
-            lines.append(f"{key:<18} {summary[key]}")
-    return "\n".join(lines)
 
 
 def cmd_fig3(args: argparse.Namespace) -> int:

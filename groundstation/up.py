@@ -45,7 +45,8 @@ from agent.topics import Ack, Command, encode_ack, encode_command
 from agent.units import to_ned_m, vehicle_roundtrip
 from agent.zenoh_config import ZenohOptions, open_session
 from groundstation.monitor import Monitor
-from netsim.sim import METRIC_COLUMNS, SimConfig, SimResult, initial_deployment
+from groundstation.summary import format_summary
+from netsim.sim import SimConfig, SimResult, initial_deployment, write_metrics_csv
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
@@ -613,7 +614,6 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from groundstation.cli import format_summary
 
     config = build_config(args)
 
@@ -635,11 +635,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if config.out is not None:
         config.out.mkdir(parents=True, exist_ok=True)
         csv_path = config.out / f"{config.scenario_name}-up-n{config.spec.n}.csv"
-        with csv_path.open("w") as fh:
-            fh.write(",".join(METRIC_COLUMNS) + "\n")
-            for k in range(len(result.metrics["step"])):
-                fh.write(",".join(_fmt(result.metrics[c][k]) for c in METRIC_COLUMNS) + "\n")
-        summary["csv"] = str(csv_path)
+        summary["csv"] = str(write_metrics_csv(result.metrics, csv_path))
     if config.positions_out is not None:
         np.save(config.positions_out, np.array(result.positions))
     if config.report_out is not None:
@@ -649,11 +645,3 @@ def cmd_up(args: argparse.Namespace) -> int:
             log(f"up: {line}")
     print(json.dumps(summary) if config.json_output else format_summary(summary))
     return 0 if result.success else 1
-
-
-def _fmt(value: object) -> str:
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)

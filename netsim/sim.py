@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -58,6 +59,23 @@ METRIC_COLUMNS = (
     "v",
     "o",
 )
+
+
+def _csv_value(value: object) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def write_metrics_csv(metrics: dict[str, list[float]], path: Path) -> Path:
+    """The per-step metrics table as CSV (columns METRIC_COLUMNS, one row per step)."""
+    with path.open("w") as fh:
+        fh.write(",".join(METRIC_COLUMNS) + "\n")
+        for k in range(len(metrics["step"])):
+            fh.write(",".join(_csv_value(metrics[c][k]) for c in METRIC_COLUMNS) + "\n")
+    return path
 
 
 @dataclass(frozen=True)
