@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import time
 from collections.abc import Sequence
-from types import FrameType
 
 from agent.mission_codec import SWARM_ID
+from agent.process import sigterm_as_interrupt, stderr_log
 from agent.runtime import AgentConfig, AgentRuntime, InboxMode
 from agent.zenoh_config import add_zenoh_args, options_from_args
 
@@ -71,22 +69,14 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
     )
 
 
-def _interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = config_from_args(build_parser().parse_args(argv))
     except UsageError as exc:
         print(f"swarm agent: {exc}", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, _interrupt)
-    t0 = time.monotonic()
-
-    def log(text: str) -> None:
-        print(f"agent {config.robot} [{time.monotonic() - t0:7.3f}s]: {text}", file=sys.stderr,
-              flush=True)  # fmt: skip
+    sigterm_as_interrupt()
+    log = stderr_log(f"agent {config.robot}")
 
     from agent.mavlink_link import VehicleLink  # selects MAVLink 2 before pymavlink loads
 

@@ -16,16 +16,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import FrameType
 
 from agent import topics
 from agent.controller import Method
 from agent.events import WakeQueue, reply_callback, sample_callback
 from agent.mission_codec import MissionError, MissionSpec, TimeMode, decode_mission
+from agent.process import sigterm_as_interrupt, stderr_log
 from agent.topics import ControlError, decode_json_object
 from agent.wire import Tick, encode_tick
 from agent.zenoh_config import add_zenoh_args, open_session, options_from_args
@@ -103,13 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0) and 2
 
-    def log(text: str) -> None:
-        print(f"clock: {text}", file=sys.stderr, flush=True)
-
-    def interrupt(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, interrupt)
+    log = stderr_log("clock")
+    sigterm_as_interrupt()
     q = WakeQueue()
     session = open_session(options_from_args(args), log)
     s = args.swarm

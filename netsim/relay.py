@@ -27,13 +27,11 @@ from __future__ import annotations
 import argparse
 import heapq
 import json
-import signal
 import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -42,6 +40,7 @@ import zenoh
 from agent import topics
 from agent.events import Event, WakeQueue, reply_callback, sample_callback
 from agent.mission_codec import SWARM_ID, MissionError, MissionSpec, TimeMode, decode_mission
+from agent.process import sigterm_as_interrupt, stderr_log
 from agent.topics import ControlError, decode_ack, decode_command
 from agent.units import from_ned_m
 from agent.wire import WireError, decode_message, encode_batch
@@ -627,21 +626,14 @@ def config_from_args(args: argparse.Namespace) -> RelayConfig:
     )
 
 
-def _interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = config_from_args(build_parser().parse_args(argv))
     except UsageError as exc:
         print(f"swarm netsim: {exc}", file=sys.stderr)
         return 2
-    signal.signal(signal.SIGTERM, _interrupt)
-    t0 = time.monotonic()
-
-    def log(text: str) -> None:
-        print(f"netsim [{time.monotonic() - t0:7.3f}s]: {text}", file=sys.stderr, flush=True)
+    sigterm_as_interrupt()
+    log = stderr_log("netsim")
 
     try:
         return run(config, log)
