@@ -186,6 +186,7 @@ def clip_sequence(poly: Polygons, halfplanes: FloatArray, cuts: BoolArray) -> Po
     packed[column, rows] = halfplanes[order[rows], slots]
     packed = np.ascontiguousarray(packed.transpose(0, 2, 1))  # (depth, 3, rows)
     active = np.searchsorted(-per_row, -np.arange(depth), side="right")  # rows with a c-th cut
+    cuts_left = np.cumsum(active[::-1])[::-1]  # cuts from the c-th on, over all rows
     ring = _to_ring(Polygons(poly.xy[:, :, order], poly.count[order]))
     count = poly.count[order]
     # the result, in sorted row order: each row is written once, when its last cut is done
@@ -197,7 +198,8 @@ def clip_sequence(poly: Polygons, halfplanes: FloatArray, cuts: BoolArray) -> Po
             if a < ring.shape[2]:
                 _set_aside(out, out_count, ring[:, :, a:], count[a:], a)
                 ring, count = ring[:, :, :a], count[:a]
-            if a <= _TAIL_ROWS:  # a few rows left: their remaining cuts one by one is cheaper
+            if cuts_left[col] * _TAIL_CUT_US < (depth - col) * _LOOP_STEP_US:
+                # few cuts left: the per-robot clip_polygon, one by one, is cheaper
                 ring, count = _clip_tail(ring, count, packed[col:, :, :a], per_row[:a] - col)
                 break
             used = int(count.max()) + 1
@@ -226,8 +228,11 @@ def _set_aside(
     out_count[start:stop] = count
 
 
-#: when this few rows still have cuts, ``agent.cell.clip_polygon`` itself finishes them
-_TAIL_ROWS = 16
+#: rough costs [us] of one ``clip_polygon`` call and of one step of the vectorised loop: when
+#: the cuts left, one by one, cost less than the loop steps left, the per-robot function
+#: itself finishes them
+_TAIL_CUT_US = 1.5
+_LOOP_STEP_US = 35.0
 
 
 def _clip_tail(
