@@ -684,6 +684,21 @@ def _speed(
     return ox, oz, vx, vz
 
 
+def _advance(traj: Trajectory, sigma: FloatArray, v: FloatArray) -> FloatArray:
+    """``Trajectory.advance(sigma_i, v_i)`` (eq. 2): sigma + v within the leg, the per-robot
+    method itself for the robots whose step crosses into the next leg."""
+    final = traj.final
+    w = np.minimum(np.floor(sigma), max(len(traj.waypoints) - 2, 0))
+    nxt = sigma + v
+    still = (v <= 0.0) | (sigma >= final)
+    out = np.where(still, sigma, nxt)
+    out = np.where(final < out, final, out)  # min(., final), Python's argument order
+    crossing = ~still & (nxt > w + 1) & (w + 1 < final)
+    for i in np.flatnonzero(crossing):
+        out[i] = traj.advance(float(sigma[i]), float(v[i]))
+    return out
+
+
 def _pose_consensus(state: BatchState, heard: Heard, outbox: BatchMessages) -> FloatArray:
     """``agent.consensus.metropolis_average`` of the progress with the neighbours' (the pose
     consensus of ``agent.controller``): own + sum_j a_ij (sigma_j - own), in sender order."""
@@ -787,10 +802,7 @@ def batch_step(
     if mission.method is Method.PROPOSED:
         ox, oz, vx, vz = _speed(state, heard, outbox, o_local, v_lim, p)
         sigma = _pose_consensus(state, heard, outbox) if p.pose_consensus else state.progress
-        advance = traj.advance  # Alg. 2 l.6, eq. (2)
-        next_progress = np.array(
-            [advance(s, v) for s, v in zip(sigma.tolist(), vx.tolist(), strict=True)]
-        )
+        next_progress = _advance(traj, sigma, vx)  # Alg. 2 l.6, eq. (2)
     else:
         ox, oz = o_local, np.zeros(m)
         vx, vz = state.velocity_x, state.velocity_z
