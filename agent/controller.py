@@ -244,13 +244,19 @@ def step(
         )
         v = min(max(v_state.x, 0.0), v_lim)  # eq. (6) saturation, after averaging
         v_state = ConsensusState(v, v_state.z)
+        arrived = state.progress >= traj.final
         # Alg. 2 l.6, eq. (2), from the pose averaged with the neighbours' (module docstring)
         sigma = state.progress
-        if p.pose_consensus:
+        if p.pose_consensus and not arrived:
             sigma = metropolis_average(
                 sigma, [(m.progress, w) for m, w in zip(heard, weights, strict=True)]
             )
         next_progress = traj.advance(sigma, v)
+        if arrived:
+            # The final pose is absorbing: nothing moves any more, so v means nothing here,
+            # and eq. (4)'s v_lim = 0 would drag the neighbours' consensus v to 0 and leave
+            # them creeping up to the end.  An arrived robot holds its pose and its v.
+            v_state = state.velocity
         # the feedforward (Alg. 1 l.4) extrapolates the region's motion, sigma -> sigma + v,
         # not the consensus correction: neighbours corrected by different amounts would
         # otherwise extrapolate different motions and drive into each other

@@ -801,8 +801,13 @@ def batch_step(
 
     if mission.method is Method.PROPOSED:
         ox, oz, vx, vz = _speed(state, heard, outbox, o_local, v_lim, p)
-        sigma = _pose_consensus(state, heard, outbox) if p.pose_consensus else state.progress
+        arrived = state.progress >= traj.final  # the final pose is absorbing (controller)
+        sigma = state.progress
+        if p.pose_consensus:
+            sigma = np.where(arrived, state.progress, _pose_consensus(state, heard, outbox))
         next_progress = _advance(traj, sigma, vx)  # Alg. 2 l.6, eq. (2)
+        vx = np.where(arrived, state.velocity_x, vx)
+        vz = np.where(arrived, state.velocity_z, vz)
     else:
         ox, oz = o_local, np.zeros(m)
         vx, vz = state.velocity_x, state.velocity_z

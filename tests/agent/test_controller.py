@@ -553,3 +553,29 @@ def test_feedforward_extrapolates_the_region_motion_not_the_consensus_correction
     averaged = 0.05  # Metropolis weight 1/2 toward the neighbour's 0.1
     assert out.state.progress_prev == pytest.approx(averaged, abs=1e-15)
     assert out.state.progress == pytest.approx(traj.advance(averaged, out.state.velocity.x))
+
+
+def test_final_pose_is_absorbing():
+    """A robot whose progress reached the last waypoint keeps it and keeps its v (nothing
+    moves any more); without this, pose consensus pulled it back below the end and eq. (4)'s
+    v_lim = 0 dragged its neighbours' v to 0, so the swarm crept up to the end for dozens of
+    steps after reaching the CVT (corridor n = 150, eta 0.6: 160 steps instead of 126)."""
+    from dataclasses import replace
+
+    from agent.consensus import ConsensusState
+    from agent.controller import Method, Mission, initial_message, initial_state, step
+    from agent.params import Params
+    from agent.region import Pose, Trajectory
+
+    square = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])
+    traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((1.0, 0.0), 0.0, square)))
+    mission = Mission(traj, Params.for_swarm(2, 1.0), Method.PROPOSED)
+    cruising = ConsensusState(0.08, 0.0)
+    done = replace(initial_state(0, mission), progress=1.0, progress_prev=0.95, velocity=cruising)
+    behind = replace(initial_state(1, mission), progress=0.9, progress_prev=0.82, velocity=cruising)
+    out_done = step(done, (0.9, 0.0), [initial_message(behind, (1.1, 0.0))], mission)
+    assert out_done.state.progress == 1.0
+    assert out_done.state.velocity == cruising
+    out_behind = step(behind, (1.1, 0.0), [initial_message(done, (0.9, 0.0))], mission)
+    assert out_behind.state.velocity.x > 0.05  # not dragged toward the arrived robot's 0
+    assert out_behind.state.progress == 1.0  # averaged to 0.95, plus v: arrives now
