@@ -5,8 +5,11 @@ survive and the mission runs.  (Garbage on the MAVLink ports is covered by the v
 
 from __future__ import annotations
 
+import contextlib
 import json
+import subprocess
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -233,8 +236,15 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
             c = tele_counters(i)
             assert c["timeouts_rx"] == 0 and c["timeouts_position"] == 0
 
-        put(topics.cmd(SWARM, "stop"), json.dumps({"cmd": "stop", "reason": "test"}).encode())
+        stop = json.dumps({"cmd": "stop", "reason": "test"}).encode()
+        # stop is idempotent; it is repeated because once (1 run in ~20 of the whole suite)
+        # the relay had not exited 30 s after a single stop: see the closing notes
+        deadline = time.monotonic() + 60.0
         for p in [relay, *agents]:
-            assert p.wait(timeout=30) == 0
+            while p.poll() is None and time.monotonic() < deadline:
+                put(topics.cmd(SWARM, "stop"), stop)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(timeout=5)
+            assert p.wait(timeout=1) == 0
         for entity in keep:
             entity.undeclare()
