@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import math
 import socket
-import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from harness import emulator_thread, wait_for
 
 from agent.mavlink_codec import (
     AUTOPILOT_COMPONENT,
@@ -25,33 +24,9 @@ from agent.mavlink_link import VehicleLink, parse_endpoint
 from agent.mavlink_setup import import_mavutil, mavlink
 from agent.units import vehicle_roundtrip
 from netsim.truth import decode_truth
-from netsim.vehicles import VehicleEmulator, VehiclesConfig
+from netsim.vehicles import VehiclesConfig
 
 T_MS = 100
-
-
-def wait_for(condition: Callable[[], object], timeout_s: float = 3.0) -> None:
-    """Poll ``condition`` until it is truthy; fail the test after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail("condition not met in time")
-        time.sleep(0.002)
-
-
-@contextmanager
-def running(config: VehiclesConfig, **kwargs: object) -> Iterator[VehicleEmulator]:
-    """An emulator serving on its own thread; stopped, joined and closed afterwards."""
-    emulator = VehicleEmulator(config, **kwargs)  # type: ignore[arg-type]
-    thread = threading.Thread(target=emulator.run, daemon=True)
-    thread.start()
-    try:
-        yield emulator
-    finally:
-        emulator.stop()
-        thread.join(5.0)
-        emulator.close()
-        assert not thread.is_alive()
 
 
 def lockstep_config(*initial: tuple[float, float], **kwargs: object) -> VehiclesConfig:
@@ -143,7 +118,9 @@ def test_codec_counts_a_truncated_frame_without_losing_the_next_datagram() -> No
 def test_lockstep_setpoint_at_step_k_gives_position_at_k_plus_1_exactly_float32() -> None:
     truth: list[bytes] = []
     with (
-        running(lockstep_config((0.0, 0.0), (5.0, -5.0)), publish_truth=truth.append) as emu,
+        emulator_thread(
+            lockstep_config((0.0, 0.0), (5.0, -5.0)), publish_truth=truth.append
+        ) as emu,
         VehicleLink(f"udpout:127.0.0.1:{emu.ports[1]}", system_id=2) as link,
     ):
         assert link.wait_position(0, 3.0) == (5.0, -5.0, 0)
@@ -166,7 +143,7 @@ def test_normalised_points_land_where_the_simulator_says() -> None:
     scale_m = 417.0
     point = (0.123456789, 0.987654321)
     with (
-        running(lockstep_config((0.0, 0.0))) as emu,
+        emulator_thread(lockstep_config((0.0, 0.0))) as emu,
         VehicleLink(f"udpout:127.0.0.1:{emu.ports[0]}", 1, scale_m=scale_m) as link,
     ):
         assert link.wait_position(0, 3.0) is not None
@@ -177,7 +154,7 @@ def test_normalised_points_land_where_the_simulator_says() -> None:
 
 def test_a_repeated_setpoint_only_repeats_the_position() -> None:
     with (
-        running(lockstep_config((1.0, 1.0))) as emu,
+        emulator_thread(lockstep_config((1.0, 1.0))) as emu,
         VehicleLink(f"udpout:127.0.0.1:{emu.ports[0]}", 1) as link,
     ):
         link.wait_position(0, 3.0)
@@ -197,7 +174,7 @@ def test_agent_started_before_its_vehicle_finds_it() -> None:
     probe.close()
     with VehicleLink(f"udpout:127.0.0.1:{port}", 1) as link:  # first HEARTBEAT goes nowhere
         assert link.wait_position(0, 0.05) is None
-        with running(lockstep_config((3.0, 4.0), ports=(port,))):
+        with emulator_thread(lockstep_config((3.0, 4.0), ports=(port,))):
             assert link.wait_position(0, 3.0) == (3.0, 4.0, 0)  # the repeated hello got there
 
 

@@ -1,4 +1,4 @@
-"""Fixtures of the end-to-end tests (helpers in ``e2e_helpers``)."""
+"""Fixtures of the end-to-end tests (helpers in ``tests/harness.py``)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from e2e_helpers import Procs, free_tcp_port
+from harness import Procs, free_tcp_port
 
 
 @pytest.fixture

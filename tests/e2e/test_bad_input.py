@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from e2e_helpers import PY, ROOT, Procs, client, free_udp_ports, swarm, wait_for
+from harness import PY, ROOT, Procs, client, free_udp_ports, swarm, wait_for
 
 from agent import topics
 from agent.controller import Method, Mission, initial_message, initial_state

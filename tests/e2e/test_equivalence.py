@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_helpers import ROOT, swarm
+from harness import ROOT, swarm
 
 from netsim.scenario import load_scenario
 from netsim.sim import SimConfig, run

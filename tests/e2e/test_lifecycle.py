@@ -11,7 +11,7 @@ import threading
 from pathlib import Path
 
 import zenoh
-from e2e_helpers import (
+from harness import (
     PY,
     ROOT,
     Procs,

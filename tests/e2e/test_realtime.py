@@ -10,7 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from e2e_helpers import ROOT, swarm
+from harness import ROOT, swarm
 
 
 @pytest.mark.parametrize("mode", [(), ("--direct",)], ids=["relayed", "direct"])

@@ -4,21 +4,20 @@ finishes the file, SIGKILL loses at most about a second and ``recover`` repairs 
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
+from harness import Procs, free_tcp_port, wait_for
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
@@ -34,57 +33,10 @@ PY = sys.executable
 SWARM = "rec"
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
-
-
-class _Procs:
-    def __init__(self, log_dir: Path) -> None:
-        self.log_dir = log_dir
-        self.started: list[subprocess.Popen[bytes]] = []
-
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
-        with (self.log_dir / f"{name}.log").open("wb") as log:
-            p = subprocess.Popen(
-                argv,
-                stdin=subprocess.DEVNULL,
-                stdout=log,
-                stderr=log,
-                start_new_session=True,
-                cwd=ROOT,
-            )
-        self.started.append(p)
-        return p
-
-    def log(self, name: str) -> str:
-        return (self.log_dir / f"{name}.log").read_text(errors="replace")
-
-    def cleanup(self) -> None:
-        for p in self.started:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(p.pid, signal.SIGKILL)
-        for p in self.started:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(timeout=10)
-
-
 @pytest.fixture
-def swarm_net(tmp_path: Path) -> Iterator[tuple[_Procs, str, zenoh.Session]]:
-    procs = _Procs(tmp_path)
-    ep = f"tcp/127.0.0.1:{_port()}"
+def swarm_net(tmp_path: Path) -> Iterator[tuple[Procs, str, zenoh.Session]]:
+    procs = Procs(tmp_path)
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     session = None
     try:
         procs.start("router", [PY, "-m", "groundstation.router", "--listen", ep])
@@ -96,7 +48,7 @@ def swarm_net(tmp_path: Path) -> Iterator[tuple[_Procs, str, zenoh.Session]]:
         procs.cleanup()
 
 
-def _start_recorder(procs: _Procs, ep: str, session: zenoh.Session, path: Path) -> Any:
+def _start_recorder(procs: Procs, ep: str, session: zenoh.Session, path: Path) -> Any:
     p = procs.start(
         "recorder",
         [
@@ -152,7 +104,7 @@ def _message(sender: int, step: int) -> bytes:
 
 
 def test_channels_and_counts_and_sigterm_finishes(
-    swarm_net: tuple[_Procs, str, zenoh.Session], tmp_path: Path
+    swarm_net: tuple[Procs, str, zenoh.Session], tmp_path: Path
 ) -> None:
     procs, ep, session = swarm_net
     path = tmp_path / "run.mcap"
@@ -186,7 +138,7 @@ def test_channels_and_counts_and_sigterm_finishes(
         got = _readable(path)
         return all(got[t] >= n for t, n in expected.items())
 
-    _wait(arrived, 15.0, "the messages in the file (flushed while recording)")
+    wait_for(arrived, 15.0, "the messages in the file (flushed while recording)")
     rec.send_signal(signal.SIGTERM)
     assert rec.wait(timeout=15) == 0, procs.log("recorder")
     counts = _summary_counts(path)
@@ -210,7 +162,7 @@ def test_channels_and_counts_and_sigterm_finishes(
 
 
 def test_sigkill_loses_at_most_a_second_and_recover_repairs(
-    swarm_net: tuple[_Procs, str, zenoh.Session], tmp_path: Path
+    swarm_net: tuple[Procs, str, zenoh.Session], tmp_path: Path
 ) -> None:
     procs, ep, session = swarm_net
     path = tmp_path / "killed.mcap"

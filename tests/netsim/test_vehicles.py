@@ -19,12 +19,12 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from harness import emulator_thread, wait_for
 
 from agent.mavlink_codec import POSITION_ONLY_TYPE_MASK, DatagramCodec
 from agent.mavlink_link import VehicleLink
@@ -42,30 +42,6 @@ from netsim.vehicles import (
 
 ROOT = Path(__file__).resolve().parents[2]
 T_MS = 100
-
-
-def wait_for(condition: Callable[[], object], timeout_s: float = 3.0) -> None:
-    """Poll ``condition`` until it is truthy; fail the test after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            pytest.fail("condition not met in time")
-        time.sleep(0.002)
-
-
-@contextmanager
-def running(config: VehiclesConfig, **kwargs: object) -> Iterator[VehicleEmulator]:
-    """An emulator serving on its own thread; stopped, joined and closed afterwards."""
-    emulator = VehicleEmulator(config, **kwargs)  # type: ignore[arg-type]
-    thread = threading.Thread(target=emulator.run, daemon=True)
-    thread.start()
-    try:
-        yield emulator
-    finally:
-        emulator.stop()
-        thread.join(5.0)
-        emulator.close()
-        assert not thread.is_alive()
 
 
 def config(*initial: tuple[float, float], **kwargs: object) -> VehiclesConfig:
@@ -207,7 +183,7 @@ def test_kinematic_step_respects_both_limits_exactly() -> None:
 
 def test_mavutil_ground_station_reads_heartbeat_and_position() -> None:
     mavutil = import_mavutil()
-    with running(config((10.0, 20.0), (30.0, 40.0))) as emu:
+    with emulator_thread(config((10.0, 20.0), (30.0, 40.0))) as emu:
         gcs = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{emu.ports[1]}", source_system=255, source_component=190
         )
@@ -236,7 +212,7 @@ def test_mavutil_ground_station_reads_heartbeat_and_position() -> None:
 
 def test_lockstep_initial_position_and_truth_repeat_until_the_first_setpoint() -> None:
     truth: list[bytes] = []
-    with running(config((1.0, 2.0), rate_hz=100.0), publish_truth=truth.append) as emu:
+    with emulator_thread(config((1.0, 2.0), rate_hz=100.0), publish_truth=truth.append) as emu:
         wait_for(lambda: len(truth) >= 3)  # stamp-0 truth repeats even before anyone speaks
         assert all(decode_truth(p) == (0, [(0, 1.0, 2.0)]) for p in truth[:3])
         gcs = Gcs(emu.ports[0])
@@ -263,7 +239,7 @@ def test_realtime_trajectory_respects_max_speed_and_acceleration() -> None:
         max_speed_mps=v_max, max_accel_mps2=a_max,
     )  # fmt: skip
     truth: list[bytes] = []
-    with running(cfg, publish_truth=truth.append) as emu:
+    with emulator_thread(cfg, publish_truth=truth.append) as emu:
         gcs = Gcs(emu.ports[0])
         try:
             gcs.hello()
@@ -295,7 +271,7 @@ def test_realtime_trajectory_respects_max_speed_and_acceleration() -> None:
 
 
 def test_garbage_is_dropped_and_counted_and_the_vehicle_keeps_serving() -> None:
-    with running(config((0.0, 0.0))) as emu:
+    with emulator_thread(config((0.0, 0.0))) as emu:
         gcs = Gcs(emu.ports[0])
         try:
             rng = np.random.default_rng(11)
@@ -331,7 +307,7 @@ def test_garbage_is_dropped_and_counted_and_the_vehicle_keeps_serving() -> None:
 
 def test_stats_are_published_periodically_as_json() -> None:
     stats: list[bytes] = []
-    with running(config((0.0, 0.0), stats_period_s=0.05), publish_stats=stats.append):
+    with emulator_thread(config((0.0, 0.0), stats_period_s=0.05), publish_stats=stats.append):
         wait_for(lambda: len(stats) >= 2)
     doc = json.loads(stats[-1])
     assert doc["count"] == 1 and doc["time_mode"] == "lockstep" and "dropped" in doc["totals"]
@@ -340,7 +316,7 @@ def test_stats_are_published_periodically_as_json() -> None:
 def test_many_vehicles_in_one_loop_with_wrapped_system_ids() -> None:
     initial = [(float(i), -float(i)) for i in range(6)]
     cfg = config(*initial, first_index=252)  # indices 252..257: system ids 253, 254, 1, 2, 3, 4
-    with running(cfg) as emu:
+    with emulator_thread(cfg) as emu:
         links = [
             VehicleLink(f"udpout:127.0.0.1:{port}", system_id_for(252 + j))
             for j, port in enumerate(emu.ports)

@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -24,13 +25,28 @@ from agent.zenoh_config import ZenohOptions, open_session
 from groundstation.up import free_tcp_port, free_udp_ports
 
 PY = sys.executable
-ROOT = Path(__file__).resolve().parents[2]
-DATA = Path(__file__).resolve().parents[1] / "data"
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).resolve().parent / "data"
 
-__all__ = ["PY", "ROOT", "Procs", "alive", "children_of", "free_tcp_port", "free_udp_ports"]
+__all__ = [
+    "PY",
+    "ROOT",
+    "Procs",
+    "alive",
+    "children_of",
+    "emulator_thread",
+    "free_tcp_port",
+    "free_udp_ports",
+    "wait_for",
+]
 
 
-def wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
+def wait_for(
+    condition: Callable[[], Any],
+    timeout_s: float = 3.0,
+    what: str = "the condition",
+    poll_s: float = 0.02,
+) -> Any:
     """Poll ``condition`` until it returns something truthy; fail the test after the timeout."""
     deadline = time.monotonic() + timeout_s
     while True:
@@ -39,7 +55,25 @@ def wait_for(condition: Callable[[], Any], timeout_s: float, what: str) -> Any:
             return value
         if time.monotonic() > deadline:
             pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
+        time.sleep(poll_s)
+
+
+@contextlib.contextmanager
+def emulator_thread(config: Any, **kwargs: Any) -> Iterator[Any]:
+    """A ``netsim.vehicles.VehicleEmulator`` serving on its own thread; stopped, joined and
+    closed afterwards."""
+    from netsim.vehicles import VehicleEmulator
+
+    emulator = VehicleEmulator(config, **kwargs)
+    thread = threading.Thread(target=emulator.run, daemon=True)
+    thread.start()
+    try:
+        yield emulator
+    finally:
+        emulator.stop()
+        thread.join(5.0)
+        emulator.close()
+        assert not thread.is_alive()
 
 
 def children_of(pid: int) -> list[int]:
