@@ -12,8 +12,11 @@ the buffer across reads instead; that is the only difference.)
 
 from __future__ import annotations
 
+import errno
 import math
+import socket
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from agent.mavlink_setup import mavlink
@@ -123,3 +126,29 @@ class DatagramCodec:
 def finite(*values: float) -> bool:
     """True when every value is a finite number (no NaN, no infinity)."""
     return all(math.isfinite(v) for v in values)
+
+
+#: the largest UDP datagram
+MAX_DATAGRAM = 65535
+#: what a UDP socket reports, on a later call, for an earlier send to a peer that is not
+#: there (ICMP): not an error of this socket
+TRANSIENT_ERRNOS = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH)
+
+
+def pending_datagrams(
+    sock: socket.socket, limit: int | None = None
+) -> Iterator[tuple[bytes, tuple[str, int]]]:
+    """The datagrams waiting on a non-blocking UDP socket, oldest first, at most ``limit``;
+    stops without blocking when there are no more."""
+    received = 0
+    while limit is None or received < limit:
+        try:
+            data, addr = sock.recvfrom(MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            if exc.errno in TRANSIENT_ERRNOS:
+                continue
+            raise
+        received += 1
+        yield data, addr

@@ -18,7 +18,6 @@ Importing this module selects MAVLink 2 (:mod:`agent.mavlink_setup`).
 
 from __future__ import annotations
 
-import errno
 import logging
 import select
 import socket
@@ -30,9 +29,11 @@ from agent.mavlink_codec import (
     AUTOPILOT_COMPONENT,
     ONBOARD_COMPONENT,
     POSITION_ONLY_TYPE_MASK,
+    TRANSIENT_ERRNOS,
     UINT32_MAX,
     DatagramCodec,
     finite,
+    pending_datagrams,
 )
 from agent.mavlink_setup import mavlink
 from agent.units import Point, from_ned_m, to_ned_m
@@ -40,9 +41,7 @@ from agent.units import Point, from_ned_m, to_ned_m
 __all__ = ["Endpoint", "LinkStats", "VehicleLink", "parse_endpoint"]
 
 HEARTBEAT_PERIOD_S = 1.0
-_MAX_DATAGRAM = 65535
 #: ICMP errors a UDP socket may report from an earlier send (the vehicle not up yet)
-_TRANSIENT = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH)
 
 _log = logging.getLogger(__name__)
 
@@ -161,15 +160,7 @@ class VehicleLink:
 
     def poll(self) -> None:
         """Read every pending datagram without blocking and update the latest position."""
-        while True:
-            try:
-                data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:
-                if exc.errno in _TRANSIENT:
-                    continue
-                raise
+        for data, addr in pending_datagrams(self._sock):
             self._handle_datagram(data, addr)
 
     def _handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
@@ -299,7 +290,7 @@ class VehicleLink:
         except (BlockingIOError, InterruptedError):
             pass  # a full socket buffer drops the datagram, as the network would
         except OSError as exc:
-            if exc.errno not in _TRANSIENT:
+            if exc.errno not in TRANSIENT_ERRNOS:
                 raise
 
     def close(self) -> None:

@@ -62,9 +62,11 @@ import numpy as np
 from agent.mavlink_codec import (
     AUTOPILOT_COMPONENT,
     POSITION_IGNORE_BITS,
+    TRANSIENT_ERRNOS,
     UINT32_MAX,
     DatagramCodec,
     finite,
+    pending_datagrams,
 )
 from agent.mavlink_setup import mavlink
 from agent.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
@@ -87,9 +89,7 @@ HEARTBEAT_PERIOD_S = 1.0
 MAX_PEERS = 8  #: addresses a vehicle answers at once (agent, ground stations)
 PEER_TIMEOUT_S = 10.0  #: a peer silent this long is no longer sent to
 MAX_SUBSTEP_S = 0.01  #: realtime integration step at most this long
-_MAX_DATAGRAM = 65535
 _READS_PER_ROUND = 64  #: datagrams read from one socket before serving the others
-_TRANSIENT = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH)
 
 #: the swarm ids the Zenoh keys allow (the same rule as the mission's)
 _SWARM_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
@@ -414,15 +414,7 @@ class VehicleEmulator:
             pass
 
     def _read(self, vehicle: _Vehicle) -> None:
-        for _ in range(_READS_PER_ROUND):
-            try:
-                data, addr = vehicle.sock.recvfrom(_MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as exc:
-                if exc.errno in _TRANSIENT:
-                    continue
-                raise
+        for data, addr in pending_datagrams(vehicle.sock, _READS_PER_ROUND):
             self._handle(vehicle, data, addr)
 
     def _handle(self, vehicle: _Vehicle, data: bytes, addr: tuple[str, int]) -> None:
@@ -571,7 +563,7 @@ class VehicleEmulator:
             except (BlockingIOError, InterruptedError):
                 vehicle.stats.send_failed += 1
             except OSError as exc:
-                if exc.errno not in _TRANSIENT:
+                if exc.errno not in TRANSIENT_ERRNOS:
                     raise
 
     def _flush_truth(self) -> None:
