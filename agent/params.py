@@ -20,7 +20,7 @@ class Params:
     eta: float = 0.4  #: prudency, eq. (4)
     lead_force: float = 0.25  #: F_L, Sec. IV-C
     density: float = 1.0  #: delta, virtual density, Sec. IV-C
-    kp: float = 0.3  #: K_p = 1.2 F_L, Sec. IV-D
+    kp: float = math.nan  #: K_p; NaN means the paper's 1.2 F_L (Sec. V)
     td: float = math.nan  #: T_d; NaN means the paper's sqrt(n)/5
     n_warning: float = 0.2  #: n_min warning value / r (Def. 4 table)
     n_alarm: float = 0.1  #: n_min alarming value / r
@@ -49,6 +49,8 @@ class Params:
             raise ValueError("e_warning must be below e_alarm")
         if self.cell_margin < 0 or self.cell_margin >= 0.5:
             raise ValueError(f"cell_margin must be in [0, 0.5), got {self.cell_margin}")
+        if math.isnan(self.kp):
+            object.__setattr__(self, "kp", 1.2 * self.lead_force)  # Sec. V
         if math.isnan(self.td):
             object.__setattr__(self, "td", math.sqrt(self.n) / 5.0)  # Sec. V
         if self.flood_max_age == 0:
@@ -61,8 +63,6 @@ class Params:
         unknown = set(overrides) - known
         if unknown:
             raise ValueError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
-        if "lead_force" in overrides and "kp" not in overrides:
-            overrides["kp"] = 1.2 * overrides["lead_force"]  # Sec. V: K_p = 1.2 F_L
         overrides.setdefault("r", default_radius(n, area))
         return cls(n=n, **overrides)  # type: ignore[arg-type]
 
