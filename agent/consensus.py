@@ -144,4 +144,7 @@ def metropolis_average(own: float, neighbours: Sequence[tuple[float, float]]) ->
     ``neighbours`` holds (x_j, a_ij).  With symmetric weights the sum over the robots is
     preserved and the values agree at the rate of the graph's connectivity.
     """
-    return own + sum(weight * (value - own) for value, weight in neighbours)
+    change = 0.0  # a loop, not sum(): 3.12's compensated float sum would change the bits
+    for value, weight in neighbours:
+        change += weight * (value - own)
+    return own + change

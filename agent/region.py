@@ -230,12 +230,17 @@ def estimate_motion(
     vertices.  Size and shape changes are ignored, as in the paper's Sec. V: they are left to
     the feedback of the CVT step as unmodelled disturbances.
     """
-    # plain floats: for a 16-gon this is several times faster than numpy
+    # plain floats: for a 16-gon this is several times faster than numpy.  Sums are explicit
+    # left-to-right loops, not sum(): Python 3.12's sum() of floats is compensated, and the
+    # result must not depend on the interpreter (netsim/batch.py mirrors this order).
     m = len(before)
-    ax = sum(p[0] for p in before) / m
-    ay = sum(p[1] for p in before) / m
-    bx = sum(p[0] for p in after) / m
-    by = sum(p[1] for p in after) / m
+    ax = ay = bx = by = 0.0
+    for (x0, y0), (x1, y1) in zip(before, after, strict=True):
+        ax += x0
+        ay += y0
+        bx += x1
+        by += y1
+    ax, ay, bx, by = ax / m, ay / m, bx / m, by / m
     cross = 0.0
     dot = 0.0
     for (x0, y0), (x1, y1) in zip(before, after, strict=True):
