@@ -114,10 +114,12 @@ class Procs:
     def __init__(self, log_dir: Path) -> None:
         self.log_dir = log_dir
         self.started: list[subprocess.Popen[bytes]] = []
+        self.names: dict[int, str] = {}
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
         log = (self.log_dir / f"{name}.log").open("wb")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # faulthandler: a SIGABRT (see exit_code) writes every thread's stack to the log
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
         popen = subprocess.Popen(
             argv,
             stdin=subprocess.DEVNULL,
@@ -129,7 +131,34 @@ class Procs:
         )
         log.close()
         self.started.append(popen)
+        self.names[popen.pid] = name
         return popen
+
+    def exit_code(
+        self,
+        p: subprocess.Popen[bytes],
+        timeout_s: float,
+        nudge: Callable[[], None] | None = None,
+    ) -> int:
+        """``p``'s exit code once it exits, calling ``nudge`` (e.g. repeat an idempotent stop)
+        every 5 s meanwhile.  A process still running after ``timeout_s`` is aborted with
+        SIGABRT, so that faulthandler writes its threads' stacks to its log, and the test fails
+        showing the end of that log: a hang then says where it hangs."""
+        deadline = time.monotonic() + timeout_s
+        while p.poll() is None and time.monotonic() < deadline:
+            if nudge is not None:
+                nudge()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=min(5.0, max(0.0, deadline - time.monotonic())))
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                p.send_signal(signal.SIGABRT)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=10)
+            name = self.names.get(p.pid, str(p.pid))
+            tail = "\n".join(self.log(name).splitlines()[-80:])
+            pytest.fail(f"{name} still running after {timeout_s} s; its log ends:\n{tail}")
+        return p.returncode
 
     def log(self, name: str) -> str:
         path = self.log_dir / f"{name}.log"

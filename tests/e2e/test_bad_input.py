@@ -5,11 +5,8 @@ survive and the mission runs.  (Garbage on the MAVLink ports is covered by the v
 
 from __future__ import annotations
 
-import contextlib
 import json
-import subprocess
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -238,13 +235,9 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
 
         stop = json.dumps({"cmd": "stop", "reason": "test"}).encode()
         # stop is idempotent; it is repeated because once (1 run in ~20 of the whole suite)
-        # the relay had not exited 30 s after a single stop: see the closing notes
-        deadline = time.monotonic() + 60.0
+        # the relay had not exited 30 s after a single stop.  Should it hang again, exit_code
+        # fails the test with the relay's thread stacks.
         for p in [relay, *agents]:
-            while p.poll() is None and time.monotonic() < deadline:
-                put(topics.cmd(SWARM, "stop"), stop)
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    p.wait(timeout=5)
-            assert p.wait(timeout=1) == 0
+            assert procs.exit_code(p, 60.0, lambda: put(topics.cmd(SWARM, "stop"), stop)) == 0
         for entity in keep:
             entity.undeclare()
