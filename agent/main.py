@@ -53,7 +53,9 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
     sysid = args.sysid if args.sysid is not None else (args.robot % 254) + 1
     if not 1 <= sysid <= 255:
         raise UsageError(f"--sysid must be in 1..255, got {sysid}")
-    url = args.vehicle or f"udpout:127.0.0.1:{args.vehicle_base_port + args.robot}"
+    url = args.vehicle
+    if url is None:
+        url = f"udpout:127.0.0.1:{args.vehicle_base_port + args.robot}"
     for name in ("step_timeout_s", "mission_timeout_s"):
         if not getattr(args, name) >= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 0")

@@ -6,8 +6,12 @@ do) so it can be fed bytes in tests.
 pymavlink's parser is a byte-stream parser: a truncated frame left in its buffer would swallow
 the start of the next datagram, and one bad datagram would then cost a good message.  UDP
 keeps datagram boundaries, so :meth:`DatagramCodec.parse` parses one datagram and discards
-whatever incomplete frame is left, counting it.  (A stream transport, serial or TCP, would keep
-the buffer across reads instead; that is the only difference.)
+whatever incomplete frame is left, counting it.  A stream transport, serial or TCP, keeps the
+buffer across reads instead (:class:`StreamCodec`); that is the only difference.
+
+With a :class:`agent.mavlink_signing.Signing`, every frame we encode is signed and only frames
+signed with the same key are accepted; the others are counted apart from malformed bytes
+(``unsigned``, ``bad_signature``).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from agent.mavlink_setup import mavlink
+from agent.mavlink_signing import Signing, SigningMAVLink
 
 #: MAVLink component ids used by the swarm (MAV_COMPONENT): the vehicle's autopilot, the agent
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
@@ -63,6 +68,8 @@ class ParseResult:
 
     messages: list[mavlink.MAVLink_message] = field(default_factory=list)
     errors: int = 0  #: bad prefixes, bad CRCs, unknown message ids, a trailing partial frame
+    unsigned: int = 0  #: signing required: well-formed frames without a signature
+    bad_signature: int = 0  #: signing required: a wrong signature, or a replayed timestamp
 
 
 class DatagramCodec:
@@ -70,15 +77,20 @@ class DatagramCodec:
     datagrams from the other side.  One per link: the sequence number and, later, the
     signing state belong to a link."""
 
-    def __init__(self, system_id: int, component_id: int) -> None:
+    def __init__(
+        self, system_id: int, component_id: int, signing: Signing | None = None
+    ) -> None:
         if not 1 <= system_id <= 255:
             raise ValueError(f"MAVLink system id must be in 1..255, got {system_id}")
         if not 0 <= component_id <= 255:
             raise ValueError(f"MAVLink component id must be in 0..255, got {component_id}")
-        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._mav = SigningMAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._mav.robust_parsing = True  # bad bytes become BAD_DATA messages, not exceptions
         self.system_id = system_id
         self.component_id = component_id
+        self.signing = signing
+        if signing is not None:
+            signing.attach(self._mav)
 
     @property
     def mav(self) -> mavlink.MAVLink:
@@ -87,6 +99,8 @@ class DatagramCodec:
 
     def encode(self, message: mavlink.MAVLink_message) -> bytes:
         """The frame bytes of ``message``; advances this link's sequence number."""
+        if self.signing is not None:
+            self.signing.before_send()
         buf = message.pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
         self._mav.total_packets_sent += 1
@@ -96,22 +110,32 @@ class DatagramCodec:
     def parse(self, datagram: bytes) -> ParseResult:
         """Every well-formed message in ``datagram``, and the count of bad pieces (an empty
         datagram counts as one)."""
-        result = ParseResult()
-        try:
-            decoded = self._mav.parse_buffer(datagram) or []
-        except _PARSE_ERRORS:
-            decoded = []
-            result.errors += 1
-        for m in decoded:
-            if m.get_msgId() < 0:  # BAD_DATA (-1) or UNKNOWN (-2)
-                result.errors += 1
-            else:
-                result.messages.append(m)
+        result = self._parse(datagram)
         if self._mav.buf_len() > 0:  # an incomplete frame: a datagram never continues
             result.errors += 1
             self._reset_parser()
         if not datagram:
             result.errors += 1
+        return result
+
+    def _parse(self, data: bytes) -> ParseResult:
+        result = ParseResult()
+        bad_before = self._mav.signing.badsig_count
+        try:
+            decoded = self._mav.parse_buffer(data) or []
+        except _PARSE_ERRORS:
+            decoded = []
+            result.errors += 1
+        rejected = 0
+        for m in decoded:
+            if m.get_msgId() >= 0:
+                result.messages.append(m)
+            elif getattr(m, "reason", None) == _SIGNATURE_REJECTED:
+                rejected += 1
+            else:  # BAD_DATA (-1) or UNKNOWN (-2)
+                result.errors += 1
+        result.bad_signature = min(rejected, self._mav.signing.badsig_count - bad_before)
+        result.unsigned = rejected - result.bad_signature
         return result
 
     def _reset_parser(self) -> None:
@@ -121,6 +145,19 @@ class DatagramCodec:
         mav.buf_index = 0
         mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         mav.have_prefix_error = False
+
+
+class StreamCodec(DatagramCodec):
+    """:class:`DatagramCodec` for a byte stream (TCP, serial): a frame may span reads, so the
+    parser keeps an incomplete frame for the next :meth:`parse`."""
+
+    def parse(self, chunk: bytes) -> ParseResult:
+        """Every message completed by ``chunk``, and the count of bad pieces."""
+        return self._parse(chunk)
+
+
+#: the BAD_DATA reason pymavlink gives a frame whose signature it refused
+_SIGNATURE_REJECTED = "Invalid signature"
 
 
 def finite(*values: float) -> bool:

@@ -6,12 +6,14 @@ with its autopilot on component 1; the agent joins the same system S as componen
 targets go out as SET_POSITION_TARGET_LOCAL_NED addressed to (S, 1), in MAV_FRAME_LOCAL_NED,
 with a position-only type_mask.  MAVLink carries float32 metres: see :mod:`agent.units`.
 
-Endpoints are URL-like strings.  Supported here: ``udpout:HOST:PORT`` (we send to the vehicle,
-which listens, as the emulator's ``udpin`` vehicles do) and ``udpin:HOST:PORT`` (we listen and
-answer whoever last sent us a valid message).  The first HEARTBEAT goes out on connect so that a
-listening vehicle learns our address; until anything is heard from the vehicle,
+Endpoints are URL-like strings (:mod:`agent.mavlink_transport`): ``udpout:HOST:PORT`` (we send
+to the vehicle, which listens, as the emulator's ``udpin`` vehicles do), ``udpin:HOST:PORT``
+(we listen and answer whoever last sent us a valid message), ``tcp:HOST:PORT`` (a TCP client)
+and ``serial:DEVICE[:BAUD]``.  The first HEARTBEAT goes out on connect so that a listening
+vehicle learns our address; until anything is heard from the vehicle,
 :meth:`VehicleLink.wait_position` repeats it once a second, so starting the agent before the
-vehicle is fine.
+vehicle is fine.  With a :class:`agent.mavlink_signing.Signing`, the link signs what it sends
+and accepts only what is signed with the same key.
 
 Importing this module selects MAVLink 2 (:mod:`agent.mavlink_setup`).
 """
@@ -20,7 +22,6 @@ from __future__ import annotations
 
 import logging
 import select
-import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,56 +30,22 @@ from agent.mavlink_codec import (
     AUTOPILOT_COMPONENT,
     ONBOARD_COMPONENT,
     POSITION_ONLY_TYPE_MASK,
-    TRANSIENT_ERRNOS,
     UINT32_MAX,
     DatagramCodec,
+    StreamCodec,
     finite,
-    pending_datagrams,
 )
 from agent.mavlink_setup import mavlink
+from agent.mavlink_signing import Signing
+from agent.mavlink_transport import Endpoint, open_transport, parse_endpoint
 from agent.units import Point, from_ned_m, to_ned_m
 
-__all__ = ["Endpoint", "LinkStats", "VehicleLink", "parse_endpoint"]
+__all__ = ["Endpoint", "LinkStats", "VehicleLink", "parse_endpoint"]  # endpoints: re-exported
 
 HEARTBEAT_PERIOD_S = 1.0
 #: ICMP errors a UDP socket may report from an earlier send (the vehicle not up yet)
 
 _log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True, slots=True)
-class Endpoint:
-    """A parsed MAVLink endpoint string."""
-
-    scheme: str  #: "udpout" or "udpin"
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.scheme}:{self.host}:{self.port}"
-
-
-def parse_endpoint(url: str) -> Endpoint:
-    """The :class:`Endpoint` of ``udpout:HOST:PORT`` / ``udpin:HOST:PORT`` (``udp:`` is
-    ``udpin:``, as in mavutil).  Raises ValueError, naming the string, for anything else."""
-    parts = url.strip().split(":")
-    if len(parts) != 3:
-        raise ValueError(f"MAVLink endpoint {url!r}: expected udpout:HOST:PORT or udpin:HOST:PORT")
-    scheme, host, port_text = parts
-    scheme = {"udp": "udpin"}.get(scheme, scheme)
-    if scheme not in ("udpout", "udpin"):
-        raise ValueError(
-            f"MAVLink endpoint {url!r}: unsupported scheme {parts[0]!r} (supported: udpout, udpin)"
-        )
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise ValueError(f"MAVLink endpoint {url!r}: port {port_text!r} is not a number") from None
-    if not (0 < port <= 65535) or (scheme == "udpout" and port == 0):
-        raise ValueError(f"MAVLink endpoint {url!r}: port must be in 1..65535")
-    if not host:
-        raise ValueError(f"MAVLink endpoint {url!r}: empty host")
-    return Endpoint(scheme, host, port)
 
 
 @dataclass(slots=True)
@@ -90,6 +57,8 @@ class LinkStats:
     positions: int = 0  #: LOCAL_POSITION_NED accepted
     heartbeats_in: int = 0  #: HEARTBEATs from the vehicle
     malformed: int = 0  #: bad bytes: garbage, bad CRC, truncated frames, unknown ids
+    unsigned: int = 0  #: signing on: frames without a signature (rejected)
+    bad_signature: int = 0  #: signing on: wrong key or replayed timestamp (rejected)
     invalid: int = 0  #: well-formed but unusable: non-finite position
     foreign: int = 0  #: well-formed, but from another system/component or of a type we ignore
     sent: int = 0  #: datagrams sent
@@ -100,7 +69,8 @@ class LinkStats:
 
 
 class VehicleLink:
-    """One agent's MAVLink link to its vehicle over UDP.  Not thread-safe: one owner loop."""
+    """One agent's MAVLink link to its vehicle over UDP, TCP or serial.  Not thread-safe: one
+    owner loop."""
 
     def __init__(
         self,
@@ -110,12 +80,14 @@ class VehicleLink:
         scale_m: float = 1.0,
         *,
         log: Callable[[str], None] | None = None,
+        signing: Signing | None = None,
     ) -> None:
-        """Open the socket and send the first HEARTBEAT.  ``scale_m`` is the metres of one
+        """Open the transport and send the first HEARTBEAT.  ``scale_m`` is the metres of one
         normalised unit, used only by :meth:`position_point` / :meth:`send_point`.
 
-        Raises ValueError for a bad ``url`` or id, OSError when the socket cannot be opened
+        Raises ValueError for a bad ``url`` or id, OSError when a UDP socket cannot be opened
         (``udpin`` on a port already in use: no SO_REUSEADDR, so it fails instead of sharing).
+        TCP and serial connect (and reconnect) in the background.
         """
         if not (scale_m > 0 and finite(scale_m)):
             raise ValueError(f"scale_m must be a positive number, got {scale_m}")
@@ -125,26 +97,22 @@ class VehicleLink:
         self.scale_m = scale_m
         self.stats = LinkStats()
         self._log = log or _log.info
-        self._codec = DatagramCodec(system_id, component_id)
+        self.signing = signing
+        transport = open_transport(self.endpoint, self._log)
+        self._transport = transport
+        codec = StreamCodec if transport.stream else DatagramCodec
+        try:
+            self._codec = codec(system_id, component_id, signing)
+        except BaseException:
+            transport.close()
+            raise
         self._position: tuple[float, float, int] | None = None
         self._down_m: float | None = None
         self._next_heartbeat_s: float | None = None
         self.last_heartbeat_monotonic: float | None = None  #: when the vehicle's last came
+        self.last_heard_monotonic: float | None = None  #: a HEARTBEAT or position came
         self._heard_vehicle = False
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # IPv4 (HOST:PORT form)
-        try:
-            if self.endpoint.scheme == "udpin":
-                self._sock.bind((self.endpoint.host, self.endpoint.port))
-                self._peer: tuple[str, int] | None = None
-            else:
-                info = socket.getaddrinfo(
-                    self.endpoint.host, self.endpoint.port, socket.AF_INET, socket.SOCK_DGRAM
-                )
-                self._peer = info[0][4][:2]
-            self._sock.setblocking(False)
-        except OSError:
-            self._sock.close()
-            raise
+        self._closed = False
         self._send_heartbeat()
 
     # --- reading ---------------------------------------------------------------------------
@@ -155,18 +123,21 @@ class VehicleLink:
         return self.stats.malformed + self.stats.invalid
 
     def fileno(self) -> int:
-        """The socket's descriptor, for a caller's own ``select``/``selectors`` loop."""
-        return self._sock.fileno()
+        """The transport's descriptor, for a caller's own ``select``/``selectors`` loop (it
+        may change when a stream reconnects: ask for it each time)."""
+        return self._transport.fileno()
 
     def poll(self) -> None:
-        """Read every pending datagram without blocking and update the latest position."""
-        for data, addr in pending_datagrams(self._sock):
+        """Read everything pending without blocking and update the latest position."""
+        for data, addr in self._transport.receive():
             self._handle_datagram(data, addr)
 
-    def _handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+    def _handle_datagram(self, data: bytes, addr: tuple[str, int] | None) -> None:
         self.stats.datagrams += 1
         result = self._codec.parse(data)
         self.stats.malformed += result.errors
+        self.stats.unsigned += result.unsigned
+        self.stats.bad_signature += result.bad_signature
         for msg in result.messages:
             self.stats.messages += 1
             if (
@@ -190,8 +161,8 @@ class VehicleLink:
                 self.stats.foreign += 1
                 continue
             self._heard_vehicle = True
-            if self.endpoint.scheme == "udpin":
-                self._peer = addr
+            self.last_heard_monotonic = time.monotonic()
+            self._transport.heard_from(addr)
 
     def position(self) -> tuple[float, float, int] | None:
         """The latest (north_m, east_m, time_boot_ms) from the vehicle's LOCAL_POSITION_NED,
@@ -224,7 +195,7 @@ class VehicleLink:
                 self._send_heartbeat()
                 hello_s = now + HEARTBEAT_PERIOD_S
             wait = min(deadline, hello_s) - now if not self._heard_vehicle else deadline - now
-            select.select([self._sock], [], [], max(0.0, wait))
+            select.select([self.fileno()], [], [], max(0.0, wait))
 
     def position_point(self) -> Point | None:
         """The latest position as a normalised (x east, y north) point, or None."""
@@ -282,20 +253,17 @@ class VehicleLink:
         self._send(self._codec.encode(msg))
 
     def _send(self, frame: bytes) -> None:
-        if self._peer is None:
-            return
-        try:
-            self._sock.sendto(frame, self._peer)
+        if self._transport.send(frame):
             self.stats.sent += 1
-        except (BlockingIOError, InterruptedError):
-            pass  # a full socket buffer drops the datagram, as the network would
-        except OSError as exc:
-            if exc.errno not in TRANSIENT_ERRNOS:
-                raise
 
     def close(self) -> None:
-        """Close the socket (idempotent)."""
-        self._sock.close()
+        """Close the transport and persist the signing timestamp (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._transport.close()
+        if self.signing is not None:
+            self.signing.close()
 
     def __enter__(self) -> VehicleLink:
         return self

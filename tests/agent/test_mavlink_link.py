@@ -81,11 +81,11 @@ def test_parse_endpoint_accepts_udp_forms() -> None:
     ("url", "match"),
     [
         ("udpout:127.0.0.1", "expected udpout"),
-        ("tcp:127.0.0.1:5760", "unsupported scheme"),
+        ("tcpin:127.0.0.1:5760", "unsupported scheme"),
         ("udpout:127.0.0.1:http", "not a number"),
         ("udpout:127.0.0.1:0", "1..65535"),
         ("udpin::14550", "empty host"),
-        ("/dev/ttyACM0", "expected udpout"),
+        ("ttyACM0", "expected udpout"),
     ],
 )
 def test_parse_endpoint_rejects_with_the_reason(url: str, match: str) -> None:
