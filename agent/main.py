@@ -39,6 +39,18 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="hear neighbours' tx directly (real radios) instead of the relay's rx",
     )
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="sign the MAVLink link with the key in FILE (64 hex digits or 32 raw bytes, "
+        "mode 0600) and accept only frames signed with it",
+    )
+    p.add_argument(
+        "--signing-state",
+        metavar="FILE",
+        help="where the signing timestamp is kept across restarts "
+        "(default: beside the key, KEY.ID.timestamp)",
+    )
     p.add_argument("--step-timeout-s", type=float, default=5.0)
     p.add_argument("--mission-timeout-s", type=float, default=0.0, help="0: wait for ever")
     add_zenoh_args(p)
@@ -56,6 +68,11 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
     url = args.vehicle
     if url is None:
         url = f"udpout:127.0.0.1:{args.vehicle_base_port + args.robot}"
+    if args.signing_state is not None and args.signing_key is None:
+        raise UsageError("--signing-state needs --signing-key")
+    signing_state = args.signing_state
+    if args.signing_key is not None and signing_state is None:
+        signing_state = f"{args.signing_key}.{args.robot}.timestamp"
     for name in ("step_timeout_s", "mission_timeout_s"):
         if not getattr(args, name) >= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 0")
@@ -68,6 +85,8 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
         zenoh=options_from_args(args),
         step_timeout_s=args.step_timeout_s,
         mission_timeout_s=args.mission_timeout_s,
+        signing_key=args.signing_key,
+        signing_state=signing_state,
     )
 
 
@@ -81,9 +100,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     log = stderr_log(f"agent {config.robot}")
 
     from agent.mavlink_link import VehicleLink  # selects MAVLink 2 before pymavlink loads
+    from agent.mavlink_signing import Signing, SigningError
 
     try:
-        link = VehicleLink(config.vehicle_url, config.system_id, log=log)
+        signing = None
+        if config.signing_key is not None:
+            signing = Signing.from_files(config.signing_key, config.signing_state, log)
+        link = VehicleLink(config.vehicle_url, config.system_id, log=log, signing=signing)
+    except SigningError as exc:
+        print(f"swarm agent: {exc}", file=sys.stderr)
+        return 2
     except (ValueError, OSError) as exc:
         print(f"swarm agent: vehicle {config.vehicle_url}: {exc}", file=sys.stderr)
         return 2

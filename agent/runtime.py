@@ -64,6 +64,8 @@ class AgentConfig:
     mission_timeout_s: float = 0.0  #: give up without a mission after this; 0: wait for ever
     initial_repeat_s: float = 0.5  #: lockstep: re-announce the step -1 message until tick 0
     hold_periods: float = 2.0  #: realtime: a neighbour's message counts this many periods
+    signing_key: str | None = None  #: MAVLink 2 signing key file (agent.mavlink_signing)
+    signing_state: str | None = None  #: its timestamp file
 
 
 @dataclass(slots=True)

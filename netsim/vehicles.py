@@ -31,7 +31,10 @@ Time modes (:class:`TimeMode`):
   truth (stamp = time_boot_ms) go out at ``rate_hz``.
 
 Bad input (random bytes, truncated frames, unknown or unexpected messages, setpoints with NaN,
-another frame or no position) is dropped and counted, never fatal; the counters are logged on
+another frame or no position) is dropped and counted, never fatal.  With ``--signing-key FILE``
+every vehicle signs what it sends (MAVLink 2 signing, :mod:`agent.mavlink_signing`) and rejects
+unsigned and wrongly signed frames, counting them (``unsigned``, ``bad_signature``); its own
+timestamps start from the wall clock (it keeps no state file).  The counters are logged on
 exit and published as JSON on ``swarm/<s>/vehicles/stats`` every second.  Liveliness tokens
 ``swarm/<s>/alive/vehicle/<i>`` say which vehicles are up.  SIGINT/SIGTERM stop it cleanly.
 """
@@ -69,6 +72,7 @@ from agent.mavlink_codec import (
     pending_datagrams,
 )
 from agent.mavlink_setup import mavlink
+from agent.mavlink_signing import Signing, SigningError, load_key
 from agent.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
 from netsim.truth import TruthItem, encode_truth
 
@@ -136,6 +140,7 @@ class VehiclesConfig:
     swarm: str = "default"
     stats_period_s: float = 1.0
     zenoh: ZenohOptions | None = field(default_factory=ZenohOptions)  #: None: no Zenoh
+    signing_key: bytes | None = field(default=None, repr=False)  #: require MAVLink 2 signing
 
     def __post_init__(self) -> None:
         if not self.initial_m:
@@ -230,13 +235,15 @@ class VehicleStats:
     malformed: int = 0  #: bytes that are not MAVLink: garbage, bad CRC, truncated, unknown id
     invalid: int = 0  #: setpoints with NaN/inf, another frame, or no position in the type_mask
     unexpected: int = 0  #: valid MAVLink of a type a vehicle does not take, or not for it
+    unsigned: int = 0  #: signing required: frames without a signature (rejected)
+    bad_signature: int = 0  #: signing required: wrong key or replayed timestamp (rejected)
     sent: int = 0  #: datagrams sent
     send_failed: int = 0  #: datagrams the socket refused (buffer full)
 
     @property
     def dropped(self) -> int:
         """Everything received and thrown away."""
-        return self.malformed + self.invalid + self.unexpected
+        return self.malformed + self.invalid + self.unexpected + self.unsigned + self.bad_signature
 
     def as_dict(self) -> dict[str, int]:
         """The counters by name, with ``dropped``."""
@@ -250,11 +257,14 @@ class _Vehicle:
 
     __slots__ = ("codec", "index", "peers", "slot", "sock", "started", "stats", "time_ms")
 
-    def __init__(self, index: int, slot: int, sock: socket.socket) -> None:
+    def __init__(
+        self, index: int, slot: int, sock: socket.socket, signing_key: bytes | None = None
+    ) -> None:
         self.index = index
         self.slot = slot  #: row in the emulator's state arrays
         self.sock = sock
-        self.codec = DatagramCodec(system_id_for(index), AUTOPILOT_COMPONENT)
+        signing = None if signing_key is None else Signing(signing_key)
+        self.codec = DatagramCodec(system_id_for(index), AUTOPILOT_COMPONENT, signing)
         self.time_ms = 0  #: lockstep: the vehicle's own time
         self.started = False  #: has had a setpoint
         self.peers: dict[tuple[str, int], float] = {}  #: address -> when last heard
@@ -303,7 +313,7 @@ class VehicleEmulator:
             for slot in range(n):
                 index = config.first_index + slot
                 sock = self._bind(index)
-                vehicle = _Vehicle(index, slot, sock)
+                vehicle = _Vehicle(index, slot, sock, config.signing_key)
                 self.vehicles.append(vehicle)
                 self._selector.register(sock, selectors.EVENT_READ, vehicle)
         except BaseException:
@@ -422,6 +432,8 @@ class VehicleEmulator:
         stats.datagrams += 1
         result = vehicle.codec.parse(data)
         stats.malformed += result.errors
+        stats.unsigned += result.unsigned
+        stats.bad_signature += result.bad_signature
         for msg in result.messages:
             kind = msg.get_msgId()
             if kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
@@ -648,6 +660,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--swarm", default="default", help="swarm id <s> in the Zenoh keys")
     g.add_argument("--stats-period-s", type=float, default=1.0)
     g.add_argument("--no-zenoh", action="store_true", help="MAVLink only: no truth, no stats")
+    g.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="require MAVLink 2 signing with the key in FILE (64 hex digits or 32 raw bytes, "
+        "mode 0600); unsigned and wrongly signed frames are rejected and counted",
+    )
     add_zenoh_args(parser)
 
 
@@ -697,6 +715,12 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             ports = tuple(int(p) for p in args.ports.split(",") if p.strip())
         except ValueError:
             raise UsageError(f"--ports: not a list of integers: {args.ports!r}") from None
+    signing_key = None
+    if args.signing_key is not None:
+        try:
+            signing_key = load_key(args.signing_key)
+        except SigningError as exc:
+            raise UsageError(str(exc)) from None
     period_ms = args.period_s * 1000.0
     if (
         not (math.isfinite(period_ms) and period_ms >= 1)
@@ -719,6 +743,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             swarm=args.swarm,
             stats_period_s=args.stats_period_s,
             zenoh=None if args.no_zenoh else options_from_args(args),
+            signing_key=signing_key,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -802,6 +827,7 @@ def run(config: VehiclesConfig, log: Log | None = None) -> int:
             f"ready: {config.count} vehicle(s) {config.first_index}.."
             f"{config.first_index + config.count - 1}, {mode}, {config.rate_hz:g} Hz, "
             f"udp {config.host} ports={json.dumps(emulator.ports)}"
+            + (", signing required" if config.signing_key is not None else "")
         )
         emulator.run()
     except _Shutdown:
