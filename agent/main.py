@@ -1,11 +1,16 @@
-"""``swarm agent --id I``: one robot's process (see :mod:`agent.runtime`)."""
+"""``swarm agent --id I``: one robot's process (see :mod:`agent.runtime`).
+
+``swarm agent --config FILE`` reads the same settings from a TOML file
+(:mod:`agent.config_file`; example: ``deploy/agent.toml``); flags given as well win."""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
+from agent.config_file import ConfigFileError, apply_config_file
 from agent.mission_codec import SWARM_ID
 from agent.process import sigterm_as_interrupt, stderr_log
 from agent.runtime import AgentConfig, AgentRuntime, InboxMode
@@ -25,6 +30,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="swarm agent", description=__doc__.splitlines()[0])
+    p.add_argument("--config", metavar="FILE", help="read these settings from a TOML file")
     p.add_argument("--id", type=int, required=True, dest="robot", help="robot id, 0..n-1")
     p.add_argument("--swarm", default="default", help="swarm id <s> of the Zenoh keys")
     p.add_argument(
@@ -53,6 +59,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--step-timeout-s", type=float, default=5.0)
     p.add_argument("--mission-timeout-s", type=float, default=0.0, help="0: wait for ever")
+    safety = p.add_argument_group("safety (agent.safety)")
+    safety.add_argument(
+        "--geofence-margin-m",
+        type=float,
+        help="geofence: the region's bounding box over the mission grown by this [m] "
+        "(default: the mission's r)",
+    )
+    safety.add_argument(
+        "--max-step-m",
+        type=float,
+        help="never send a setpoint farther than this from the position [m] (default: 2 r)",
+    )
+    safety.add_argument(
+        "--zenoh-timeout-s",
+        type=float,
+        default=5.0,
+        help="realtime: hold position after this long without any Zenoh input (5)",
+    )
+    safety.add_argument(
+        "--vehicle-timeout-s",
+        type=float,
+        default=3.0,
+        help="realtime: hold position after this long without HEARTBEAT or position (3)",
+    )
     add_zenoh_args(p)
     return p
 
@@ -76,6 +106,11 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
     for name in ("step_timeout_s", "mission_timeout_s"):
         if not getattr(args, name) >= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 0")
+    for name in ("geofence_margin_m", "max_step_m", "zenoh_timeout_s", "vehicle_timeout_s"):
+        value = getattr(args, name)
+        positive = value is None or (value > 0 and math.isfinite(value))
+        if not positive and not (name == "geofence_margin_m" and value == 0):
+            raise UsageError(f"--{name.replace('_', '-')} must be a positive number, got {value}")
     return AgentConfig(
         robot=args.robot,
         swarm=args.swarm,
@@ -87,12 +122,30 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
         mission_timeout_s=args.mission_timeout_s,
         signing_key=args.signing_key,
         signing_state=signing_state,
+        geofence_margin_m=args.geofence_margin_m,
+        max_step_m=args.max_step_m,
+        zenoh_timeout_s=args.zenoh_timeout_s,
+        vehicle_timeout_s=args.vehicle_timeout_s,
     )
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The flags, with those of ``--config FILE`` as defaults.  Raises UsageError."""
+    parser = build_parser()
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--config")
+    known, _ = pre.parse_known_args(argv)
+    if known.config is not None:
+        try:
+            apply_config_file(parser, known.config)
+        except ConfigFileError as exc:
+            raise UsageError(str(exc)) from None
+    return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:
-        config = config_from_args(build_parser().parse_args(argv))
+        config = config_from_args(parse_args(argv))
     except UsageError as exc:
         print(f"swarm agent: {exc}", file=sys.stderr)
         return 2

@@ -11,8 +11,10 @@ Two independent choices, each made once, as an object, not as ``if``s through th
   :class:`RealtimePacer` steps every wall-clock period T on what was heard since the last step.
 
 Zenoh callbacks only enqueue (:mod:`agent.events`); decoding, stepping and publishing happen in
-:meth:`AgentRuntime.run`'s loop.  Every payload that does not decode is dropped and counted;
-the counters go out with the telemetry.
+:meth:`AgentRuntime.run`'s loop.  Every target goes through :mod:`agent.safety` (geofence, step
+limit) before it reaches the vehicle; in realtime, a silent vehicle or Zenoh link makes the
+robot hold its position (lockstep needs no hold: without clock ticks nothing is sent).  Every
+payload that does not decode is dropped and counted; the counters go out with the telemetry.
 """
 
 from __future__ import annotations
@@ -33,6 +35,15 @@ from agent.controller import Method, RobotState, StepOutput, initial_message, in
 from agent.events import Event, WakeQueue, reply_callback, sample_callback
 from agent.messages import RobotMessage
 from agent.mission_codec import MissionError, MissionSpec, TimeMode, decode_mission
+from agent.safety import (
+    DEFAULT_MARGIN_R,
+    DEFAULT_MAX_STEP_R,
+    Fence,
+    Hold,
+    hold_reason,
+    mission_fence,
+    safe_target,
+)
 from agent.topics import ControlError, decode_command
 from agent.units import from_ned_m, to_ned_m
 from agent.wire import Tick, WireError, decode_batch, decode_message, decode_tick, encode_message
@@ -43,6 +54,8 @@ Point = tuple[float, float]
 _UINT32 = 2**32
 #: how often the robot publishes its status (phase and counters) on ``.../agent/<i>/status``
 STATUS_PERIOD_S = 1.0
+#: while holding (realtime), the hold setpoint is repeated this often (PX4 offboard wants > 2 Hz)
+HOLD_SETPOINT_PERIOD_S = 0.25
 
 
 class InboxMode(StrEnum):
@@ -66,6 +79,10 @@ class AgentConfig:
     hold_periods: float = 2.0  #: realtime: a neighbour's message counts this many periods
     signing_key: str | None = None  #: MAVLink 2 signing key file (agent.mavlink_signing)
     signing_state: str | None = None  #: its timestamp file
+    geofence_margin_m: float | None = None  #: around the region's box; None: the mission's r
+    max_step_m: float | None = None  #: setpoint distance limit; None: 2 r of the mission
+    zenoh_timeout_s: float = 5.0  #: realtime: hold after this long without any Zenoh input
+    vehicle_timeout_s: float = 3.0  #: realtime: hold after this long without the vehicle
 
 
 @dataclass(slots=True)
@@ -86,6 +103,9 @@ class Counters:
     skipped_steps: int = 0  #: lockstep: ticks jumped over; realtime: periods missed
     deadline_missed: int = 0  #: realtime: steps that finished after their period
     steps: int = 0
+    fence_clamped: int = 0  #: targets the geofence moved (agent.safety)
+    step_clamped: int = 0  #: targets the max step distance moved
+    holds: int = 0  #: times the robot started holding (a silent vehicle or Zenoh link)
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -94,6 +114,7 @@ class Counters:
 class VehicleIO(Protocol):
     """What the runtime needs of ``agent.mavlink_link.VehicleLink``."""
 
+    last_heard_monotonic: float | None  #: when the vehicle's last HEARTBEAT or position came
     def poll(self) -> None: ...
     def fileno(self) -> int: ...
     def position(self) -> tuple[float, float, int] | None: ...
@@ -413,6 +434,12 @@ class AgentRuntime:
         self._latencies_ms: list[float] = []
         self._next_initial_s = 0.0
         self._keep: list[Any] = []  # declared Zenoh entities, alive as long as the loop
+        self.fence: Fence | None = None  #: normalised, from the mission (agent.safety)
+        self.max_step = math.inf  #: normalised
+        self.hold: Hold | None = None
+        self._zenoh_heard_s: float | None = None
+        self._next_hold_setpoint_s = 0.0
+        self._last_setpoint: Point | None = None
 
     # -- setup
 
@@ -476,6 +503,7 @@ class AgentRuntime:
             return
         self.spec = spec
         self.mission_bytes = event.payload
+        self._safety_limits(spec)
         self.state = initial_state(self.config.robot, spec.mission)
         if spec.time_mode is TimeMode.LOCKSTEP:
             self.pacer = LockstepPacer(
@@ -494,6 +522,8 @@ class AgentRuntime:
 
     def _on_event(self, event: Event, now_s: float) -> None:
         kind = event.kind
+        if event.key != topics.tx(self.config.swarm, self.config.robot):  # not our own echo
+            self._zenoh_heard_s = now_s
         if kind == "mission":
             self._on_mission(event)
         elif kind == "cmd":
@@ -571,7 +601,8 @@ class AgentRuntime:
         ):
             broadcast = plan.broadcast
         out = step(state, position, plan.inbox, mission, broadcast)
-        north_m, east_m = to_ned_m(out.target, spec.scale_m)
+        setpoint = self._safe_setpoint(out.target, position)
+        north_m, east_m = to_ned_m(setpoint, spec.scale_m)
         down = self.link.down_m()
         self.link.send_target(north_m, east_m, down if down is not None else 0.0,
                               plan.target_time_boot_ms)  # fmt: skip
@@ -598,6 +629,8 @@ class AgentRuntime:
                 "position_ned_m": [plan.position_ned[0], plan.position_ned[1]],
                 "time_boot_ms": plan.position_ned[2],
                 "target": list(out.target),
+                "setpoint": None if self._last_setpoint is None else list(self._last_setpoint),
+                "hold": None if self.hold is None else self.hold.value,
                 "progress": state.progress,
                 "progress_next": out.state.progress,
                 "v": out.state.velocity.x,
@@ -642,6 +675,7 @@ class AgentRuntime:
                     self._on_event(event, now)
                 if self.stop_reason is not None:
                     break
+                self._watch_links(now)
                 if self.spec is None:
                     if c.mission_timeout_s and now - started > c.mission_timeout_s:
                         self.log(f"no mission within {c.mission_timeout_s} s")
@@ -663,6 +697,8 @@ class AgentRuntime:
                     wait = min(wait, max(0.0, self._next_initial_s - now))
                 # lockstep waits for the vehicle's report; realtime reads it at step time only
                 wake_on = [self.link.fileno()] if self.pacer.wake_on_vehicle else []
+                if self.hold is not None:
+                    wait = min(wait, max(0.0, self._next_hold_setpoint_s - now))
                 self.queue.wait(min(wait, 1.0), wake_on)
             self.log(f"stopped: {self.stop_reason}")
             self._publish_status("stopped")
@@ -687,6 +723,7 @@ class AgentRuntime:
                     "version": 1,
                     "robot": self.config.robot,
                     "phase": phase or self._phase(),
+                    "hold": None if self.hold is None else self.hold.value,
                     "step": None if self.state is None else self.state.step,
                     "counters": self.counters.as_dict(),
                     "link": _link_stats(self.link),
@@ -694,6 +731,66 @@ class AgentRuntime:
                 separators=(",", ":"),
             ).encode()
         )
+
+    # -- safety (agent.safety)
+
+    def _safety_limits(self, spec: MissionSpec) -> None:
+        """The mission's geofence and max step, normalised (defaults in units of its r)."""
+        c, r, scale = self.config, spec.mission.params.r, spec.scale_m
+        margin = DEFAULT_MARGIN_R * r
+        if c.geofence_margin_m is not None:
+            margin = c.geofence_margin_m / scale
+        self.fence = mission_fence(spec.mission.trajectory, margin)
+        self.max_step = DEFAULT_MAX_STEP_R * r if c.max_step_m is None else c.max_step_m / scale
+        self.log(
+            f"safety: geofence {margin * scale:.1f} m around the region's box, "
+            f"max step {self.max_step * scale:.1f} m"
+        )
+
+    def _safe_setpoint(self, target: Point, position: Point) -> Point:
+        """What to send for the core's ``target``: the position while holding, otherwise the
+        target within the geofence and the step limit (counted when they bind)."""
+        if self.hold is not None:
+            point = position
+        else:
+            assert self.fence is not None
+            safe = safe_target(target, position, self.fence, self.max_step)
+            self.counters.fence_clamped += safe.fenced
+            self.counters.step_clamped += safe.stepped
+            point = safe.point
+        self._last_setpoint = point
+        return point
+
+    def _watch_links(self, now_s: float) -> None:
+        """Realtime: enter or leave the hold (one log line each); while holding, stream the
+        current position as the setpoint.  Lockstep sends nothing without a tick, so it never
+        needs to hold."""
+        pacer = self.pacer
+        if not isinstance(pacer, RealtimePacer) or not pacer.started():
+            return
+        c = self.config
+        reason = hold_reason(now_s, self.link.last_heard_monotonic, self._zenoh_heard_s,
+                             c.vehicle_timeout_s, c.zenoh_timeout_s)  # fmt: skip
+        if reason != self.hold:
+            if reason is None:
+                self.log(f"hold ended ({self.hold}): flying the mission again")
+            else:
+                self.log(f"holding position: {reason} (no input for more than "
+                         f"{c.vehicle_timeout_s if reason is Hold.VEHICLE else c.zenoh_timeout_s}"
+                         " s)")  # fmt: skip
+                if self.hold is None:
+                    self.counters.holds += 1
+                self._next_hold_setpoint_s = now_s
+            self.hold = reason
+        if self.hold is not None and now_s >= self._next_hold_setpoint_s:
+            pos = self.link.position()
+            if pos is not None:
+                down = self.link.down_m()
+                ms = int((now_s - pacer.boot_s) * 1000.0) % _UINT32
+                self.link.send_target(pos[0], pos[1], down if down is not None else 0.0, ms)
+                assert self.spec is not None
+                self._last_setpoint = from_ned_m(pos[0], pos[1], self.spec.scale_m)
+            self._next_hold_setpoint_s = now_s + HOLD_SETPOINT_PERIOD_S
 
     def close(self) -> None:
         for entity in reversed(self._keep):
