@@ -124,6 +124,24 @@ PROCESSES = {
 }
 
 
+#: the modules of the ``sim`` extra (pyproject.toml): a plain ``pip install .`` is the agent's
+#: install and lacks them
+SIM_MODULES = frozenset({"shapely", "scipy", "matplotlib", "tqdm", "mcap"})
+
+
+def _missing_extra(exc: ModuleNotFoundError) -> bool:
+    """Say which extra a command needs instead of a traceback (True when it was that)."""
+    name = (exc.name or "").split(".")[0]
+    if name not in SIM_MODULES:
+        return False
+    print(
+        f"error: this command needs the simulation extra (pip install 'cvt-swarm[sim]'): "
+        f"no module {name!r}",
+        file=sys.stderr,
+    )
+    return True
+
+
 def _process_main(name: str, argv: Sequence[str]) -> int:
     import importlib
 
@@ -138,6 +156,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _process_main(args_list[0], args_list[1:])
         except KeyboardInterrupt:
             return 130
+        except ModuleNotFoundError as exc:
+            if _missing_extra(exc):
+                return 2
+            raise
     try:
         args = build_parser().parse_args(args_list)
         if args.command == "sim":
@@ -157,6 +179,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except ModuleNotFoundError as exc:
+        if _missing_extra(exc):
+            return 2
+        raise
 
 
 def _load(text: str):

@@ -1,0 +1,81 @@
+"""`swarm agent --config FILE` (agent.config_file) and the deploy/ examples."""
+
+from __future__ import annotations
+
+import configparser
+import shlex
+import subprocess
+from pathlib import Path
+
+import pytest
+from harness import ROOT, swarm
+
+from agent.main import config_from_args, parse_args
+from agent.runtime import InboxMode
+
+EXAMPLE = ROOT / "deploy" / "agent.toml"
+UNIT = ROOT / "deploy" / "cvt-swarm-agent.service"
+
+
+def test_the_example_config_parses_to_its_settings() -> None:
+    config = config_from_args(parse_args(["--config", str(EXAMPLE)]))
+    assert (config.robot, config.swarm, config.system_id) == (3, "field", 1)
+    assert config.vehicle_url == "serial:/dev/ttyACM0:921600"
+    assert config.inbox is InboxMode.DIRECT
+    assert config.signing_key == "/etc/cvt-swarm/signing.key"
+    assert config.signing_state == "/var/lib/cvt-swarm/signing.timestamp"
+    assert (config.geofence_margin_m, config.max_step_m) == (20.0, 15.0)
+    assert (config.zenoh_timeout_s, config.vehicle_timeout_s) == (5.0, 3.0)
+    assert config.zenoh.mode == "client"
+    assert config.zenoh.connect == ("tcp/192.168.1.10:7447",)
+
+
+def test_flags_win_over_the_file() -> None:
+    config = config_from_args(parse_args(["--config", str(EXAMPLE), "--id", "7", "--sysid", "8"]))
+    assert (config.robot, config.system_id, config.swarm) == (7, 8, "field")
+
+
+def test_the_unit_starts_the_agent_on_the_example_config_path() -> None:
+    unit = configparser.ConfigParser(strict=False, interpolation=None)
+    unit.optionxform = str  # type: ignore[assignment,method-assign]  # systemd keys: case
+    unit.read(UNIT)
+    argv = shlex.split(unit["Service"]["ExecStart"])
+    assert argv[1:] == ["agent", "--config", "/etc/cvt-swarm/agent.toml"]
+    assert argv[0].endswith("/bin/swarm")
+    assert unit["Service"]["RestartPreventExitStatus"] == "2"  # a bad config: no restart loop
+    assert unit["Service"]["StateDirectory"] == "cvt-swarm"  # the signing timestamp's home
+    assert unit["Service"]["KillSignal"] == "SIGTERM"
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ('id = 1\ncolour = "red"\n', "unknown key 'colour' (known: connect, direct, "),
+        ('id = "3"\n', "id must be an integer, got str '3'"),
+        ("id = 1\ndirect = 1\n", "direct must be true or false, got int 1"),
+        ('id = 1\nconnect = "tcp/h:7447"\n', "connect must be a list of strings"),
+        ('id = 1\nzenoh_mode = "mesh"\n', "zenoh_mode must be one of client, peer, router"),
+        ("id = 1\nmax_step_m = true\n", "max_step_m must be a number, got bool True"),
+        ("id = \n", "not TOML: "),
+    ],
+)
+def test_bad_config_files_give_one_line_and_exit_2(
+    tmp_path: Path, content: str, message: str
+) -> None:
+    path = tmp_path / "agent.toml"
+    path.write_text(content)
+    proc = subprocess.run(
+        swarm("agent", "--config", str(path)), capture_output=True, text=True, timeout=60,
+        cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith(f"swarm agent: config {path}: {message}"), line
+
+
+def test_a_missing_config_file_and_a_missing_id(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="No such file"):
+        parse_args(["--config", str(tmp_path / "nope.toml")])
+    (tmp_path / "a.toml").write_text('swarm = "s"\n')
+    with pytest.raises(ValueError, match="--id"):
+        parse_args(["--config", str(tmp_path / "a.toml")])
