@@ -160,6 +160,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if config.signing_key is not None:
             signing = Signing.from_files(config.signing_key, config.signing_state, log)
         link = VehicleLink(config.vehicle_url, config.system_id, log=log, signing=signing)
+        if signing is not None:
+            log(f"signing: key {config.signing_key}, timestamps in {config.signing_state}")
     except SigningError as exc:
         print(f"swarm agent: {exc}", file=sys.stderr)
         return 2

@@ -25,6 +25,7 @@ forged frame with a future timestamp would make the real sender's frames look li
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import stat
 import time
@@ -51,6 +52,10 @@ TICKS_PER_S = 100_000  #: the timestamp counts 10 us
 PERSIST_PERIOD_S = 5.0
 PERSIST_HEADROOM = int(2 * PERSIST_PERIOD_S * TICKS_PER_S)
 MAX_TIMESTAMP = 2**48 - 1  #: the timestamp is 48 bits on the wire
+
+# pymavlink logs every signature check ("new stream", "sig mismatch") at INFO: one line per
+# frame under attack.  We count rejections instead (agent.mavlink_codec.ParseResult).
+logging.getLogger("pymavlink").setLevel(logging.WARNING)
 
 
 class SigningError(ValueError):
