@@ -52,7 +52,7 @@ _log = logging.getLogger(__name__)
 class LinkStats:
     """Counters of one link (all since it was opened)."""
 
-    datagrams: int = 0  #: datagrams received
+    datagrams: int = 0  #: datagrams (UDP) or reads (TCP, serial) received
     messages: int = 0  #: well-formed MAVLink messages received
     positions: int = 0  #: LOCAL_POSITION_NED accepted
     heartbeats_in: int = 0  #: HEARTBEATs from the vehicle
