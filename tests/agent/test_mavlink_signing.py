@@ -3,11 +3,13 @@ restarts, and the emulator requiring signatures over real UDP (rejects counted).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
 import struct
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -252,3 +254,63 @@ def test_restarted_agent_process_is_not_taken_for_a_replay(tmp_path: Path) -> No
         totals = emu.totals()
         assert totals.bad_signature == totals.unsigned == 0
 
+
+
+def test_mavutil_with_setup_signing_talks_to_the_signed_emulator() -> None:
+    """pymavlink's mavutil, signing the way its users do (setup_signing), as a ground station
+    (255/190): the vehicle answers it; the same program unsigned is refused."""
+    from agent.mavlink_setup import import_mavutil
+
+    mavutil = import_mavutil()
+    with emulator_thread(signed_config()) as emu:
+        url = f"udpout:127.0.0.1:{emu.ports[0]}"
+        gcs = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+        try:
+            gcs.setup_signing(KEY, sign_outgoing=True)
+            gcs.mav.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+            msg = gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=5)
+            assert msg is not None and (msg.x, msg.y) == (1.0, 2.0)
+            assert gcs.mav.signing.goodsig_count >= 1  # the vehicle's frames were signed
+        finally:
+            gcs.close()
+        plain = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+        try:
+            plain.mav.heartbeat_send(6, 8, 0, 0, 4)
+            wait_for(lambda: emu.totals().unsigned == 1, 3.0, "the unsigned GCS counted")
+        finally:
+            plain.close()
+        assert emu.totals().bad_signature == 0
+
+
+def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
+    key = key_file(tmp_path)
+    (port,) = free_udp_ports(1)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "netsim.vehicles", "--count", "1", "--ports", str(port),
+         "--no-zenoh", "--signing-key", str(key)],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        with VehicleLink(f"udpout:127.0.0.1:{port}", 1, signing=Signing(load_key(key))) as link:
+            assert link.wait_position(0, 30.0) == (0.0, 0.0, 0)
+            with VehicleLink(f"udpout:127.0.0.1:{port}", 1) as unsigned:
+                unsigned.send_target(1.0, 1.0, 0.0, 0)
+            link.send_target(2.0, 3.0, 0.0, 0)  # answered after the unsigned ones were read
+            assert link.wait_position(1000, 10.0) == (2.0, 3.0, 1000)
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=10)
+    assert "signing required" in err
+    stopped = [line for line in err.splitlines() if "stopped:" in line]
+    counts = json.loads(stopped[0].split("stopped: ", 1)[1])
+    assert counts["unsigned"] == 2 and counts["setpoints"] == 1 and counts["bad_signature"] == 0
+    bad = subprocess.run(
+        [sys.executable, "-m", "netsim.vehicles", "--count", "1", "--no-zenoh",
+         "--signing-key", str(tmp_path / "none.key")],
+        capture_output=True, text=True, timeout=60, cwd=ROOT,
+    )  # fmt: skip
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == [
+        f"swarm vehicles: signing key {tmp_path / 'none.key'}: No such file or directory"
+    ]
