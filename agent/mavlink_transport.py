@@ -228,16 +228,36 @@ class _StreamTransport:
         self._idle_r, self._idle_w = socket.socketpair()
         self._attempt()
 
-    # subclass hooks
-    def _open(self) -> None: ...
-    def _pending(self) -> bool:  # a TCP connect still in progress
+    # --- what a subclass provides (OSError for every failure)
+
+    def _open(self) -> None:
+        """Start opening the connection, non-blocking."""
+        raise NotImplementedError
+
+    def _pending(self) -> bool:
+        """Whether an opening is still in progress (a TCP connect)."""
         return False
-    def _finish_open(self) -> bool:  # the TCP connect completed (raises OSError on failure)
+
+    def _finish_open(self) -> bool:
+        """Whether the pending opening has completed."""
         return True
-    def _read(self) -> bytes | None: ...  # None: nothing now; b"": closed
-    def _write(self, data: bytes) -> int: ...
-    def _fd(self) -> int: ...
-    def _shut(self) -> None: ...
+
+    def _read(self) -> bytes | None:
+        """What has arrived: None when nothing has, b"" when the other side closed."""
+        raise NotImplementedError
+
+    def _write(self, data: bytes) -> int:
+        """Write what the kernel takes of ``data`` now; returns how many bytes."""
+        raise NotImplementedError
+
+    def _fd(self) -> int:
+        raise NotImplementedError
+
+    def _shut(self) -> None:
+        """Close the connection (idempotent)."""
+        raise NotImplementedError
+
+    # --- the transport
 
     def fileno(self) -> int:
         if self._connected or self._pending():
