@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import signal
 import socket
 import subprocess
 import threading
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import ROOT, emulator_thread, swarm, wait_for
+from harness import ROOT, emulator_thread, free_tcp_port, swarm, wait_for
 
 from agent.mavlink_codec import AUTOPILOT_COMPONENT, StreamCodec
 from agent.mavlink_link import VehicleLink
@@ -140,7 +141,10 @@ class TcpRouter:
                 parser = mavlink.MAVLink(None)
                 parser.robust_parsing = True
             if self.client is not None and self.client in ready:
-                data = self.client.recv(65536)
+                try:
+                    data = self.client.recv(65536)
+                except OSError:  # reset: the agent was killed
+                    data = b""
                 if not data:
                     self.client.close()
                     self.client = None
@@ -268,3 +272,20 @@ def test_serial_link_over_a_pty_keeps_frames_split_across_writes() -> None:
         os.close(slave)
         if master >= 0:
             os.close(master)
+
+
+def test_agent_process_reaches_its_vehicle_over_tcp(emulator_behind_tcp) -> None:
+    emu, router = emulator_behind_tcp
+    proc = subprocess.Popen(
+        swarm("agent", "--id", "0", "--vehicle", f"tcp:127.0.0.1:{router.port}",
+              "--connect", f"tcp/127.0.0.1:{free_tcp_port()}"),  # no router: it waits for one
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        wait_for(lambda: router.frames_up >= 1 and emu.vehicles[0].peers, 30.0, "the HEARTBEAT")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=10)
+    assert f"tcp 127.0.0.1:{router.port}: connected" in err
+    assert emu.totals().malformed == 0
