@@ -3,7 +3,8 @@
 A key is a long flag's name without the leading dashes, ``-`` written ``_`` (``--id`` is
 ``id``, ``--step-timeout-s`` is ``step_timeout_s``, ``--connect`` is ``connect``); a value has
 the flag's type: a string, an integer, a number, ``true``/``false`` for a switch, a list of
-strings for a flag that may be repeated.  Flags given on the command line win over the file.
+strings for a flag that may be repeated.  Flags given on the command line win over the file
+(a repeatable one, such as ``--connect``, adds to the file's list).
 Anything else (an unknown key, a wrong type, a value outside a flag's choices, a file that is
 not TOML) is refused with one line naming the file and the key.  ``deploy/agent.toml`` is the
 example.

@@ -33,6 +33,8 @@ def test_the_example_config_parses_to_its_settings() -> None:
 def test_flags_win_over_the_file() -> None:
     config = config_from_args(parse_args(["--config", str(EXAMPLE), "--id", "7", "--sysid", "8"]))
     assert (config.robot, config.system_id, config.swarm) == (7, 8, "field")
+    more = config_from_args(parse_args(["--config", str(EXAMPLE), "--connect", "tcp/h:1"]))
+    assert more.zenoh.connect == ("tcp/192.168.1.10:7447", "tcp/h:1")  # a list grows
 
 
 def test_the_unit_starts_the_agent_on_the_example_config_path() -> None:

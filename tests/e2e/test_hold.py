@@ -178,6 +178,8 @@ def test_agent_holds_position_when_the_vehicle_or_zenoh_goes_silent(
             proxy.cut = False
             wait_for(lambda: (telemetry.latest() or {}).get("hold") is None, 10, "hold ended")
             assert _log_has(procs, "agent", "hold ended (vehicle-silent)")
+            log = procs.log("agent")
+            assert log.count("holding position:") == log.count("hold ended") == 1  # one each
             wait_for(lambda: len(proxy.setpoints_since(mark)) >= 3, 10, "setpoints again")
 
             # --- Zenoh goes silent: the router dies
