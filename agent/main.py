@@ -57,6 +57,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="where the signing timestamp is kept across restarts "
         "(default: beside the key, KEY.ID.timestamp)",
     )
+    p.add_argument(
+        "--arm",
+        action="store_true",
+        help="arm the vehicle and switch it to offboard (PX4) / GUIDED (ArduPilot) once the "
+        "mission is in, after streaming setpoints at its position (agent.autopilot)",
+    )
     p.add_argument("--step-timeout-s", type=float, default=5.0)
     p.add_argument("--mission-timeout-s", type=float, default=0.0, help="0: wait for ever")
     safety = p.add_argument_group("safety (agent.safety)")
@@ -126,6 +132,7 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
         max_step_m=args.max_step_m,
         zenoh_timeout_s=args.zenoh_timeout_s,
         vehicle_timeout_s=args.vehicle_timeout_s,
+        arm=args.arm,
     )
 
 

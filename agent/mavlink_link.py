@@ -15,6 +15,16 @@ vehicle learns our address; until anything is heard from the vehicle,
 vehicle is fine.  With a :class:`agent.mavlink_signing.Signing`, the link signs what it sends
 and accepts only what is signed with the same key.
 
+The autopilot protocol (:mod:`agent.autopilot`): the link feeds the autopilot's HEARTBEAT,
+COMMAND_ACK and STATUSTEXT to a :class:`agent.autopilot.Sequencer`, learns the autopilot's
+component id from its first HEARTBEAT (an autopilot on our system id), and, once
+:meth:`VehicleLink.start_control` asked for it, arms and switches to offboard / GUIDED.
+Setpoint stream: before the mode change, setpoints at the current position every
+:data:`STREAM_PERIOD_S`; with ``keepalive`` (realtime) the latest target is repeated whenever
+nothing was sent for :data:`STREAM_PERIOD_S`, so the stream never drops below 5 Hz (PX4 wants
+more than 2 Hz).  In lockstep the one setpoint per step, stamped k*T, is the stream: a repeat
+would be a stale setpoint to the emulator.
+
 Importing this module selects MAVLink 2 (:mod:`agent.mavlink_setup`).
 """
 
@@ -26,6 +36,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from agent.autopilot import Sequencer
 from agent.mavlink_codec import (
     AUTOPILOT_COMPONENT,
     ONBOARD_COMPONENT,
@@ -43,6 +54,18 @@ from agent.units import Point, from_ned_m, to_ned_m
 __all__ = ["Endpoint", "LinkStats", "VehicleLink", "parse_endpoint"]  # endpoints: re-exported
 
 HEARTBEAT_PERIOD_S = 1.0
+STREAM_PERIOD_S = 0.2  #: setpoints go out at least this often while streaming
+#: messages an autopilot sends that the agent reads nothing from (not counted as foreign)
+_IGNORED = frozenset(
+    (
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+        mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+    )
+)
 #: ICMP errors a UDP socket may report from an earlier send (the vehicle not up yet)
 
 _log = logging.getLogger(__name__)
@@ -61,6 +84,8 @@ class LinkStats:
     bad_signature: int = 0  #: signing on: wrong key or replayed timestamp (rejected)
     invalid: int = 0  #: well-formed but unusable: non-finite position
     foreign: int = 0  #: well-formed, but from another system/component or of a type we ignore
+    ignored: int = 0  #: autopilot telemetry the agent does not use (SYS_STATUS, ATTITUDE, ...)
+    acks: int = 0  #: COMMAND_ACKs from the autopilot
     sent: int = 0  #: datagrams sent
 
     def as_dict(self) -> dict[str, int]:
@@ -113,6 +138,13 @@ class VehicleLink:
         self.last_heard_monotonic: float | None = None  #: a HEARTBEAT or position came
         self._heard_vehicle = False
         self._closed = False
+        self.autopilot = Sequencer(self._log)
+        self.autopilot_component = AUTOPILOT_COMPONENT  #: learned from its first HEARTBEAT
+        self._learned_component = False
+        self._warned_system = False
+        self._keepalive = False
+        self._control_started = False
+        self._last_sent: tuple[float, float, float, int, float] | None = None  #: n, e, d, ms, at
         self._send_heartbeat()
 
     # --- reading ---------------------------------------------------------------------------
@@ -140,13 +172,15 @@ class VehicleLink:
         self.stats.bad_signature += result.bad_signature
         for msg in result.messages:
             self.stats.messages += 1
+            kind = msg.get_msgId()
+            if kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                self._learn_component(msg)
             if (
                 msg.get_srcSystem() != self.system_id
-                or msg.get_srcComponent() != AUTOPILOT_COMPONENT
+                or msg.get_srcComponent() != self.autopilot_component
             ):
                 self.stats.foreign += 1
                 continue
-            kind = msg.get_msgId()
             if kind == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
                 if not finite(msg.x, msg.y, msg.z):
                     self.stats.invalid += 1
@@ -154,15 +188,49 @@ class VehicleLink:
                 self._position = (float(msg.x), float(msg.y), int(msg.time_boot_ms))
                 self._down_m = float(msg.z)
                 self.stats.positions += 1
+                self.autopilot.on_position(time.monotonic())
             elif kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 self.stats.heartbeats_in += 1
                 self.last_heartbeat_monotonic = time.monotonic()
+                self.autopilot.on_heartbeat(
+                    self.last_heartbeat_monotonic, msg.autopilot, msg.base_mode, msg.custom_mode
+                )
+            elif kind == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+                if getattr(msg, "target_system", 0) not in (0, self.system_id) or getattr(
+                    msg, "target_component", 0
+                ) not in (0, self.component_id):
+                    self.stats.foreign += 1  # another component's answer
+                    continue
+                self.stats.acks += 1
+                self.autopilot.on_ack(time.monotonic(), msg.command, msg.result)
+            elif kind == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
+                text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+                self.autopilot.on_statustext(text.rstrip("\0"))
+            elif kind in _IGNORED:
+                self.stats.ignored += 1
             else:
                 self.stats.foreign += 1
                 continue
             self._heard_vehicle = True
             self.last_heard_monotonic = time.monotonic()
             self._transport.heard_from(addr)
+
+    def _learn_component(self, msg: mavlink.MAVLink_message) -> None:
+        """The first HEARTBEAT of an autopilot on our system names its component; one on
+        another system is reported once (a wrong ``--sysid`` is otherwise silent)."""
+        if self._learned_component or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            return
+        if msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+            return
+        if msg.get_srcSystem() == self.system_id:
+            self._learned_component = True
+            self.autopilot_component = msg.get_srcComponent()
+        elif not self._warned_system:
+            self._warned_system = True
+            self._log(
+                f"autopilot heard on system {msg.get_srcSystem()}, but this agent is system "
+                f"{self.system_id}: ignoring it (check --sysid)"
+            )
 
     def position(self) -> tuple[float, float, int] | None:
         """The latest (north_m, east_m, time_boot_ms) from the vehicle's LOCAL_POSITION_NED,
@@ -217,7 +285,7 @@ class VehicleLink:
         msg = self._codec.mav.set_position_target_local_ned_encode(
             int(time_boot_ms),
             self.system_id,
-            AUTOPILOT_COMPONENT,
+            self.autopilot_component,
             mavlink.MAV_FRAME_LOCAL_NED,
             POSITION_ONLY_TYPE_MASK,
             north_m,
@@ -228,6 +296,7 @@ class VehicleLink:
             0.0, 0.0,  # yaw, yaw_rate (ignored)
         )  # fmt: skip
         self._send(self._codec.encode(msg))
+        self._last_sent = (north_m, east_m, down_m, int(time_boot_ms), time.monotonic())
 
     def send_point(self, point: Point, time_boot_ms: int, down_m: float = 0.0) -> None:
         """:meth:`send_target` for a normalised (x east, y north) point, scaled by ``scale_m``
@@ -241,6 +310,52 @@ class VehicleLink:
         if self._next_heartbeat_s is None or now_s >= self._next_heartbeat_s:
             self._send_heartbeat()
             self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+
+    # --- the autopilot protocol ------------------------------------------------------------
+
+    def start_control(self, arm: bool, keepalive: bool) -> None:
+        """Begin streaming (``keepalive``: repeat the latest target, realtime) and, with
+        ``arm``, the arming / offboard sequence (:mod:`agent.autopilot`)."""
+        self._keepalive = keepalive
+        self._control_started = True
+        if arm:
+            self.autopilot.request(time.monotonic())
+
+    def ready(self) -> bool:
+        """Whether the agent may start flying: always without ``arm``; with it, once the
+        vehicle is armed and in offboard / GUIDED (or was, before a failsafe or an operator
+        took over)."""
+        seq = self.autopilot
+        return not seq.wanted or seq.engaged or seq.released is not None
+
+    def autopilot_status(self) -> dict[str, object]:
+        """The autopilot's state as the agent knows it (status/telemetry ``autopilot``)."""
+        return self.autopilot.status()
+
+    def service(self, now_s: float) -> None:
+        """Periodic duties of the link, on the monotonic clock ``now_s``: the sequencer's
+        commands (and retries) and the setpoint stream (module docstring)."""
+        request = self.autopilot.poll(now_s)
+        if request is not None:
+            msg = self._codec.mav.command_long_encode(
+                self.system_id, self.autopilot_component, request.command,
+                request.confirmation, *request.params,
+            )  # fmt: skip
+            self._send(self._codec.encode(msg))
+        last = self._last_sent
+        due = last is None or now_s - last[4] >= STREAM_PERIOD_S
+        if not due or self._position is None:
+            return
+        if self.autopilot.streams_before_arming:  # at the current position, at its time
+            down = self._down_m if self._down_m is not None else 0.0
+            self.send_target(self._position[0], self._position[1], down, self._position[2])
+        elif self._keepalive and self._control_started:
+            if last is None:
+                down = self._down_m if self._down_m is not None else 0.0
+                self.send_target(self._position[0], self._position[1], down, self._position[2])
+            else:
+                elapsed_ms = int((now_s - last[4]) * 1000.0)
+                self.send_target(last[0], last[1], last[2], (last[3] + elapsed_ms) & UINT32_MAX)
 
     def _send_heartbeat(self) -> None:
         msg = self._codec.mav.heartbeat_encode(

@@ -56,6 +56,8 @@ _UINT32 = 2**32
 STATUS_PERIOD_S = 1.0
 #: while holding (realtime), the hold setpoint is repeated this often (PX4 offboard wants > 2 Hz)
 HOLD_SETPOINT_PERIOD_S = 0.25
+#: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
+VEHICLE_SERVICE_S = 0.1
 
 
 class InboxMode(StrEnum):
@@ -83,6 +85,7 @@ class AgentConfig:
     max_step_m: float | None = None  #: setpoint distance limit; None: 2 r of the mission
     zenoh_timeout_s: float = 5.0  #: realtime: hold after this long without any Zenoh input
     vehicle_timeout_s: float = 3.0  #: realtime: hold after this long without the vehicle
+    arm: bool = False  #: arm and switch to offboard / GUIDED itself (agent.autopilot)
 
 
 @dataclass(slots=True)
@@ -124,6 +127,10 @@ class VehicleIO(Protocol):
         self, north_m: float, east_m: float, down_m: float, time_boot_ms: int
     ) -> None: ...
     def heartbeat_if_due(self, now_s: float) -> None: ...
+    def service(self, now_s: float) -> None: ...
+    def start_control(self, arm: bool, keepalive: bool) -> None: ...
+    def ready(self) -> bool: ...
+    def autopilot_status(self) -> dict[str, object]: ...
     def close(self) -> None: ...
 
 
@@ -514,6 +521,8 @@ class AgentRuntime:
             self.pacer = RealtimePacer(spec, self.config.hold_periods)
             if spec.mission.method is not Method.PROPOSED:
                 self.log("realtime baseline: no operator broadcast, the robot uses its own pose")
+        # realtime: the setpoint stream keeps going between steps; lockstep: one per step
+        self.link.start_control(self.config.arm, spec.time_mode is TimeMode.REALTIME)
         assert self.session is not None
         self._publishers(self.session, spec)
         self.log(
@@ -567,7 +576,7 @@ class AgentRuntime:
         """Lockstep step -1: (re)publish the initial message until the first tick."""
         assert self.spec is not None and self.state is not None and self.pacer is not None
         if not self.pacer.started():
-            if not self.pacer.start(now_s, self.link):
+            if not self.link.ready() or not self.pacer.start(now_s, self.link):
                 return
             if isinstance(self.pacer, RealtimePacer):
                 self._publish_message(initial_message(self.state, self._position()))
@@ -648,6 +657,7 @@ class AgentRuntime:
                 "rx_latency_ms": [round(x, 3) for x in latencies],
                 "counters": self.counters.as_dict(),
                 "link": _link_stats(self.link),
+                "autopilot": self.link.autopilot_status(),
             },
             separators=(",", ":"),
         ).encode()
@@ -672,6 +682,7 @@ class AgentRuntime:
                     next_status = now + STATUS_PERIOD_S
                 self.link.poll()
                 self.link.heartbeat_if_due(now)
+                self.link.service(now)
                 for event in self.queue.drain():
                     self._on_event(event, now)
                 if self.stop_reason is not None:
@@ -700,6 +711,8 @@ class AgentRuntime:
                 wake_on = [self.link.fileno()] if self.pacer.wake_on_vehicle else []
                 if self.hold is not None:
                     wait = min(wait, max(0.0, self._next_hold_setpoint_s - now))
+                if isinstance(self.pacer, RealtimePacer):  # the setpoint stream between steps
+                    wait = min(wait, VEHICLE_SERVICE_S)
                 self.queue.wait(min(wait, 1.0), wake_on)
             self.log(f"stopped: {self.stop_reason}")
             self._publish_status("stopped")
@@ -712,6 +725,9 @@ class AgentRuntime:
             return "waiting_mission"
         if self.pacer is None or self.link.position() is None:
             return "waiting_vehicle"
+        if not self.pacer.started() and not self.link.ready():
+            refused = self.link.autopilot_status().get("refusal")
+            return "refused" if refused else "arming"  # why: the status's "autopilot"
         if not self.pacer.started():
             return "ready"  # realtime: waiting for cmd/start
         return "running"
@@ -728,6 +744,7 @@ class AgentRuntime:
                     "step": None if self.state is None else self.state.step,
                     "counters": self.counters.as_dict(),
                     "link": _link_stats(self.link),
+                    "autopilot": self.link.autopilot_status(),
                 },
                 separators=(",", ":"),
             ).encode()

@@ -385,7 +385,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
                 i,
                 [py, "-m", "agent.main", "--id", str(i), "--swarm", s,
                  "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
-                 "--step-timeout-s", repr(config.step_timeout_s),
+                 "--step-timeout-s", repr(config.step_timeout_s), "--arm",
                  *(["--direct"] if config.direct else []), *zargs],
                 nice=config.agent_nice,
             )  # fmt: skip
@@ -435,7 +435,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
             if None not in phases and all(p in ("running", "stopped") for p in phases):
                 return math.inf
             ready = None not in phases and all(p != "waiting_mission" for p in phases)
-            ready = ready and all(p != "waiting_vehicle" for p in phases)
+            ready = ready and all(p not in ("waiting_vehicle", "arming") for p in phases)
             if not ready and now - started < config.start_timeout_s / 2:
                 return now + 0.1
             if start_at is None:

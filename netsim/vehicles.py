@@ -16,6 +16,14 @@ on one link would need unique ids; that is not how this swarm is wired.)
 Each vehicle answers whoever sent it a valid MAVLink message (up to :data:`MAX_PEERS`, forgotten
 after :data:`PEER_TIMEOUT_S` of silence), so an agent must speak first: its HEARTBEAT does it.
 
+Each vehicle has an autopilot (:mod:`netsim.autopilot`: PX4 by default, ``--autopilot
+ardupilot``): it boots disarmed in hold and follows setpoints only once armed and in offboard
+(GUIDED), answers COMMAND_LONG with COMMAND_ACK, and holds then lands when the setpoints stop.
+Setpoints that come before that are remembered, not followed, and in lockstep they do not
+advance the vehicle's time.  The failsafe's clock is wall-clock ms in realtime and, in lockstep,
+the emulated time: k*T of the latest step any vehicle of this process was sent, so a paused
+lockstep swarm never trips it, and a vehicle whose agent stopped while the others go on does.
+
 Time modes (:class:`TimeMode`):
 
 * **lockstep**: a setpoint carrying ``time_boot_ms = k*T_ms`` puts the vehicle exactly on the
@@ -27,8 +35,9 @@ Time modes (:class:`TimeMode`):
   the current position goes out again with every HEARTBEAT (1 Hz), which heals a lost datagram.
 * **realtime**: every vehicle moves continuously toward its latest setpoint, with speed at most
   ``max_speed_mps`` and acceleration at most ``max_accel_mps2`` (:func:`kinematic_step`);
-  ``time_boot_ms`` is wall-clock milliseconds since the emulator started; LOCAL_POSITION_NED and
-  truth (stamp = time_boot_ms) go out at ``rate_hz``.
+  ``time_boot_ms`` is wall-clock milliseconds since the emulator started; LOCAL_POSITION_NED,
+  GLOBAL_POSITION_INT and ATTITUDE (one datagram) and truth (stamp = time_boot_ms) go out at
+  ``rate_hz``.
 
 Bad input (random bytes, truncated frames, unknown or unexpected messages, setpoints with NaN,
 another frame or no position) is dropped and counted, never fatal.  With ``--signing-key FILE``
@@ -74,6 +83,17 @@ from agent.mavlink_codec import (
 from agent.mavlink_setup import mavlink
 from agent.mavlink_signing import Signing, SigningError, load_key
 from agent.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
+from netsim.autopilot import (
+    GEODETIC_ORIGIN,
+    Autopilot,
+    AutopilotCounters,
+    AutopilotOptions,
+    add_autopilot_arguments,
+    autopilot_options_from_args,
+    home_message,
+    position_messages,
+    total_counters,
+)
 from netsim.truth import TruthItem, encode_truth
 
 __all__ = [
@@ -141,6 +161,7 @@ class VehiclesConfig:
     stats_period_s: float = 1.0
     zenoh: ZenohOptions | None = field(default_factory=ZenohOptions)  #: None: no Zenoh
     signing_key: bytes | None = field(default=None, repr=False)  #: require MAVLink 2 signing
+    autopilot: AutopilotOptions = field(default_factory=AutopilotOptions)
 
     def __post_init__(self) -> None:
         if not self.initial_m:
@@ -237,6 +258,7 @@ class VehicleStats:
     unexpected: int = 0  #: valid MAVLink of a type a vehicle does not take, or not for it
     unsigned: int = 0  #: signing required: frames without a signature (rejected)
     bad_signature: int = 0  #: signing required: wrong key or replayed timestamp (rejected)
+    ignored: int = 0  #: setpoints while not armed and in offboard: remembered, not followed
     sent: int = 0  #: datagrams sent
     send_failed: int = 0  #: datagrams the socket refused (buffer full)
 
@@ -255,10 +277,16 @@ class VehicleStats:
 class _Vehicle:
     """One emulated vehicle: its socket, its state, its peers."""
 
-    __slots__ = ("codec", "index", "peers", "slot", "sock", "started", "stats", "time_ms")
+    __slots__ = ("autopilot", "codec", "following", "home", "index", "peers", "slot", "sock",
+                 "started", "stats", "time_ms")  # fmt: skip
 
     def __init__(
-        self, index: int, slot: int, sock: socket.socket, signing_key: bytes | None = None
+        self,
+        index: int,
+        slot: int,
+        sock: socket.socket,
+        autopilot: Autopilot,
+        signing_key: bytes | None = None,
     ) -> None:
         self.index = index
         self.slot = slot  #: row in the emulator's state arrays
@@ -269,6 +297,9 @@ class _Vehicle:
         self.started = False  #: has had a setpoint
         self.peers: dict[tuple[str, int], float] = {}  #: address -> when last heard
         self.stats = VehicleStats()
+        self.autopilot = autopilot
+        self.following = autopilot.following  #: what the last sync saw
+        self.home: mavlink.MAVLink_message | None = None  #: HOME_POSITION (where it booted)
 
 
 class VehicleEmulator:
@@ -313,7 +344,11 @@ class VehicleEmulator:
             for slot in range(n):
                 index = config.first_index + slot
                 sock = self._bind(index)
-                vehicle = _Vehicle(index, slot, sock, config.signing_key)
+                step_ms = config.period_ms if config.time_mode is TimeMode.LOCKSTEP else 0
+                autopilot = Autopilot(config.autopilot.config_for(index, step_ms))
+                autopilot.has_estimate = config.autopilot.estimate_delay_s == 0
+                vehicle = _Vehicle(index, slot, sock, autopilot, config.signing_key)
+                vehicle.home = home_message(GEODETIC_ORIGIN, tuple(self._pos[slot]))
                 self.vehicles.append(vehicle)
                 self._selector.register(sock, selectors.EVENT_READ, vehicle)
         except BaseException:
@@ -321,6 +356,7 @@ class VehicleEmulator:
             raise
         self._start_s = self._clock()
         self._sim_ms = 0  #: realtime: the time the state arrays are at
+        self._lockstep_ms = 0  #: lockstep: the latest step time any vehicle here was sent
 
     def _bind(self, index: int) -> socket.socket:
         port = self.config.port_for(index)
@@ -365,6 +401,10 @@ class VehicleEmulator:
                 setattr(total, name, getattr(total, name) + getattr(v.stats, name))
         return total
 
+    def autopilot_totals(self) -> AutopilotCounters:
+        """The autopilots' counters (commands, refusals, failsafes) summed over all vehicles."""
+        return total_counters(v.autopilot for v in self.vehicles)
+
     def stats_json(self) -> bytes:
         """The JSON published on ``swarm/<s>/vehicles/stats``: totals, and the vehicles that
         dropped anything."""
@@ -375,6 +415,7 @@ class VehicleEmulator:
             "time_mode": str(self.config.time_mode),
             "uptime_s": round(self._clock() - self._start_s, 3),
             "totals": self.totals().as_dict(),
+            "autopilot": self.autopilot_totals().as_dict(),
             "dropped_by_vehicle": {
                 str(v.index): v.stats.dropped for v in self.vehicles if v.stats.dropped
             },
@@ -438,6 +479,14 @@ class VehicleEmulator:
             kind = msg.get_msgId()
             if kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 self._add_peer(vehicle, addr)
+            elif kind in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_SET_MODE):
+                if msg.target_system not in (0, vehicle.codec.system_id) or getattr(
+                    msg, "target_component", AUTOPILOT_COMPONENT
+                ) not in (0, AUTOPILOT_COMPONENT):
+                    stats.unexpected += 1
+                else:
+                    self._add_peer(vehicle, addr)
+                    self._command(vehicle, msg, addr)
             elif kind == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
                 if msg.target_system not in (0, vehicle.codec.system_id) or (
                     msg.target_component not in (0, AUTOPILOT_COMPONENT)
@@ -464,12 +513,50 @@ class VehicleEmulator:
             del peers[min(peers, key=peers.__getitem__)]
         if new:
             self._send(vehicle, self._heartbeat_frame(vehicle), only_to=addr)
-            self._send_position(vehicle, only_to=addr)
+            self._send_position(vehicle, only_to=addr, full=True)
+
+    def _command(self, vehicle: _Vehicle, msg: mavlink.MAVLink_message, addr: tuple) -> None:
+        """COMMAND_LONG / SET_MODE: the autopilot answers the sender (netsim.autopilot)."""
+        now_ms = self._autopilot_ms()
+        down = float(self._pos[vehicle.slot, 2])
+        replies = vehicle.autopilot.handle(now_ms, msg, down, vehicle.home)
+        self._send(vehicle, b"".join(vehicle.codec.encode(m) for m in replies), only_to=addr)
+        self._sync(vehicle, now_ms)
+
+    def _autopilot_ms(self) -> int:
+        """The autopilots' clock: wall-clock ms in realtime; in lockstep the emulated time,
+        k*T of the latest step any vehicle of this process was sent (docstring)."""
+        if self.config.time_mode is TimeMode.REALTIME:
+            return int((self._clock() - self._start_s) * 1000.0)
+        return self._lockstep_ms
+
+    def _sync(self, vehicle: _Vehicle, now_ms: int) -> None:
+        """Apply the autopilot's state to the motion: follow the setpoint in offboard, stop
+        where it is otherwise, descend while landing; send what it has to say."""
+        ap, slot = vehicle.autopilot, vehicle.slot
+        down = ap.land_down_m(now_ms)  # before update(): the touch-down round puts it on 0
+        if down is not None:
+            self._pos[slot, 2] = self._target[slot, 2] = down
+            self._vel[slot, 2] = 0.0
+        texts = ap.update(now_ms, float(self._pos[slot, 2]))
+        if texts:
+            self._send(vehicle, b"".join(vehicle.codec.encode(m) for m in texts))
+        if ap.following != vehicle.following:
+            vehicle.following = ap.following
+            if ap.following and ap.target is not None:
+                self._target[slot] = ap.target
+            else:  # hold (or disarmed): stop here
+                self._target[slot] = self._pos[slot]
 
     def _setpoint(self, vehicle: _Vehicle, msg: mavlink.MAVLink_message, addr: tuple) -> None:
         cfg = self.config
         target = (float(msg.x), float(msg.y), float(msg.z))  # float32 values, exactly
-        if cfg.time_mode is TimeMode.REALTIME:
+        lockstep = cfg.time_mode is TimeMode.LOCKSTEP
+        stamp = max(msg.time_boot_ms, vehicle.autopilot.last_setpoint_ms or 0)
+        if not vehicle.autopilot.on_setpoint(stamp if lockstep else self._autopilot_ms(), target):
+            vehicle.stats.ignored += 1  # not armed or not in offboard: remembered, not followed
+            return
+        if not lockstep:
             self._target[vehicle.slot] = target
             vehicle.started = True
             vehicle.stats.setpoints += 1
@@ -489,18 +576,25 @@ class VehicleEmulator:
         self._pos[slot] = new
         self._target[slot] = new
         vehicle.time_ms = step * cfg.period_ms
+        self._lockstep_ms = max(self._lockstep_ms, msg.time_boot_ms)
         vehicle.started = True
         self._send_position(vehicle)
         self._truth_batch.setdefault(step, []).append((vehicle.index, target[0], target[1]))
 
     def _tick(self, now: float) -> None:
+        if now - self._start_s >= self.config.autopilot.estimate_delay_s:
+            for vehicle in self.vehicles:
+                vehicle.autopilot.has_estimate = True
         if self.config.time_mode is TimeMode.REALTIME:
             self._integrate(now)
             for vehicle in self.vehicles:
-                self._send_position(vehicle)
+                self._sync(vehicle, self._sim_ms)
+                self._send_position(vehicle, full=True)
             items = [(v.index, *self._north_east(v.slot)) for v in self.vehicles]
             self._emit(self._publish_truth, encode_truth(self._sim_ms, items))
         else:
+            for vehicle in self.vehicles:
+                self._sync(vehicle, self._lockstep_ms)
             waiting = [v for v in self.vehicles if not v.started]
             for vehicle in waiting:
                 self._send_position(vehicle)
@@ -534,38 +628,39 @@ class VehicleEmulator:
             if vehicle.peers:
                 self._send(vehicle, self._heartbeat_frame(vehicle))
             if lockstep and vehicle.started:
-                self._send_position(vehicle)
+                self._send_position(vehicle, full=True)
 
     def _heartbeat_frame(self, vehicle: _Vehicle) -> bytes:
-        # Armed and guided: this emulator follows setpoints without arming or mode changes.
-        msg = vehicle.codec.mav.heartbeat_encode(
-            mavlink.MAV_TYPE_QUADROTOR,
-            mavlink.MAV_AUTOPILOT_GENERIC,
-            mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED,
-            0,
-            mavlink.MAV_STATE_ACTIVE,
-        )
-        return vehicle.codec.encode(msg)
+        """The 1 Hz datagram: HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, HOME_POSITION and the
+        POSITION_TARGET_LOCAL_NED echo (one datagram: several frames)."""
+        ap = vehicle.autopilot
+        msgs = [ap.heartbeat_message(), ap.sys_status_message(), ap.extended_sys_state_message()]
+        if vehicle.home is not None and ap.has_estimate:
+            msgs.append(vehicle.home)
+        echo = ap.position_target_message(self._vehicle_ms(vehicle))
+        if echo is not None:
+            msgs.append(echo)
+        return b"".join(vehicle.codec.encode(m) for m in msgs)
+
+    def _vehicle_ms(self, vehicle: _Vehicle) -> int:
+        return vehicle.time_ms if self.config.time_mode is TimeMode.LOCKSTEP else self._sim_ms
 
     def _north_east(self, slot: int) -> tuple[float, float]:
         return float(self._pos[slot, 0]), float(self._pos[slot, 1])
 
-    def _send_position(self, vehicle: _Vehicle, only_to: tuple | None = None) -> None:
-        if not vehicle.peers and only_to is None:
+    def _send_position(
+        self, vehicle: _Vehicle, only_to: tuple | None = None, full: bool = False
+    ) -> None:
+        """LOCAL_POSITION_NED (the lockstep answer: nothing else, to keep steps cheap), or with
+        ``full`` also GLOBAL_POSITION_INT and ATTITUDE.  Nothing without a position estimate."""
+        if (not vehicle.peers and only_to is None) or not vehicle.autopilot.has_estimate:
             return
         slot = vehicle.slot
-        p, v = self._pos[slot], self._vel[slot]
-        time_ms = vehicle.time_ms if self.config.time_mode is TimeMode.LOCKSTEP else self._sim_ms
-        msg = vehicle.codec.mav.local_position_ned_encode(
-            time_ms & UINT32_MAX,
-            float(p[0]),
-            float(p[1]),
-            float(p[2]),
-            float(v[0]),
-            float(v[1]),
-            float(v[2]),
-        )
-        self._send(vehicle, vehicle.codec.encode(msg), only_to)
+        p = (float(self._pos[slot, 0]), float(self._pos[slot, 1]), float(self._pos[slot, 2]))
+        v = (float(self._vel[slot, 0]), float(self._vel[slot, 1]), float(self._vel[slot, 2]))
+        msgs = position_messages(self._vehicle_ms(vehicle), p, v, GEODETIC_ORIGIN)
+        frames = [vehicle.codec.encode(m) for m in (msgs if full else msgs[:1])]
+        self._send(vehicle, b"".join(frames), only_to)
 
     def _send(self, vehicle: _Vehicle, frame: bytes, only_to: tuple | None = None) -> None:
         for addr in [only_to] if only_to is not None else list(vehicle.peers):
@@ -666,6 +761,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="require MAVLink 2 signing with the key in FILE (64 hex digits or 32 raw bytes, "
         "mode 0600); unsigned and wrongly signed frames are rejected and counted",
     )
+    add_autopilot_arguments(parser)
     add_zenoh_args(parser)
 
 
@@ -744,6 +840,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             stats_period_s=args.stats_period_s,
             zenoh=None if args.no_zenoh else options_from_args(args),
             signing_key=signing_key,
+            autopilot=autopilot_options_from_args(args),
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -836,7 +933,8 @@ def run(config: VehiclesConfig, log: Log | None = None) -> int:
         phase = "done"
         for s, handler in previous.items():
             signal.signal(s, handler)
-        say(f"stopped: {json.dumps(emulator.totals().as_dict(), separators=(',', ':'))}")
+        counts = {**emulator.totals().as_dict(), "autopilot": emulator.autopilot_totals().as_dict()}
+        say(f"stopped: {json.dumps(counts, separators=(',', ':'))}")
         for token in tokens:
             token.undeclare()
         if session is not None:

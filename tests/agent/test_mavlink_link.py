@@ -23,6 +23,7 @@ from agent.mavlink_codec import (
 from agent.mavlink_link import VehicleLink, parse_endpoint
 from agent.mavlink_setup import import_mavutil, mavlink
 from agent.units import vehicle_roundtrip
+from netsim.autopilot import AutopilotOptions
 from netsim.truth import decode_truth
 from netsim.vehicles import VehiclesConfig
 
@@ -31,7 +32,12 @@ T_MS = 100
 
 def lockstep_config(*initial: tuple[float, float], **kwargs: object) -> VehiclesConfig:
     return VehiclesConfig(
-        initial_m=tuple(initial), base_port=0, period_ms=T_MS, zenoh=None, **kwargs
+        initial_m=tuple(initial),
+        base_port=0,
+        period_ms=T_MS,
+        zenoh=None,
+        autopilot=AutopilotOptions(start_engaged=True),
+        **kwargs,
     )  # type: ignore[arg-type]
 
 
@@ -264,3 +270,32 @@ def test_link_drops_and_counts_bad_datagrams_and_keeps_working(fake_vehicle: Fak
         assert link.stats.foreign == 1
         assert link.stats.malformed >= 5
         assert link.dropped == link.stats.malformed + link.stats.invalid
+
+
+def test_link_learns_the_autopilot_component_and_reports_a_wrong_system_once(
+    fake_vehicle: FakeVehicle,
+) -> None:
+    lines: list[str] = []
+    with VehicleLink(f"udpout:127.0.0.1:{fake_vehicle.port}", 1, log=lines.append) as link:
+        _, agent_addr = fake_vehicle.recv()
+        elsewhere = DatagramCodec(9, 1)
+        px4_heartbeat = (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 1, 1 << 16, 3)
+        for _ in range(2):
+            fake_vehicle.sock.sendto(
+                elsewhere.encode(elsewhere.mav.heartbeat_encode(*px4_heartbeat)), agent_addr
+            )
+        companion = DatagramCodec(1, 42)  # an autopilot on component 42 of our system
+        fake_vehicle.sock.sendto(
+            companion.encode(companion.mav.heartbeat_encode(*px4_heartbeat)), agent_addr
+        )
+        wait_for(lambda: (link.poll(), link.stats.heartbeats_in == 1)[1])
+        assert lines == [
+            "autopilot heard on system 9, but this agent is system 1: ignoring it (check --sysid)",
+            "autopilot: px4, disarmed, mode MANUAL",
+        ]
+        assert link.autopilot_component == 42 and link.stats.foreign == 2
+        link.send_target(1.0, 2.0, 0.0, 0)  # now addressed to component 42
+        msgs, _ = fake_vehicle.recv()
+        while msgs[0].get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+            msgs, _ = fake_vehicle.recv()
+        assert (msgs[0].target_system, msgs[0].target_component) == (1, 42)

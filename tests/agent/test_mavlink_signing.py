@@ -26,6 +26,7 @@ from agent.mavlink_signing import (
     load_key,
     wall_timestamp,
 )
+from netsim.autopilot import AutopilotOptions
 from netsim.vehicles import VehiclesConfig
 
 KEY = bytes(range(32))
@@ -160,7 +161,7 @@ def test_after_a_crash_the_periodic_value_is_ahead_of_everything_sent(tmp_path: 
 def signed_config(**kwargs: object) -> VehiclesConfig:
     return VehiclesConfig(
         initial_m=((1.0, 2.0),), base_port=0, period_ms=T_MS, zenoh=None, signing_key=KEY,
-        **kwargs,
+        autopilot=AutopilotOptions(start_engaged=True), **kwargs,
     )  # type: ignore[arg-type]  # fmt: skip
 
 
@@ -201,7 +202,10 @@ def test_vehicle_rejects_and_counts_unsigned_and_wrongly_signed_frames() -> None
 
 
 def test_agent_rejects_an_unsigned_vehicle() -> None:
-    config = VehiclesConfig(initial_m=((1.0, 2.0),), base_port=0, period_ms=T_MS, zenoh=None)
+    config = VehiclesConfig(
+        initial_m=((1.0, 2.0),), base_port=0, period_ms=T_MS, zenoh=None,
+        autopilot=AutopilotOptions(start_engaged=True),
+    )  # fmt: skip
     with (
         emulator_thread(config) as emu,
         VehicleLink(f"udpout:127.0.0.1:{emu.ports[0]}", 1, signing=Signing(KEY)) as link,
@@ -287,7 +291,7 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
     (port,) = free_udp_ports(1)
     proc = subprocess.Popen(
         [sys.executable, "-m", "netsim.vehicles", "--count", "1", "--ports", str(port),
-         "--no-zenoh", "--signing-key", str(key)],
+         "--no-zenoh", "--signing-key", str(key), "--start-offboard"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
     )  # fmt: skip

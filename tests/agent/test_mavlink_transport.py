@@ -23,6 +23,7 @@ from agent.mavlink_codec import AUTOPILOT_COMPONENT, StreamCodec
 from agent.mavlink_link import VehicleLink
 from agent.mavlink_setup import mavlink
 from agent.mavlink_transport import DEFAULT_BAUD, Endpoint, parse_endpoint
+from netsim.autopilot import AutopilotOptions
 from netsim.vehicles import VehiclesConfig
 
 T_MS = 100
@@ -174,7 +175,10 @@ class TcpRouter:
 
 @pytest.fixture
 def emulator_behind_tcp() -> Iterator[tuple[object, TcpRouter]]:
-    config = VehiclesConfig(initial_m=((5.0, -5.0),), base_port=0, period_ms=T_MS, zenoh=None)
+    config = VehiclesConfig(
+        initial_m=((5.0, -5.0),), base_port=0, period_ms=T_MS, zenoh=None,
+        autopilot=AutopilotOptions(start_engaged=True),
+    )  # fmt: skip
     with emulator_thread(config) as emu:
         router = TcpRouter(emu.ports[0])
         try:

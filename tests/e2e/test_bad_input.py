@@ -106,7 +106,7 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
         agents = []
         for i in range(N):
             argv = swarm("agent", "--id", str(i), "--swarm", SWARM, "--vehicle",
-                         f"udpout:127.0.0.1:{ports[i]}", *zargs)  # fmt: skip
+                         f"udpout:127.0.0.1:{ports[i]}", "--arm", *zargs)  # fmt: skip
             agents.append(procs.start(f"agent-{i}", argv))
         wanted = {topics.alive(SWARM, "agent", i) for i in range(N)}
         wanted.add(topics.alive(SWARM, "netsim", 0))

@@ -72,6 +72,11 @@ def test_lockstep_processes_reproduce_the_simulator(tmp_path: Path, fault: bool)
     for counters in report["agent_counters"].values():
         assert counters["timeouts_rx"] == counters["timeouts_position"] == 0
         assert counters["rx_malformed"] == 0
+    # and every robot flew a vehicle it had armed and switched to offboard itself (--arm)
+    for robot, status in report["agent_status"].items():
+        if int(robot) not in removed:
+            assert status["autopilot"]["phase"] == "engaged", status
+            assert status["autopilot"]["mode"] == "OFFBOARD"
 
 
 def test_massive_failure_rest_complete_the_mission(tmp_path: Path) -> None:

@@ -30,5 +30,6 @@ def test_realtime_swarm_runs(tmp_path: Path, mode: tuple[str, ...]) -> None:
         c = status["counters"]
         assert status["phase"] == "stopped" and c["steps"] >= 10
         assert c["rx_malformed"] == c["rx_spoofed"] == 0
+        assert status["autopilot"]["phase"] == "engaged"  # armed, offboard, and kept there
     assert r["rx_latency_ms"]["count"] > 0  # they heard each other
     assert all(code == 0 for name, code in r["exit_codes"].items() if name.startswith("agent"))

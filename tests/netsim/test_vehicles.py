@@ -29,6 +29,7 @@ from harness import emulator_thread, wait_for
 from agent.mavlink_codec import POSITION_ONLY_TYPE_MASK, DatagramCodec
 from agent.mavlink_link import VehicleLink
 from agent.mavlink_setup import import_mavutil, mavlink
+from netsim.autopilot import AutopilotOptions
 from netsim.truth import TRUTH_VERSION, decode_truth, encode_truth
 from netsim.vehicles import (
     PortInUseError,
@@ -48,6 +49,8 @@ def config(*initial: tuple[float, float], **kwargs: object) -> VehiclesConfig:
     kwargs.setdefault("base_port", 0)
     kwargs.setdefault("period_ms", T_MS)
     kwargs.setdefault("zenoh", None)
+    # armed, in offboard: setpoints move it at once
+    kwargs.setdefault("autopilot", AutopilotOptions(start_engaged=True))
     return VehiclesConfig(initial_m=tuple(initial), **kwargs)  # type: ignore[arg-type]
 
 
@@ -181,9 +184,12 @@ def test_kinematic_step_respects_both_limits_exactly() -> None:
 # --- the emulator over UDP ---------------------------------------------------------------------
 
 
-def test_mavutil_ground_station_reads_heartbeat_and_position() -> None:
+def test_mavutil_ground_station_reads_px4_modes_position_and_arms() -> None:
+    """pymavlink's mavutil (not our code) as a ground station, 255/190: it decodes our
+    HEARTBEAT as PX4 (disarmed, LOITER), reads the positions, arms with its own helper and
+    switches to OFFBOARD with its own PX4 mode table; then a setpoint moves the vehicle."""
     mavutil = import_mavutil()
-    with emulator_thread(config((10.0, 20.0), (30.0, 40.0))) as emu:
+    with emulator_thread(config((10.0, 20.0), (30.0, 40.0), autopilot=AutopilotOptions())) as emu:
         gcs = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{emu.ports[1]}", source_system=255, source_component=190
         )
@@ -191,21 +197,53 @@ def test_mavutil_ground_station_reads_heartbeat_and_position() -> None:
             gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
             assert hb is not None and hb.type == mavlink.MAV_TYPE_QUADROTOR
+            assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
             assert (hb.get_srcSystem(), hb.get_srcComponent()) == (2, 1)
-            assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            assert gcs.flightmode == "LOITER" and not gcs.motors_armed()
             pos = gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=3)
             assert (pos.x, pos.y, pos.time_boot_ms) == (30.0, 40.0, 0)
-            # and a setpoint from software that is not ours moves it, lockstep-style
-            gcs.mav.set_position_target_local_ned_send(
+            glob = gcs.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=3)
+            assert abs(glob.lat / 1e7 - (47.397742 + math.degrees(30.0 / 6378137.0))) < 1e-7
+            assert (
+                gcs.recv_match(type="EXTENDED_SYS_STATE", blocking=True, timeout=3).landed_state
+                == 1
+            )
+            assert gcs.target_system == 2  # mavutil locked onto the vehicle
+            gcs.arducopter_arm()
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert (ack.command, ack.result) == (400, mavlink.MAV_RESULT_ACCEPTED)
+            assert (ack.target_system, ack.target_component) == (255, 190)
+            gcs.set_mode("OFFBOARD")  # no setpoint stream yet: PX4 says not now
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            assert "no setpoint stream" in gcs.messages["STATUSTEXT"].text  # came with the ACK
+            setpoint = (
                 0, 2, 1, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY_TYPE_MASK,
                 1.25, 2.5, -3.0, 0, 0, 0, 0, 0, 0, 0, 0,
             )  # fmt: skip
+            gcs.mav.set_position_target_local_ned_send(*setpoint)
+            echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=3)
+            assert (echo.x, echo.y, echo.z) == (1.25, 2.5, -3.0)
+            assert emu.positions()[1] == (30.0, 40.0, 0.0)  # armed, but not in offboard
+            gcs.set_mode("OFFBOARD")
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+            assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+            def offboard_heartbeat() -> bool:  # mavutil decodes the mode from HEARTBEATs
+                gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+                return gcs.flightmode == "OFFBOARD"
+
+            wait_for(offboard_heartbeat, what="a HEARTBEAT in OFFBOARD")
+            assert gcs.flightmode == "OFFBOARD" and gcs.motors_armed()
+            gcs.mav.set_position_target_local_ned_send(*setpoint)  # lockstep: step 0 -> 1
             moved = gcs.recv_match(
                 type="LOCAL_POSITION_NED", condition="LOCAL_POSITION_NED.time_boot_ms>0",
                 blocking=True, timeout=3,
             )  # fmt: skip
             assert (moved.x, moved.y, moved.z, moved.time_boot_ms) == (1.25, 2.5, -3.0, T_MS)
             assert gcs.WIRE_PROTOCOL_VERSION == "2.0"
+            assert emu.autopilot_totals().refused == 1
         finally:
             gcs.close()
 
@@ -248,6 +286,7 @@ def test_realtime_trajectory_respects_max_speed_and_acceleration() -> None:
             samples = []
             while True:
                 m = gcs.recv("LOCAL_POSITION_NED")
+                gcs.setpoint(3.0, 4.0, 0.0)  # a stream (or the failsafe would hold it)
                 if samples and m.time_boot_ms / 1000.0 <= samples[-1][0]:
                     continue  # two ticks in one millisecond repeat the same sample
                 samples.append((m.time_boot_ms / 1000.0, m.x, m.y, m.vx, m.vy))
@@ -290,7 +329,8 @@ def test_garbage_is_dropped_and_counted_and_the_vehicle_keeps_serving() -> None:
             totals = emu.totals()
             assert totals.malformed >= 52
             assert totals.invalid == 3
-            assert totals.unexpected == 2  # COMMAND_LONG, and the setpoint for system 9
+            assert totals.unexpected == 1  # the setpoint for system 9
+            assert emu.autopilot_totals().commands == 1  # the arm command was answered
             assert totals.setpoints == 0 and emu.positions()[0] == (0.0, 0.0, 0.0)
             gcs.hello()  # garbage never made anyone a peer; a heartbeat does
             gcs.setpoint(7.0, 8.0, -1.0, t_ms=0)
@@ -406,7 +446,7 @@ def test_vehicles_process_serves_publishes_and_stops_on_sigterm(zenoh_router: st
         proc = subprocess.Popen(
             [sys.executable, "-c", code, "--positions", "[[1.0, 2.0], [3.0, 4.0]]",
              "--base-port", "0", "--period-s", "0.1", "--swarm", "t1",
-             "--stats-period-s", "0.2", "--connect", zenoh_router],
+             "--stats-period-s", "0.2", "--start-offboard", "--connect", zenoh_router],
             cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
             start_new_session=True,
         )  # fmt: skip
