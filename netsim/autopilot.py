@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 from agent.autopilot import Flavour, Mode, custom_mode_for, mode_from_command, mode_name, mode_of
+from agent.mavlink_codec import POSITION_ONLY_TYPE_MASK
 from agent.mavlink_setup import mavlink
 
 __all__ = [
@@ -440,8 +441,6 @@ class Autopilot:
         """POSITION_TARGET_LOCAL_NED: the echo of the latest setpoint (None before one)."""
         if self.target is None:
             return None
-        from agent.mavlink_codec import POSITION_ONLY_TYPE_MASK
-
         n, e, d = self.target
         return mavlink.MAVLink_position_target_local_ned_message(
             time_ms & 0xFFFFFFFF, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY_TYPE_MASK,

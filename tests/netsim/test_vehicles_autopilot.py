@@ -278,3 +278,25 @@ def test_without_a_position_estimate_no_positions_and_arming_is_temporarily_reje
             assert not kinds & {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HOME_POSITION"}
         finally:
             gcs.close()
+
+
+def test_autopilot_flags_and_their_bad_values() -> None:
+    from netsim.vehicles import UsageError, _Parser, add_arguments, config_from_args
+
+    parser = _Parser()
+    add_arguments(parser)
+    args = ["--count", "3", "--autopilot", "ardupilot", "--not-ready", "0, 2",
+            "--estimate-delay-s", "1.5", "--start-offboard"]  # fmt: skip
+    options = config_from_args(parser.parse_args(args)).autopilot
+    assert options == AutopilotOptions(
+        flavour=Flavour.ARDUPILOT, not_ready=frozenset({0, 2}), estimate_delay_s=1.5,
+        start_engaged=True,
+    )  # fmt: skip
+    assert config_from_args(parser.parse_args(["--count", "1"])).autopilot == AutopilotOptions()
+    for bad, match in [
+        (["--not-ready", "a,b"], "--not-ready: not a list of indices: 'a,b'"),
+        (["--estimate-delay-s", "-1"], "estimate delay must be >= 0 s"),
+        (["--autopilot", "inav"], "invalid choice: 'inav'"),
+    ]:
+        with pytest.raises(UsageError, match=match):
+            config_from_args(parser.parse_args(["--count", "1", *bad]))
