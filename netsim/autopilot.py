@@ -19,7 +19,8 @@ failsafe.
   is; offboard is TEMPORARILY_REJECTED on PX4 unless a setpoint came within the
   setpoint timeout (PX4 wants the stream first; ArduCopter GUIDED does not); other modes DENIED.
   MAV_CMD_REQUEST_MESSAGE (AUTOPILOT_VERSION, HOME_POSITION, ...), REQUEST_AUTOPILOT_CAPABILITIES,
-  SET_MESSAGE_INTERVAL (accepted, rates unchanged); anything else UNSUPPORTED.  Every answer
+  SET_MESSAGE_INTERVAL (accepted, rates unchanged); anything else UNSUPPORTED.  A PING request
+  is answered (:func:`ping_reply`).  Every answer
   other than ACCEPTED is counted in :attr:`Autopilot.counters` and explained in a STATUSTEXT.
 * **Failsafe.** In offboard, when no setpoint came for more than ``setpoint_timeout_ms``: hold
   (where it is), then, ``hold_before_land_ms`` later, land: descend at ``land_speed_mps`` to the
@@ -54,6 +55,7 @@ __all__ = [
     "Origin",
     "add_autopilot_arguments",
     "autopilot_options_from_args",
+    "ping_reply",
     "position_messages",
     "total_counters",
 ]
@@ -446,6 +448,16 @@ class Autopilot:
             time_ms & 0xFFFFFFFF, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY_TYPE_MASK,
             n, e, d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
         )  # fmt: skip
+
+
+def ping_reply(msg: Message) -> Message | None:
+    """The answer to a PING request (target 0/0, as MAVSDK sends): the same time and sequence,
+    addressed to the sender; None for a PING that is itself an answer."""
+    if msg.target_system != 0 or msg.target_component != 0:
+        return None
+    return mavlink.MAVLink_ping_message(
+        msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()
+    )
 
 
 def _text(severity: int, text: str) -> Message:

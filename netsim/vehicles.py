@@ -91,6 +91,7 @@ from netsim.autopilot import (
     add_autopilot_arguments,
     autopilot_options_from_args,
     home_message,
+    ping_reply,
     position_messages,
     total_counters,
 )
@@ -487,6 +488,8 @@ class VehicleEmulator:
                 else:
                     self._add_peer(vehicle, addr)
                     self._command(vehicle, msg, addr)
+            elif kind == mavlink.MAVLINK_MSG_ID_PING and (reply := ping_reply(msg)) is not None:
+                self._send(vehicle, vehicle.codec.encode(reply), only_to=addr)
             elif kind == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
                 if msg.target_system not in (0, vehicle.codec.system_id) or (
                     msg.target_component not in (0, AUTOPILOT_COMPONENT)

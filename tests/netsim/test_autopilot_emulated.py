@@ -29,6 +29,7 @@ from netsim.autopilot import (
     AutopilotConfig,
     LandedState,
     home_message,
+    ping_reply,
     position_messages,
 )
 
@@ -267,3 +268,15 @@ def test_position_messages_put_local_ned_on_the_documented_origin() -> None:
     assert (glob.lat, glob.lon) == (round(lat * 1e7), round(lon * 1e7))
     assert (glob.alt, glob.relative_alt) == (498_000, 10_000)
     assert (glob.vx, glob.vy, glob.vz) == (100, -200, 50) and att.yaw == 0.0
+
+
+def test_ping_requests_are_answered_to_the_sender() -> None:
+    ping = mavlink.MAVLink_ping_message(123456789, 7, 0, 0)
+    ping._header = mavlink.MAVLink_header(ping.id, srcSystem=255, srcComponent=190)
+    reply = ping_reply(ping)
+    assert reply is not None
+    assert (reply.time_usec, reply.seq, reply.target_system, reply.target_component) == (
+        123456789, 7, 255, 190,
+    )  # fmt: skip
+    answer = mavlink.MAVLink_ping_message(1, 1, 1, 1)  # an answer: not answered again
+    assert ping_reply(answer) is None

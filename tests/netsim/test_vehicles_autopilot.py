@@ -243,6 +243,7 @@ def test_mavsdk_connects_reads_position_arms_flies_offboard_holds_and_lands(
     assert telemetry.landed_state() == LandedState.ON_GROUND
     assert emu.positions()[0] == pytest.approx((12.0, 23.0, 0.0), abs=1e-3)
     assert emu.autopilot_totals().refused == 0
+    assert emu.totals().unexpected == 0  # everything MAVSDK sent was understood (PING too)
 
 
 def test_mavsdk_sees_a_refused_arm(mavsdk_emulator: tuple[VehicleEmulator, object]) -> None:
