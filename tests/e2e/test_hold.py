@@ -156,7 +156,7 @@ def test_agent_holds_position_when_the_vehicle_or_zenoh_goes_silent(
             procs.start("agent", swarm(
                 "agent", "--id", "0", "--swarm", SWARM, "--direct", "--connect", endpoint,
                 "--vehicle", f"udpout:127.0.0.1:{proxy.port}",
-                "--zenoh-timeout-s", "1.0", "--vehicle-timeout-s", "1.0",
+                "--zenoh-timeout-s", "1.0", "--vehicle-timeout-s", "1.0", "--arm",
             ))  # fmt: skip
             wait_for(lambda: _log_has(procs, "agent", "realtime, T = 0.1"), 30, "the mission")
             start = session.declare_publisher(topics.cmd(SWARM, "start"))
@@ -165,6 +165,8 @@ def test_agent_holds_position_when_the_vehicle_or_zenoh_goes_silent(
             first = telemetry.latest()
             assert first is not None and first["hold"] is None
             assert first["setpoint"] == first["target"]  # the defaults do not bind here
+            # armed and in offboard: the vehicle follows the setpoints (so holding means a change)
+            wait_for(lambda: emu.positions()[0][:2] != (0.0, 0.0), 10, "the vehicle to move")
 
             # --- the vehicle goes silent
             proxy.cut = True
