@@ -54,8 +54,6 @@ Point = tuple[float, float]
 _UINT32 = 2**32
 #: how often the robot publishes its status (phase and counters) on ``.../agent/<i>/status``
 STATUS_PERIOD_S = 1.0
-#: while holding (realtime), the hold setpoint is repeated this often (PX4 offboard wants > 2 Hz)
-HOLD_SETPOINT_PERIOD_S = 0.25
 #: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
 VEHICLE_SERVICE_S = 0.1
 
@@ -446,7 +444,6 @@ class AgentRuntime:
         self.max_step = math.inf  #: normalised
         self.hold: Hold | None = None
         self._zenoh_heard_s: float | None = None
-        self._next_hold_setpoint_s = 0.0
         self._last_setpoint: Point | None = None
 
     # -- setup
@@ -709,8 +706,6 @@ class AgentRuntime:
                     wait = min(wait, max(0.0, self._next_initial_s - now))
                 # lockstep waits for the vehicle's report; realtime reads it at step time only
                 wake_on = [self.link.fileno()] if self.pacer.wake_on_vehicle else []
-                if self.hold is not None:
-                    wait = min(wait, max(0.0, self._next_hold_setpoint_s - now))
                 if isinstance(self.pacer, RealtimePacer):  # the setpoint stream between steps
                     wait = min(wait, VEHICLE_SERVICE_S)
                 self.queue.wait(min(wait, 1.0), wake_on)
@@ -780,8 +775,10 @@ class AgentRuntime:
         return point
 
     def _watch_links(self, now_s: float) -> None:
-        """Realtime: enter or leave the hold (one log line each); while holding, stream the
-        current position as the setpoint.  Lockstep sends nothing without a tick, so it never
+        """Realtime: enter or leave the hold (one log line each).  Entering it sends the current
+        position as the setpoint at once; from then on each step sends the position
+        (:meth:`_safe_setpoint`) and the link's keepalive repeats it between steps, so the
+        stream stays above PX4's 2 Hz.  Lockstep sends nothing without a tick, so it never
         needs to hold."""
         pacer = self.pacer
         if not isinstance(pacer, RealtimePacer) or not pacer.started():
@@ -798,17 +795,18 @@ class AgentRuntime:
                          " s)")  # fmt: skip
                 if self.hold is None:
                     self.counters.holds += 1
-                self._next_hold_setpoint_s = now_s
+                    self._send_hold_setpoint(now_s, pacer)
             self.hold = reason
-        if self.hold is not None and now_s >= self._next_hold_setpoint_s:
-            pos = self.link.position()
-            if pos is not None:
-                down = self.link.down_m()
-                ms = int((now_s - pacer.boot_s) * 1000.0) % _UINT32
-                self.link.send_target(pos[0], pos[1], down if down is not None else 0.0, ms)
-                assert self.spec is not None
-                self._last_setpoint = from_ned_m(pos[0], pos[1], self.spec.scale_m)
-            self._next_hold_setpoint_s = now_s + HOLD_SETPOINT_PERIOD_S
+
+    def _send_hold_setpoint(self, now_s: float, pacer: RealtimePacer) -> None:
+        pos = self.link.position()
+        if pos is None:
+            return
+        down = self.link.down_m()
+        ms = int((now_s - pacer.boot_s) * 1000.0) % _UINT32
+        self.link.send_target(pos[0], pos[1], down if down is not None else 0.0, ms)
+        assert self.spec is not None
+        self._last_setpoint = from_ned_m(pos[0], pos[1], self.spec.scale_m)
 
     def close(self) -> None:
         for entity in reversed(self._keep):
