@@ -41,6 +41,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle-base-port", type=int, default=DEFAULT_VEHICLE_BASE_PORT)
     p.add_argument("--sysid", type=int, help="vehicle's MAVLink system id (default ID%%254+1)")
     p.add_argument(
+        "--learn-sysid",
+        action="store_true",
+        help="join the system of the first autopilot heard on the link (--sysid until then)",
+    )
+    p.add_argument(
         "--direct",
         action="store_true",
         help="hear neighbours' tx directly (real radios) instead of the relay's rx",
@@ -122,6 +127,7 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
         swarm=args.swarm,
         vehicle_url=url,
         system_id=sysid,
+        learn_system_id=args.learn_sysid,
         inbox=InboxMode.DIRECT if args.direct else InboxMode.RELAYED,
         zenoh=options_from_args(args),
         step_timeout_s=args.step_timeout_s,
@@ -166,7 +172,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         signing = None
         if config.signing_key is not None:
             signing = Signing.from_files(config.signing_key, config.signing_state, log)
-        link = VehicleLink(config.vehicle_url, config.system_id, log=log, signing=signing)
+        link = VehicleLink(
+            config.vehicle_url,
+            config.system_id,
+            log=log,
+            signing=signing,
+            learn_system_id=config.learn_system_id,
+        )
         if signing is not None:
             log(f"signing: key {config.signing_key}, timestamps in {config.signing_state}")
     except SigningError as exc:

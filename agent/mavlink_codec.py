@@ -97,6 +97,13 @@ class DatagramCodec:
         """The pymavlink protocol object, for its ``*_encode`` message constructors."""
         return self._mav
 
+    def adopt_system_id(self, system_id: int) -> None:
+        """Send as ``system_id`` from now on (an agent joining the autopilot's system)."""
+        if not 1 <= system_id <= 255:
+            raise ValueError(f"MAVLink system id must be in 1..255, got {system_id}")
+        self._mav.srcSystem = system_id
+        self.system_id = system_id
+
     def encode(self, message: mavlink.MAVLink_message) -> bytes:
         """The frame bytes of ``message``; advances this link's sequence number."""
         if self.signing is not None:

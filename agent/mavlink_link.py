@@ -106,9 +106,12 @@ class VehicleLink:
         *,
         log: Callable[[str], None] | None = None,
         signing: Signing | None = None,
+        learn_system_id: bool = False,
     ) -> None:
         """Open the transport and send the first HEARTBEAT.  ``scale_m`` is the metres of one
-        normalised unit, used only by :meth:`position_point` / :meth:`send_point`.
+        normalised unit, used only by :meth:`position_point` / :meth:`send_point`.  With
+        ``learn_system_id``, ``system_id`` is only provisional: the link joins the system of the
+        first autopilot it hears (logged once).
 
         Raises ValueError for a bad ``url`` or id, OSError when a UDP socket cannot be opened
         (``udpin`` on a port already in use: no SO_REUSEADDR, so it fails instead of sharing).
@@ -141,6 +144,7 @@ class VehicleLink:
         self.autopilot = Sequencer(self._log)
         self.autopilot_component = AUTOPILOT_COMPONENT  #: learned from its first HEARTBEAT
         self._learned_component = False
+        self._learn_system_id = learn_system_id
         self._warned_system = False
         self._keepalive = False
         self._control_started = False
@@ -217,11 +221,16 @@ class VehicleLink:
 
     def _learn_component(self, msg: mavlink.MAVLink_message) -> None:
         """The first HEARTBEAT of an autopilot on our system names its component; one on
-        another system is reported once (a wrong ``--sysid`` is otherwise silent)."""
+        another system is adopted (``learn_system_id``) or else reported once (a wrong
+        ``--sysid`` is otherwise silent)."""
         if self._learned_component or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return
         if msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
             return
+        if self._learn_system_id and msg.get_srcSystem() != self.system_id:
+            self.system_id = msg.get_srcSystem()
+            self._codec.adopt_system_id(self.system_id)
+            self._log(f"joined system {self.system_id}: its autopilot's (--learn-sysid)")
         if msg.get_srcSystem() == self.system_id:
             self._learned_component = True
             self.autopilot_component = msg.get_srcComponent()

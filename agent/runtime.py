@@ -71,6 +71,7 @@ class AgentConfig:
     swarm: str
     vehicle_url: str
     system_id: int
+    learn_system_id: bool = False  #: join the system of the first autopilot heard instead
     inbox: InboxMode = InboxMode.RELAYED
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     step_timeout_s: float = 5.0  #: lockstep: longest wait for the rx batch and the position

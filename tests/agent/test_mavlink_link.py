@@ -17,6 +17,7 @@ from harness import emulator_thread, wait_for
 
 from agent.mavlink_codec import (
     AUTOPILOT_COMPONENT,
+    ONBOARD_COMPONENT,
     POSITION_ONLY_TYPE_MASK,
     DatagramCodec,
 )
@@ -299,3 +300,31 @@ def test_link_learns_the_autopilot_component_and_reports_a_wrong_system_once(
         while msgs[0].get_type() != "SET_POSITION_TARGET_LOCAL_NED":
             msgs, _ = fake_vehicle.recv()
         assert (msgs[0].target_system, msgs[0].target_component) == (1, 42)
+
+
+def test_link_with_learn_system_id_joins_the_autopilots_system() -> None:
+    lines: list[str] = []
+    vehicle = FakeVehicle(sysid=42)
+    try:
+        url = f"udpout:127.0.0.1:{vehicle.port}"
+        with VehicleLink(url, 1, log=lines.append, learn_system_id=True) as link:
+            msgs, agent_addr = vehicle.recv()
+            assert msgs[0].get_srcSystem() == 1  # provisional, until an autopilot is heard
+            px4_heartbeat = (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 1, 1 << 16, 3)
+            vehicle.sock.sendto(
+                vehicle.codec.encode(vehicle.codec.mav.heartbeat_encode(*px4_heartbeat)),
+                agent_addr,
+            )
+            vehicle.position(agent_addr, 100, 3.0, 4.0)
+            wait_for(lambda: (link.poll(), link.position())[1] is not None)
+            assert link.system_id == 42 and link.position() == (3.0, 4.0, 100)
+            assert "joined system 42: its autopilot's (--learn-sysid)" in lines
+            link.send_target(1.0, 2.0, 0.0, 0)
+            msgs, _ = vehicle.recv()
+            while msgs[0].get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+                msgs, _ = vehicle.recv()
+            sp = msgs[0]
+            assert (sp.get_srcSystem(), sp.get_srcComponent()) == (42, ONBOARD_COMPONENT)
+            assert (sp.target_system, sp.target_component) == (42, AUTOPILOT_COMPONENT)
+    finally:
+        vehicle.close()
