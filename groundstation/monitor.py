@@ -121,6 +121,7 @@ class Row:
     live: tuple[int, ...]
     true_sigma: float
     at_cvt: bool
+    cells: tuple[Cell, ...] = ()  #: the cells the robots in ``live`` computed, in that order
 
 
 class Monitor:
@@ -318,7 +319,7 @@ class Monitor:
                 f"disconnected at step {k}" if not stats.connected else f"collision at step {k}"
             )
         self.last_row_s = time.monotonic() if self.lockstep else self.last_row_s
-        return Row(k, tuple(live), true_sigma, at_cvt)
+        return Row(k, tuple(live), true_sigma, at_cvt, tuple(tele[i].cell for i in live))
 
     def done(self) -> bool:
         """The mission has ended: CVT over the final region, or the step budget spent."""

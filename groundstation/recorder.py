@@ -55,18 +55,15 @@ from mcap.writer import CompressionType, Writer
 from agent import topics, wire
 from agent.consensus import UNKNOWN_AGE
 from agent.events import WakeQueue, sample_callback
-from agent.mission_codec import SWARM_ID, MissionError, decode_mission
-from agent.topics import ControlError, decode_ack
+from agent.mission_codec import SWARM_ID
 from agent.zenoh_config import add_zenoh_args, open_session, options_from_args
+from groundstation.derive import Derivation
 from netsim.truth import decode_truth
 
 FLUSH_S = 0.5  #: close and write the chunk in progress at least this often
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
 WIRE_ENCODING = f"cvt-swarm-wire/{wire.VERSION}"
 TRUTH_ENCODING = "cvt-swarm-truth/1"
-#: a robot's liveliness end counts for the derived metrics only this long after it came: Zenoh
-#: delivers liveliness ahead of queued data, so the robot's last samples may still be coming
-DEAD_GRACE_S = 1.0
 READY_ROLE = "recorder"  #: liveliness ``swarm/<s>/alive/recorder/0`` once subscribed
 
 
@@ -146,14 +143,23 @@ _DECODED_SCHEMAS: dict[str, dict[str, Any]] = {
         vehicles={"type": "array", "items": _obj(index=_INT, north_m=_NUM, east_m=_NUM)},
     ),
     "cvt_swarm.Alive": _obj(key=_STR, role=_STR, id=_INT, alive={"type": "boolean"}),
-    "cvt_swarm.Metrics": _obj(
+    "cvt_swarm.Metrics": _obj(  # netsim.sim.METRIC_COLUMNS, and who was in the step
         step=_INT,
         alive=_INT,
+        progress=_NUM,
+        progress_spread=_NUM,
         coverage_disk=_NUM,
+        coverage_cell=_NUM,
         n_min=_NUM,
         e_max=_NUM,
-        v=_NUM,
+        d_max=_NUM,
+        region_d=_NUM,
         connected={"type": "boolean"},
+        collisions=_INT,
+        residual=_NUM,
+        v=_NUM,
+        o=_NUM,
+        live=_INTS,
     ),
     "cvt_swarm.Other": {"type": "object"},
 }
@@ -254,13 +260,21 @@ def _families() -> list[_Family]:
 class Recorder:
     """Turns received samples into MCAP records on ``stream``; call :meth:`finish` at the end."""
 
-    def __init__(self, stream: IO[bytes], swarm: str, derived: bool = True) -> None:
+    def __init__(
+        self,
+        stream: IO[bytes],
+        swarm: str,
+        derived: bool = True,
+        run_meta: dict[str, str] | None = None,
+    ) -> None:
         self.swarm = swarm
         self.prefix = f"swarm/{swarm}/"
         compression = CompressionType.ZSTD
         self.writer = Writer(stream, chunk_size=CHUNK_BYTES, compression=compression)
         self.writer.start(profile="", library="cvt-swarm recorder")
         self.writer.add_metadata("swarm", {"swarm": swarm, "started_ns": str(time.time_ns())})
+        if run_meta:  # the run's settings beyond the mission (groundstation.derive.RunInfo)
+            self.writer.add_metadata("run", dict(run_meta))
         self.families = _families()
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
@@ -272,11 +286,11 @@ class Recorder:
         self.dirty = False
         self.last_flush = time.monotonic()
         self.derived = derived
-        self.monitor: Any = None
+        self.derivation = Derivation()
         self.derived_error = ""
         self.latest_ns = 0  #: receive time of the newest sample so far
-        self.pending_dead: dict[str, float] = {}  #: liveliness key -> when its end came
-        self.pending_removed: list[tuple[int, list[int]]] = []  #: ground/ack (step, removed)
+        self.live: Any = None  #: a foxglove-sdk context serving the derived channels live
+        self.live_channels: dict[str, Any] = {}
 
     # -- channels
 
@@ -339,7 +353,10 @@ class Recorder:
                 dtopic = topic + "/decoded"
                 self._write(self._json_channel(dtopic, schema), dtopic, data, received_ns, pub_ns)
         if self.derived:
-            self._feed_monitor(family.name, key, payload)
+            try:
+                self.derivation.on_sample(topic, payload, received_ns / 1e9)
+            except Exception as exc:  # the metrics must never stop the recording
+                self._derived_failed(exc)
 
     def on_alive(self, received_ns: int, key: str, deleted: bool) -> None:
         self.latest_ns = max(self.latest_ns, received_ns)
@@ -353,95 +370,87 @@ class Recorder:
             received_ns,
             received_ns,
         )
-        if self.monitor is not None:
-            if deleted:  # later: the router may deliver a token's end before its last data
-                self.pending_dead.setdefault(key, time.monotonic())
-            else:
-                self.pending_dead.pop(key, None)
-                self.monitor.on_alive(key, deleted)
+        if self.derived:
+            self.derivation.on_alive(key, not deleted, received_ns / 1e9)
 
-    # -- derived metrics
+    # -- derived metrics and scenes
 
-    def _feed_monitor(self, family: str, key: str, payload: bytes) -> None:
-        try:
-            if family == "cvt_swarm.Mission" and self.monitor is None:
-                self._start_monitor(payload)
-            elif self.monitor is None:
-                return
-            elif family == "cvt_swarm.Truth":
-                self.monitor.on_truth(payload)
-            elif family == "cvt_swarm.Telemetry":
-                self.monitor.on_telemetry(key, payload, time.monotonic())
-            elif family == "cvt_swarm.Ack":  # removed after row ack.step, as swarm up does
-                ack = decode_ack(payload)
-                removed = [i for i in ack.removed if 0 <= i < self.monitor.n]
-                if removed:
-                    self.pending_removed.append((ack.step, removed))
-        except ControlError:
-            self.malformed[key] += 1
-        except Exception as exc:  # the metrics must never stop the recording
-            self._derived_failed(exc)
-
-    def _start_monitor(self, payload: bytes) -> None:
-        from groundstation.monitor import Monitor
-        from netsim.sim import SimConfig
-
-        try:
-            spec = decode_mission(payload)
-        except MissionError:
-            return
-        m = spec.mission
-        config = SimConfig(
-            trajectory=m.trajectory,
-            params=m.params,
-            method=m.method,
-            constant_eta=spec.constant_eta if spec.constant_eta is not None else 0.1,
-            vehicle_scale_m=spec.scale_m,
-        )
-        self.monitor = Monitor(spec, config, row_deadline_s=11.0)
+    @property
+    def monitor(self) -> Any:
+        return self.derivation.monitor
 
     def _derived_failed(self, exc: Exception) -> None:
         self.derived_error = f"{type(exc).__name__}: {exc}"
         self.derived = False
-        self.monitor = None
+        self.derivation = Derivation()
 
-    def poll_derived(self) -> None:
-        """Rows the data so far completes, stamped with the receive time of the latest sample
-        (the one that completed them), so the channel's log times never go back."""
-        if self.monitor is None:
+    def poll_derived(self, now_s: float | None = None) -> None:
+        """Rows the data so far completes (``now_s``: seconds since the epoch, default now),
+        stamped with the receive time of the latest sample (the one that completed them), so
+        the channels' log times never go back."""
+        if not self.derived or self.monitor is None:
             return
         now_ns = self.latest_ns
         from netsim.sim import METRIC_COLUMNS
 
         try:
-            now_s = time.monotonic()
-            rows = self.monitor.poll(now_s)
-            while True:
-                due = [a for a in self.pending_removed if a[0] < self.monitor.next_step]
-                for ack in due:
-                    self.pending_removed.remove(ack)
-                    self.monitor.mark_dead(ack[1])
-                gone = [k for k, t in self.pending_dead.items() if now_s - t >= DEAD_GRACE_S]
-                for key in gone:
-                    del self.pending_dead[key]
-                    self.monitor.on_alive(key, True)
-                if not (due or gone):
-                    break
-                rows += self.monitor.poll(now_s)
-            metrics = self.monitor.result.metrics
+            rows = self.derivation.poll(time.time() if now_s is None else now_s)
+            monitor = self.monitor
+            metrics = monitor.result.metrics
             for row in rows:
                 k = metrics["step"].index(row.step)
                 obj = {c: _jsonable(metrics[c][k]) for c in METRIC_COLUMNS if c in metrics}
                 obj["live"] = list(row.live)
-                self._write(
-                    self._json_channel("/derived/metrics", "cvt_swarm.Metrics"),
-                    "/derived/metrics",
-                    _dumps(obj),
-                    now_ns,
-                    now_ns,
-                )
+                self._derived("/derived/metrics", _dumps(obj), now_ns)
+                self._scene(row, monitor.result.positions[k][list(row.live)], now_ns)
         except Exception as exc:
             self._derived_failed(exc)
+
+    def _scene(self, row: Any, positions: Any, now_ns: int) -> None:
+        from groundstation.scene import SCHEMA, scene_updates
+
+        spec = self.monitor.spec
+        region = spec.mission.trajectory.vertices_at(row.true_sigma)
+        scenes = scene_updates(
+            now_ns,
+            row.step,
+            row.live,
+            positions,
+            row.cells,
+            region,
+            spec.mission.params.r,
+            spec.scale_m,
+        )
+        for topic, update in scenes.items():
+            cid = self._channel(topic, SCHEMA.name, SCHEMA.encoding, SCHEMA.encoding, SCHEMA.data)
+            self._write(cid, topic, update.encode(), now_ns, now_ns)
+            if self.live is not None:
+                self._live_channel(topic).log(update, log_time=now_ns)
+
+    def _derived(self, topic: str, data: bytes, now_ns: int) -> None:
+        self._write(self._json_channel(topic, "cvt_swarm.Metrics"), topic, data, now_ns, now_ns)
+        if self.live is not None:
+            self._live_channel(topic).log(data, log_time=now_ns)
+
+    def _live_channel(self, topic: str) -> Any:
+        import foxglove
+        from foxglove.channels import SceneUpdateChannel
+
+        channel = self.live_channels.get(topic)
+        if channel is None:
+            if topic.startswith("/scene/"):
+                channel = SceneUpdateChannel(topic, context=self.live)
+            else:
+                schema = foxglove.Schema(
+                    name="cvt_swarm.Metrics",
+                    encoding="jsonschema",
+                    data=_dumps(_DECODED_SCHEMAS["cvt_swarm.Metrics"]),
+                )
+                channel = foxglove.Channel(
+                    topic, message_encoding="json", schema=schema, context=self.live
+                )
+            self.live_channels[topic] = channel
+        return channel
 
     # -- output
 
@@ -501,13 +510,14 @@ def record(
     stop: threading.Event,
     log: Callable[[str], None],
     derived: bool = True,
+    run_meta: dict[str, str] | None = None,
 ) -> Recorder:
     """Record until ``stop`` is set; the file is finished on return (also on errors)."""
     try:
         stream = path.open("wb")
     except OSError as exc:
         raise UsageError(f"{path}: cannot write: {exc.strerror or exc}") from exc
-    rec = Recorder(stream, swarm, derived=derived)
+    rec = Recorder(stream, swarm, derived=derived, run_meta=run_meta)
     q = WakeQueue()
     session = None
     keep: list[Any] = []
@@ -651,7 +661,16 @@ def build_parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("record", help="record every topic of a swarm into an MCAP file")
     rec.add_argument("file", type=Path, help="the MCAP file to write")
     rec.add_argument("--swarm", default="default", help="swarm id <s> (default 'default')")
-    rec.add_argument("--no-derived", action="store_true", help="no /derived/metrics channel")
+    rec.add_argument(
+        "--no-derived", action="store_true", help="no /derived/metrics and /scene channels"
+    )
+    rec.add_argument(
+        "--meta",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="run settings for the MCAP metadata 'run' (scenario, seed, max_steps, ...)",
+    )
     add_zenoh_args(rec)
     rcv = sub.add_parser("recover", help="rewrite a truncated MCAP file as a complete one")
     rcv.add_argument("input", type=Path)
@@ -677,7 +696,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not SWARM_ID.fullmatch(args.swarm):
             raise UsageError(f"--swarm: not a valid swarm id: {args.swarm!r}")
         options = options_from_args(args)
-        return _run_record(args.file, args.swarm, options, not args.no_derived)
+        meta = dict(_key_value(text) for text in args.meta)
+        return _run_record(args.file, args.swarm, options, not args.no_derived, meta)
     except UsageError as exc:
         print(f"swarm gs: {exc}", file=sys.stderr)
         return 2
@@ -685,7 +705,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
-def _run_record(path: Path, swarm: str, options: Any, derived: bool) -> int:
+def _key_value(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise UsageError(f"--meta: expected KEY=VALUE, got {text!r}")
+    return key, value
+
+
+def _run_record(path: Path, swarm: str, options: Any, derived: bool, meta: dict[str, str]) -> int:
     stop = threading.Event()
     opened = threading.Event()
 
@@ -701,7 +728,7 @@ def _run_record(path: Path, swarm: str, options: Any, derived: bool) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        rec = record(path, swarm, factory, stop, _log, derived)
+        rec = record(path, swarm, factory, stop, _log, derived, meta)
     except _Stop:
         _log(f"recorder: stopped before connecting; {path} finished empty")
         return 0

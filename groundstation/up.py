@@ -530,10 +530,26 @@ def _start_recorder(
     from groundstation.recorder import wait_ready
 
     argv = [sys.executable, "-m", "groundstation.recorder", "record", str(config.record)]
-    child = sup.start("recorder", None, [*argv, "--swarm", s, *zargs])
+    meta = [f"--meta={k}={v}" for k, v in _run_meta(config).items()]  # for swarm gs report
+    child = sup.start("recorder", None, [*argv, "--swarm", s, *meta, *zargs])
     if not wait_ready(session, s, 30.0, lambda: child.popen.poll() is None):
         log(f"up: the recorder is not subscribed (see {child.log_path})")
     return child
+
+
+def _run_meta(config: UpConfig) -> dict[str, str]:
+    """The run's settings a recording needs beyond the mission (groundstation.derive.RunInfo)."""
+    sim = config.sim
+    meta = {
+        "scenario": config.scenario_name,
+        "seed": str(sim.seed),
+        "max_steps": str(sim.max_steps),
+        "cvt_tolerance": repr(sim.cvt_tolerance),
+    }
+    if config.use_scenario_fault and sim.fault is not None:
+        meta["fault_fraction"] = repr(sim.fault.fraction)
+        meta["fault_at_progress"] = repr(sim.fault.at_progress)
+    return meta
 
 
 def _ignore_signals() -> None:
