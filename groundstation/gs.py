@@ -14,6 +14,7 @@ from collections.abc import Sequence
 COMMANDS = {
     "record": "groundstation.recorder",
     "recover": "groundstation.recorder",
+    "report": "groundstation.report",
 }
 
 
