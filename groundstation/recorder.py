@@ -58,6 +58,7 @@ from agent.events import WakeQueue, sample_callback
 from agent.mission_codec import SWARM_ID
 from agent.zenoh_config import add_zenoh_args, open_session, options_from_args
 from groundstation.derive import Derivation
+from groundstation.live import LiveError, LiveView
 from netsim.truth import decode_truth
 
 FLUSH_S = 0.5  #: close and write the chunk in progress at least this often
@@ -289,8 +290,7 @@ class Recorder:
         self.derivation = Derivation()
         self.derived_error = ""
         self.latest_ns = 0  #: receive time of the newest sample so far
-        self.live: Any = None  #: a foxglove-sdk context serving the derived channels live
-        self.live_channels: dict[str, Any] = {}
+        self.live: LiveView | None = None  #: ``--live``: the derived channels, served
 
     # -- channels
 
@@ -425,32 +425,12 @@ class Recorder:
             cid = self._channel(topic, SCHEMA.name, SCHEMA.encoding, SCHEMA.encoding, SCHEMA.data)
             self._write(cid, topic, update.encode(), now_ns, now_ns)
             if self.live is not None:
-                self._live_channel(topic).log(update, log_time=now_ns)
+                self.live.log(topic, update, now_ns)
 
     def _derived(self, topic: str, data: bytes, now_ns: int) -> None:
         self._write(self._json_channel(topic, "cvt_swarm.Metrics"), topic, data, now_ns, now_ns)
         if self.live is not None:
-            self._live_channel(topic).log(data, log_time=now_ns)
-
-    def _live_channel(self, topic: str) -> Any:
-        import foxglove
-        from foxglove.channels import SceneUpdateChannel
-
-        channel = self.live_channels.get(topic)
-        if channel is None:
-            if topic.startswith("/scene/"):
-                channel = SceneUpdateChannel(topic, context=self.live)
-            else:
-                schema = foxglove.Schema(
-                    name="cvt_swarm.Metrics",
-                    encoding="jsonschema",
-                    data=_dumps(_DECODED_SCHEMAS["cvt_swarm.Metrics"]),
-                )
-                channel = foxglove.Channel(
-                    topic, message_encoding="json", schema=schema, context=self.live
-                )
-            self.live_channels[topic] = channel
-        return channel
+            self.live.log(topic, data, now_ns)
 
     # -- output
 
@@ -463,6 +443,11 @@ class Recorder:
 
     def finish(self) -> None:
         self.writer.finish()
+
+
+def metrics_schema() -> bytes:
+    """The JSON Schema of ``/derived/metrics`` rows."""
+    return _dumps(_DECODED_SCHEMAS["cvt_swarm.Metrics"])
 
 
 def _jsonable(value: Any) -> Any:
@@ -511,8 +496,10 @@ def record(
     log: Callable[[str], None],
     derived: bool = True,
     run_meta: dict[str, str] | None = None,
+    live: tuple[str, int] | None = None,
 ) -> Recorder:
-    """Record until ``stop`` is set; the file is finished on return (also on errors)."""
+    """Record until ``stop`` is set; the file is finished on return (also on errors).
+    ``live``: (host, port) of a Foxglove WebSocket server for the derived channels."""
     try:
         stream = path.open("wb")
     except OSError as exc:
@@ -522,6 +509,12 @@ def record(
     session = None
     keep: list[Any] = []
     try:
+        if live is not None:
+            try:
+                rec.live = LiveView(*live, f"cvt-swarm {swarm}", metrics_schema())
+            except LiveError as exc:
+                raise UsageError(str(exc)) from None
+            log(f"recorder: Foxglove live view on {rec.live.url}")
         session = session_factory()
         keep.append(session.declare_subscriber(f"swarm/{swarm}/**", sample_callback(q, "s")))
         keep.append(
@@ -558,6 +551,8 @@ def record(
                 entity.undeclare()
         rec.finish()
         stream.close()
+        if rec.live is not None:
+            rec.live.stop()
         if session is not None:
             with contextlib.suppress(zenoh.ZError):
                 session.close()
@@ -665,6 +660,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-derived", action="store_true", help="no /derived/metrics and /scene channels"
     )
     rec.add_argument(
+        "--live",
+        type=int,
+        metavar="PORT",
+        help="also serve the scene and metrics channels live (Foxglove WebSocket; 0: any port)",
+    )
+    rec.add_argument("--live-host", default="127.0.0.1", help="the live server's address")
+    rec.add_argument(
         "--meta",
         action="append",
         default=[],
@@ -697,7 +699,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f"--swarm: not a valid swarm id: {args.swarm!r}")
         options = options_from_args(args)
         meta = dict(_key_value(text) for text in args.meta)
-        return _run_record(args.file, args.swarm, options, not args.no_derived, meta)
+        if args.live is not None and not 0 <= args.live <= 65535:
+            raise UsageError(f"--live: not a port: {args.live}")
+        if args.live is not None and args.no_derived:
+            raise UsageError("--live serves the derived channels: not with --no-derived")
+        live = None if args.live is None else (args.live_host, args.live)
+        return _run_record(args.file, args.swarm, options, not args.no_derived, meta, live)
     except UsageError as exc:
         print(f"swarm gs: {exc}", file=sys.stderr)
         return 2
@@ -712,7 +719,14 @@ def _key_value(text: str) -> tuple[str, str]:
     return key, value
 
 
-def _run_record(path: Path, swarm: str, options: Any, derived: bool, meta: dict[str, str]) -> int:
+def _run_record(
+    path: Path,
+    swarm: str,
+    options: Any,
+    derived: bool,
+    meta: dict[str, str],
+    live: tuple[str, int] | None,
+) -> int:
     stop = threading.Event()
     opened = threading.Event()
 
@@ -728,7 +742,7 @@ def _run_record(path: Path, swarm: str, options: Any, derived: bool, meta: dict[
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        rec = record(path, swarm, factory, stop, _log, derived, meta)
+        rec = record(path, swarm, factory, stop, _log, derived, meta, live)
     except _Stop:
         _log(f"recorder: stopped before connecting; {path} finished empty")
         return 0
