@@ -336,6 +336,10 @@ class Monitor:
         r.steps = self.cvt_reached_at if self.cvt_reached_at is not None else max(steps_run - 1, 0)
         if failure and not r.failure:
             r.failure = failure
+        coverage = r.metrics["coverage_cell"]
+        minimum = self.config.min_coverage_mean
+        if self.cvt_reached_at is not None and not r.failure and np.mean(coverage) < minimum:
+            r.failure = f"mean coverage {100 * np.mean(coverage):.1f}% below {100 * minimum:.0f}%"
         r.success = self.cvt_reached_at is not None and not r.failure
         if self.cvt_reached_at is None and not r.failure:
             r.failure = f"no CVT over the final region within {self.config.max_steps} steps"

@@ -1,0 +1,24 @@
+"""The Monitor's end of a mission is ``netsim.sim.run``'s: success also needs the mean coverage
+by cells (Sec. I: "the coverage of the region is high")."""
+
+from __future__ import annotations
+
+from agent.controller import Method, Mission
+from agent.mission_codec import MissionSpec, TimeMode
+from groundstation.cli import SCENARIO_DIR
+from groundstation.monitor import Monitor
+from netsim.scenario import load_scenario
+from netsim.sim import SimConfig
+
+
+def test_low_mean_coverage_fails_as_in_the_simulator() -> None:
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+    params = sc.mission_params(n=3)
+    spec = MissionSpec(Mission(sc.trajectory, params, Method.PROPOSED, 0), "m", TimeMode.LOCKSTEP,
+                       1.0, 100.0)  # fmt: skip
+    for coverage, failure in ((0.79, "mean coverage 79.0% below 80%"), (0.8, "")):
+        monitor = Monitor(spec, SimConfig(sc.trajectory, params))
+        monitor.result.metrics["coverage_cell"] += [coverage, coverage]
+        monitor.cvt_reached_at = 1  # the swarm reached the CVT over the final region
+        result = monitor.finish([], None)
+        assert (result.failure, result.success) == (failure, not failure)
