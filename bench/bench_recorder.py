@@ -5,7 +5,8 @@
    topics per step either way; realtime adds 1 Hz status, which is small).
 2. Replays every recorded sample of that file into a fresh :class:`Recorder` writing to a
    temporary file, timed: messages/s and MB/s of payload into the writer, with the decoded
-   mirrors and the derived metrics (what ``swarm gs record`` does) and without the metrics.
+   mirrors, the derived metrics and the Foxglove scenes (what ``swarm gs record`` does) and
+   without the metrics and scenes (``--no-derived``).
 
     python bench/bench_recorder.py [-n 10] [--scenario corridor] [--max-steps 200]
 """
@@ -25,6 +26,8 @@ from mcap.reader import make_reader
 from groundstation.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parent.parent
+#: channels the recorder computes (not received samples); /alive comes from liveliness
+WRITTEN_BY_RECORDER = ("/derived", "/alive", "/scene")
 
 
 def replay(samples: list[tuple[int, str, bytes]], swarm: str, out: Path, derived: bool) -> dict:
@@ -35,7 +38,7 @@ def replay(samples: list[tuple[int, str, bytes]], swarm: str, out: Path, derived
             if key == "alive":
                 continue
             rec.on_sample(log_ns, key, data)
-            rec.poll_derived()
+            rec.poll_derived(log_ns / 1e9)  # the recorded clock, as swarm gs report does
         rec.finish()
         dt = time.perf_counter() - t0
     payload = sum(len(d) for _t, _k, d in samples)
@@ -73,7 +76,7 @@ def main() -> int:
         assert summary is not None and summary.statistics is not None
         raw_topics = {
             c.id for c in summary.channels.values()
-            if not c.topic.endswith("/decoded") and not c.topic.startswith(("/derived", "/alive"))
+            if not c.topic.endswith("/decoded") and not c.topic.startswith(WRITTEN_BY_RECORDER)
         }  # fmt: skip
         samples = [
             (m.log_time, f"swarm/{swarm}{c.topic}", m.data)
@@ -103,7 +106,7 @@ def main() -> int:
     for derived in (True, False):
         runs = [replay(samples, swarm, tmp / f"replay-{derived}.mcap", derived) for _ in range(3)]
         r = min(runs, key=lambda x: x["s"])  # the best of 3: the least disturbed by other load
-        label = "mirrors + derived metrics" if derived else "mirrors, no metrics"
+        label = "mirrors + metrics + scenes" if derived else "mirrors only"
         print(
             f"writer ({label}): {r['msg_per_s']:,.0f} received messages/s, "
             f"{r['mb_per_s']:.1f} MB/s of payload ({r['written']} records, {r['s']:.2f} s)"
