@@ -197,6 +197,7 @@ class UpConfig:
     #: not be starved by the simulated robots when they all share this machine's cores
     agent_nice: int = 0
     record: Path | None = None  #: ``--record``: an MCAP file (groundstation.recorder)
+    live: int | None = None  #: ``--live``: the recorder's Foxglove WebSocket port
 
 
 def _leader(positions: np.ndarray, region: np.ndarray) -> int:
@@ -259,6 +260,8 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         raise UsageError("--kill-fraction must be in (0, 1)")
     if args.record is not None and not args.record.parent.is_dir():
         raise UsageError(f"--record: no such folder {args.record.parent}")
+    if args.live is not None and args.record is None:
+        raise UsageError("--live serves the recorder's channels: it needs --record FILE")
     endpoint = args.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -301,6 +304,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         direct=args.direct,
         agent_nice=args.agent_nice,
         record=args.record,
+        live=args.live,
     )
 
 
@@ -531,7 +535,8 @@ def _start_recorder(
 
     argv = [sys.executable, "-m", "groundstation.recorder", "record", str(config.record)]
     meta = [f"--meta={k}={v}" for k, v in _run_meta(config).items()]  # for swarm gs report
-    child = sup.start("recorder", None, [*argv, "--swarm", s, *meta, *zargs])
+    live = [] if config.live is None else ["--live", str(config.live)]
+    child = sup.start("recorder", None, [*argv, "--swarm", s, *meta, *live, *zargs])
     if not wait_ready(session, s, 30.0, lambda: child.popen.poll() is None):
         log(f"up: the recorder is not subscribed (see {child.log_path})")
     return child
@@ -627,6 +632,9 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--report", type=Path, help="counters and run details (JSON)")
     up.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     up.add_argument("--record", type=Path, metavar="FILE", help="record every topic (MCAP)")
+    up.add_argument(
+        "--live", type=int, metavar="PORT", help="with --record: Foxglove WebSocket live view"
+    )
 
 
 def cmd_up(args: argparse.Namespace) -> int:

@@ -66,9 +66,13 @@ def recorded(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
     up = _run(
         "up", str(CORRIDOR), "-n", str(N), "--scale-m", repr(SCALE_M), "--json",
         "--record", str(mcap), "--log-dir", str(tmp / "logs"),
-        *(() if fault else ("--no-fault",)),
+        *(("--live", "0") if fault else ("--no-fault",)),
     )  # fmt: skip
     assert up.returncode == 0, up.stderr
+    if fault:  # the recorder also served the live view (what it serves: tests/groundstation)
+        assert (
+            "Foxglove live view on ws://127.0.0.1:" in (tmp / "logs" / "recorder.log").read_text()
+        )
     return Recorded(mcap, json.loads(up.stdout), _simulate(fault), fault)
 
 

@@ -87,6 +87,9 @@ def test_sim_failure_exits_1(short: Path, tmp_path: Path) -> None:
         (["sim", "corridor", "--method", "magic"], "--method"),
         (["experiment", "fig3", "--n", "10,x"], "--n"),
         (["bogus"], "invalid choice"),
+        (["up", "corridor", "--live", "8765"], "--live"),
+        (["gs", "record", "x.mcap", "--live", "70000"], "--live"),
+        (["gs", "report", "x.mcap"], "x.mcap"),
     ],
 )
 def test_bad_flags_give_one_line_and_exit_2(args: list[str], needle: str, tmp_path: Path) -> None:
