@@ -18,7 +18,12 @@ Channels (MCAP topic = the Zenoh key without ``swarm/<s>``; the swarm id is file
   receiver, senders: the relay's delivery graph), ``/truth/decoded``, ``/clock/decoded``.
 * ``/alive``: liveliness changes; ``/derived/metrics``: one row per step (coverage, n_min,
   e_max, v, connectivity, ...) computed by :class:`groundstation.monitor.Monitor`, the
-  functions ``swarm up`` and ``swarm sim`` use, once the mission has been seen.
+  functions ``swarm up`` and ``swarm sim`` use, once the mission has been seen (fed by
+  :class:`groundstation.derive.Derivation`, as ``swarm gs report`` does offline);
+* ``/scene/*``: the step as ``foxglove.SceneUpdate`` s (:mod:`groundstation.scene`), which
+  ``--live PORT`` also serves on a Foxglove WebSocket server (:mod:`groundstation.live`).
+* metadata ``run``: the ``--meta KEY=VALUE`` pairs (``swarm up`` passes the seed, step budget,
+  CVT tolerance and fault: :class:`groundstation.derive.RunInfo`).
 
 Log time = receive time (ns since the epoch); publish time = the sender's attachment time
 where there is one (tx), else the receive time.  Zenoh callbacks only enqueue; this process's
@@ -57,7 +62,7 @@ from agent.consensus import UNKNOWN_AGE
 from agent.events import WakeQueue, sample_callback
 from agent.mission_codec import SWARM_ID
 from agent.zenoh_config import add_zenoh_args, open_session, options_from_args
-from groundstation.derive import Derivation
+from groundstation.derive import Derivation, RunInfo
 from groundstation.live import LiveError, LiveView
 from netsim.truth import decode_truth
 
@@ -287,7 +292,9 @@ class Recorder:
         self.dirty = False
         self.last_flush = time.monotonic()
         self.derived = derived
-        self.derivation = Derivation()
+        #: the run's settings (step budget, CVT tolerance) for the metrics; ValueError if bad
+        self.run = RunInfo.from_metadata(run_meta or {})
+        self.derivation = Derivation(run=self.run)
         self.derived_error = ""
         self.latest_ns = 0  #: receive time of the newest sample so far
         self.live: LiveView | None = None  #: ``--live``: the derived channels, served
@@ -382,7 +389,7 @@ class Recorder:
     def _derived_failed(self, exc: Exception) -> None:
         self.derived_error = f"{type(exc).__name__}: {exc}"
         self.derived = False
-        self.derivation = Derivation()
+        self.derivation = Derivation(run=self.run)
 
     def poll_derived(self, now_s: float | None = None) -> None:
         """Rows the data so far completes (``now_s``: seconds since the epoch, default now),
@@ -504,7 +511,11 @@ def record(
         stream = path.open("wb")
     except OSError as exc:
         raise UsageError(f"{path}: cannot write: {exc.strerror or exc}") from exc
-    rec = Recorder(stream, swarm, derived=derived, run_meta=run_meta)
+    try:
+        rec = Recorder(stream, swarm, derived=derived, run_meta=run_meta)
+    except ValueError as exc:  # a bad --meta value
+        stream.close()
+        raise UsageError(f"--meta: {exc}") from None
     q = WakeQueue()
     session = None
     keep: list[Any] = []

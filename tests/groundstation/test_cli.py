@@ -90,6 +90,8 @@ def test_sim_failure_exits_1(short: Path, tmp_path: Path) -> None:
         (["up", "corridor", "--live", "8765"], "--live"),
         (["gs", "record", "x.mcap", "--live", "70000"], "--live"),
         (["gs", "report", "x.mcap"], "x.mcap"),
+        (["gs", "record", "x.mcap", "--meta", "seed=one"], "seed"),
+        (["gs", "record", "x.mcap", "--meta", "seed"], "KEY=VALUE"),
     ],
 )
 def test_bad_flags_give_one_line_and_exit_2(args: list[str], needle: str, tmp_path: Path) -> None:
