@@ -298,6 +298,8 @@ class Recorder:
         self.derived_error = ""
         self.latest_ns = 0  #: receive time of the newest sample so far
         self.live: LiveView | None = None  #: ``--live``: the derived channels, served
+        #: step -> (receiver, sender) of the messages delivered for it (rx batches of step - 1)
+        self.heard: dict[int, set[tuple[int, int]]] = {}
 
     # -- channels
 
@@ -359,6 +361,9 @@ class Recorder:
             else:
                 dtopic = topic + "/decoded"
                 self._write(self._json_channel(dtopic, schema), dtopic, data, received_ns, pub_ns)
+                if self.derived and schema == "cvt_swarm.decoded.Batch":  # heard at step + 1
+                    pairs = ((obj["receiver"], j) for j in obj["senders"])
+                    self.heard.setdefault(obj["step"] + 1, set()).update(pairs)
         if self.derived:
             try:
                 self.derivation.on_sample(topic, payload, received_ns / 1e9)
@@ -418,6 +423,9 @@ class Recorder:
 
         spec = self.monitor.spec
         region = spec.mission.trajectory.vertices_at(row.true_sigma)
+        heard = self.heard.pop(row.step, set())
+        for k in [k for k in self.heard if k < row.step]:  # steps that got no row
+            del self.heard[k]
         scenes = scene_updates(
             now_ns,
             row.step,
@@ -427,6 +435,7 @@ class Recorder:
             region,
             spec.mission.params.r,
             spec.scale_m,
+            heard,
         )
         for topic, update in scenes.items():
             cid = self._channel(topic, SCHEMA.name, SCHEMA.encoding, SCHEMA.encoding, SCHEMA.data)

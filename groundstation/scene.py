@@ -14,12 +14,14 @@ mission's ``scale_m``; ``agent.units``), z up.  What is drawn:
 * ``/scene/cells``: the cell each robot computed in Alg. 1 (``polygon ∩ disk(r/2)``, the arc
   drawn as a polyline), line loops;
 * ``/scene/disks``: the disk of radius r/2 around each robot (what coverage by disks counts),
-  flat translucent cylinders.
+  flat translucent cylinders;
+* ``/scene/links``: the communication graph of the step, one segment per pair of live robots
+  of which one heard the other (the relay's delivery graph: the messages in their rx batches).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import shapely
@@ -45,7 +47,8 @@ from agent.cell import Cell
 
 FRAME = "mission"
 REGION, ROBOTS, CELLS, DISKS = "/scene/region", "/scene/robots", "/scene/cells", "/scene/disks"
-SCENE_TOPICS = (REGION, ROBOTS, CELLS, DISKS)
+LINKS = "/scene/links"
+SCENE_TOPICS = (REGION, ROBOTS, CELLS, DISKS, LINKS)
 SCHEMA = SceneUpdate.get_schema()  #: foxglove-sdk's (name ``foxglove.SceneUpdate``, protobuf)
 ARC_SEGMENTS = 16  #: segments per quarter circle of a cell's arc
 
@@ -54,6 +57,7 @@ _DISK = Color(r=0.12, g=0.25, b=0.84, a=0.12)
 _CELL = Color(r=0.2, g=0.2, b=0.2, a=0.8)
 _REGION = Color(r=0.0, g=0.0, b=0.0, a=1.0)
 _WHITE = Color(r=1.0, g=1.0, b=1.0, a=1.0)
+_LINK = Color(r=0.5, g=0.5, b=0.5, a=0.6)
 
 
 def _pose(x: float, y: float, z: float = 0.0) -> Pose:
@@ -92,57 +96,66 @@ def scene_updates(
     region: np.ndarray,
     r: float,
     scale_m: float,
+    heard: Iterable[tuple[int, int]] = (),
 ) -> dict[str, SceneUpdate]:
     """Step ``step``'s scenes, by topic, stamped ``stamp_ns``.  ``positions[j]`` is robot
     ``robots[j]``'s true position and ``cells[j]`` its cell (normalised units); ``region`` the
-    true region's vertices."""
+    true region's vertices; ``heard``: (receiver, sender) pairs of the step's deliveries."""
     ts = Timestamp(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
     clear = [SceneEntityDeletion(timestamp=ts, type=SceneEntityDeletionType.All)]
 
     def entity(eid: str, **primitives: object) -> SceneEntity:
         return SceneEntity(timestamp=ts, frame_id=FRAME, id=eid, **primitives)  # type: ignore[arg-type]
 
-    robot_entities = []
-    for i, (x, y) in zip(robots, positions, strict=True):
-        xm, ym = float(x) * scale_m, float(y) * scale_m
-        robot_entities.append(
-            SceneEntity(
-                timestamp=ts,
-                frame_id=FRAME,
-                id=f"robot/{i}",
-                metadata=[
-                    KeyValuePair(key="robot", value=str(i)),
-                    KeyValuePair(key="step", value=str(step)),
-                ],
-                spheres=[
-                    SpherePrimitive(
-                        pose=_pose(xm, ym),
-                        size=Vector3(x=0.1 * r * scale_m, y=0.1 * r * scale_m, z=0.1 * r * scale_m),
-                        color=_BLUE,
-                    )
-                ],
-                texts=[
-                    TextPrimitive(
-                        pose=_pose(xm, ym, 0.1 * r * scale_m),
-                        billboard=True,
-                        font_size=14.0,
-                        scale_invariant=True,
-                        color=_WHITE,
-                        text=str(i),
-                    )
-                ],
-            )
+    at = {
+        i: (float(x) * scale_m, float(y) * scale_m)
+        for i, (x, y) in zip(robots, positions, strict=True)
+    }
+    dot = 0.1 * r * scale_m  #: the sphere's diameter
+    robot_entities = [
+        SceneEntity(
+            timestamp=ts,
+            frame_id=FRAME,
+            id=f"robot/{i}",
+            metadata=[
+                KeyValuePair(key="robot", value=str(i)),
+                KeyValuePair(key="step", value=str(step)),
+            ],
+            spheres=[
+                SpherePrimitive(pose=_pose(x, y), size=Vector3(x=dot, y=dot, z=dot), color=_BLUE)
+            ],
+            texts=[
+                TextPrimitive(
+                    pose=_pose(x, y, dot),
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=_WHITE,
+                    text=str(i),
+                )
+            ],
         )
+        for i, (x, y) in at.items()
+    ]
     disks = [
         CylinderPrimitive(
-            pose=_pose(float(x) * scale_m, float(y) * scale_m),
+            pose=_pose(x, y),
             size=Vector3(x=r * scale_m, y=r * scale_m, z=0.001 * r * scale_m),
             bottom_scale=1.0,
             top_scale=1.0,
             color=_DISK,
         )
-        for x, y in positions
+        for x, y in at.values()
     ]
+    pairs = sorted({(min(a, b), max(a, b)) for a, b in heard if a in at and b in at and a != b})
+    links = LinePrimitive(
+        type=LinePrimitiveLineType.LineList,
+        pose=_pose(0.0, 0.0),
+        thickness=1.0,
+        scale_invariant=True,
+        points=[Point3(x=at[i][0], y=at[i][1]) for pair in pairs for i in pair],
+        color=_LINK,
+    )
     outlines = [cell_outline(c) for c in cells]
     cell_lines = [_loop(o, scale_m, _CELL, 1.0) for o in outlines if len(o)]
     return {
@@ -153,4 +166,5 @@ def scene_updates(
         ROBOTS: SceneUpdate(deletions=clear, entities=robot_entities),
         CELLS: SceneUpdate(deletions=clear, entities=[entity("cells", lines=cell_lines)]),
         DISKS: SceneUpdate(deletions=clear, entities=[entity("disks", cylinders=disks)]),
+        LINKS: SceneUpdate(deletions=clear, entities=[entity("links", lines=[links])]),
     }

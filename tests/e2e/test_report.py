@@ -18,7 +18,8 @@ from mcap.records import Schema
 
 from groundstation.foxglove_layout import LAYOUT_PATH, layout_json
 from groundstation.report import read_recording, replay
-from groundstation.scene import FRAME, ROBOTS, SCENE_TOPICS
+from groundstation.scene import FRAME, LINKS, ROBOTS, SCENE_TOPICS
+from netsim.metrics import pair_stats
 from netsim.scenario import load_scenario
 from netsim.sim import METRIC_COLUMNS, SimConfig, SimResult, run
 
@@ -156,6 +157,26 @@ def test_scene_channels_decode_and_show_the_truth(recorded: Recorded) -> None:
             assert xy == (pos[i][0] * SCALE_M, pos[i][1] * SCALE_M)
             assert xy == pytest.approx(truth[k][i], rel=1e-12)  # the vehicle's truth, in metres
             assert e.texts[0].text == str(i)
+
+
+def test_scene_links_are_the_radio_graph(recorded: Recorded) -> None:
+    """The relay delivered exactly along the simulator's radio: the r-disk graph of the true
+    positions (lockstep, no loss)."""
+    want = recorded.want
+    links = _messages(recorded.mcap, LINKS)
+    cls = _protobuf_class(links[0][0])
+    r = want.config.params.r
+    for k, (_schema, data) in enumerate(links[: len(want.metrics["step"])]):
+        pos = want.positions[k]
+        live = [i for i in range(N) if np.isfinite(pos[i]).all()]
+        stats = pair_stats(pos[live], r, 0.0)
+        radio = {(live[a], live[b]) for a in range(len(live)) for b in stats.neighbours[a]}
+        who = {(pos[i][0] * SCALE_M, pos[i][1] * SCALE_M): i for i in live}
+        (line,) = cls.FromString(data).entities[0].lines
+        ends = [who[(p.x, p.y)] for p in line.points]
+        drawn = {tuple(sorted(ends[j : j + 2])) for j in range(0, len(ends), 2)}
+        assert len(drawn) == len(ends) // 2  # each pair once
+        assert drawn == {(a, b) for a, b in radio if a < b}, k
 
 
 def test_the_layout_is_current_and_names_recorded_topics(recorded: Recorded) -> None:
