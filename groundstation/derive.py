@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 from agent.mission_codec import MissionError, MissionSpec, decode_mission
 from agent.topics import ControlError, decode_ack
@@ -49,24 +49,27 @@ class RunInfo:
     @staticmethod
     def from_metadata(meta: dict[str, str]) -> RunInfo:
         """From the MCAP metadata strings; raises ValueError naming a bad field."""
-
-        def opt(name: str, kind: type) -> object:
-            text = meta.get(name)
-            if text in (None, ""):
-                return None
-            try:
-                return kind(text)
-            except ValueError:
-                raise ValueError(f"run metadata {name}: not a {kind.__name__}: {text!r}") from None
-
         return RunInfo(
             scenario=meta.get("scenario", ""),
-            seed=opt("seed", int),  # type: ignore[arg-type]
-            max_steps=opt("max_steps", int),  # type: ignore[arg-type]
-            cvt_tolerance=opt("cvt_tolerance", float),  # type: ignore[arg-type]
-            fault_fraction=opt("fault_fraction", float),  # type: ignore[arg-type]
-            fault_at_progress=opt("fault_at_progress", float),  # type: ignore[arg-type]
+            seed=_opt(meta, "seed", int),
+            max_steps=_opt(meta, "max_steps", int),
+            cvt_tolerance=_opt(meta, "cvt_tolerance", float),
+            fault_fraction=_opt(meta, "fault_fraction", float),
+            fault_at_progress=_opt(meta, "fault_at_progress", float),
         )
+
+
+_T = TypeVar("_T", int, float)
+
+
+def _opt(meta: dict[str, str], name: str, kind: type[_T]) -> _T | None:
+    text = meta.get(name, "")
+    if text == "":
+        return None
+    try:
+        return kind(text)
+    except ValueError:
+        raise ValueError(f"run metadata {name}: not {kind.__name__}: {text!r}") from None
 
 
 def sim_config(spec: MissionSpec, run: RunInfo) -> SimConfig:
@@ -102,7 +105,6 @@ class Derivation:
     dead_grace_s: float = DEAD_GRACE_S
     row_deadline_s: float = ROW_DEADLINE_S
     monitor: Monitor | None = None
-    spec: MissionSpec | None = None
     malformed: dict[str, int] = field(default_factory=dict)  #: topic -> payloads dropped
     removed: list[int] = field(default_factory=list)  #: robots the acks removed, in order
     removed_at: int | None = None  #: the step of the first removal
@@ -150,7 +152,6 @@ class Derivation:
         except MissionError:
             self.malformed["/mission"] = self.malformed.get("/mission", 0) + 1
             return
-        self.spec = spec
         self.monitor = Monitor(spec, sim_config(spec, self.run), self.row_deadline_s)
 
     def poll(self, now_s: float) -> list[Row]:
