@@ -123,11 +123,13 @@ def replay(recording: Recording) -> Report:
             derivation.on_sample(topic, data, now_s)
         derivation.poll(now_s)
     monitor = derivation.monitor
+    cut = "" if recording.complete else f" (cut short: {recording.stopped_by})"
     if monitor is None:
-        raise UsageError(f"{recording.path}: no valid mission on /mission: not a swarm recording")
+        raise UsageError(f"{recording.path}: no valid mission on /mission{cut}")
     steps = monitor.result.metrics["step"]
     if not steps:
-        raise UsageError(f"{recording.path}: no step to report (no truth and telemetry of step 0)")
+        raise UsageError(f"{recording.path}: no step to report (no truth and telemetry of step 0)"
+                         + cut)  # fmt: skip
     notes = []
     if not recording.complete:
         notes.append(f"the recording was cut short ({recording.stopped_by}); read up to there")
