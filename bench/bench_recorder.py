@@ -8,26 +8,31 @@
    mirrors, the derived metrics and the Foxglove scenes (what ``swarm gs record`` does) and
    without the metrics and scenes (``--no-derived``).
 
-    python bench/bench_recorder.py [-n 10] [--scenario corridor] [--max-steps 200]
+With ``--realtime`` the run is ``swarm up --realtime`` (T = 0.1 s): the size per robot-minute
+of wall time and the recorder's CPU while recording (from its log), as a share of one core.
+
+    python bench/bench_recorder.py [-n 10] [--scenario corridor] [--max-steps 200] [--realtime]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from groundstation.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parent.parent
-#: channels the recorder computes (not received samples); /alive comes from liveliness
-WRITTEN_BY_RECORDER = ("/derived", "/alive", "/scene")
+#: channels the recorder computes (not received samples)
+WRITTEN_BY_RECORDER = ("/derived", "/scene")
 
 
 def replay(samples: list[tuple[int, str, bytes]], swarm: str, out: Path, derived: bool) -> dict:
@@ -35,10 +40,12 @@ def replay(samples: list[tuple[int, str, bytes]], swarm: str, out: Path, derived
         rec = Recorder(f, swarm, derived=derived)
         t0 = time.perf_counter()
         for log_ns, key, data in samples:
-            if key == "alive":
-                continue
-            rec.on_sample(log_ns, key, data)
-            rec.poll_derived(log_ns / 1e9)  # the recorded clock, as swarm gs report does
+            if key == "alive":  # a liveliness change, as the recorder wrote it
+                change = json.loads(data)
+                rec.on_alive(log_ns, change["key"], not change["alive"])
+            else:
+                rec.on_sample(log_ns, key, data)
+            rec.poll_derived()  # on the recorded clock, as swarm gs report does
         rec.finish()
         dt = time.perf_counter() - t0
     payload = sum(len(d) for _t, _k, d in samples)
@@ -57,13 +64,15 @@ def main() -> int:
     p.add_argument("-n", type=int, default=10)
     p.add_argument("--scenario", default="corridor")
     p.add_argument("--max-steps", type=int, default=200)
+    p.add_argument("--realtime", action="store_true", help="swarm up --realtime (T = 0.1 s)")
     args = p.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-recorder-"))
     path = tmp / "run.mcap"
     swarm = "benchrec"
     cmd = [sys.executable, "-m", "groundstation.cli", "up", args.scenario, "-n", str(args.n),
            "--no-fault", "--max-steps", str(args.max_steps), "--json", "--swarm", swarm,
-           "--record", str(path), "--log-dir", str(tmp / "logs")]  # fmt: skip
+           "--record", str(path), "--log-dir", str(tmp / "logs"),
+           *(["--realtime"] if args.realtime else [])]  # fmt: skip
     t0 = time.monotonic()
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     wall = time.monotonic() - t0
@@ -72,17 +81,22 @@ def main() -> int:
         return 1
     with path.open("rb") as f:
         reader = make_reader(f)
-        summary = reader.get_summary()
+        try:
+            summary = reader.get_summary()
+        except McapError as exc:  # swarm up SIGKILLs a recorder that does not finish in 20 s
+            print(f"{path}: not finished ({exc}): the recorder fell behind", file=sys.stderr)
+            return 1
         assert summary is not None and summary.statistics is not None
         raw_topics = {
             c.id for c in summary.channels.values()
             if not c.topic.endswith("/decoded") and not c.topic.startswith(WRITTEN_BY_RECORDER)
         }  # fmt: skip
         samples = [
-            (m.log_time, f"swarm/{swarm}{c.topic}", m.data)
+            (m.log_time, "alive" if c.topic == "/alive" else f"swarm/{swarm}{c.topic}", m.data)
             for _s, c, m in reader.iter_messages(log_time_order=True)
             if c.id in raw_topics
         ]
+        rows_ns = [m.log_time for _s, _c, m in reader.iter_messages(topics=["/derived/metrics"])]
         counts = summary.statistics.channel_message_counts
         steps = max(
             counts[c.id] for c in summary.channels.values() if c.topic == "/derived/metrics"
@@ -103,6 +117,20 @@ def main() -> int:
         f"{per_robot_step * 60 / 1e6:.2f} MB per robot-minute at T = 1 s, "
         f"{per_robot_step * 600 / 1e6:.1f} MB per robot-minute at T = 0.1 s"
     )
+    if args.realtime:
+        stats = summary.statistics
+        recorded_s = (stats.message_end_time - stats.message_start_time) / 1e9
+        mission_s = (rows_ns[-1] - rows_ns[0]) / 1e9  # first to last step
+        log = (tmp / "logs" / "recorder.log").read_text()
+        cpu = re.search(r"([0-9.]+) s CPU while recording", log)
+        print(
+            f"realtime: {recorded_s:.1f} s recorded, of which the mission {mission_s:.1f} s: "
+            f"{size / (args.n * mission_s / 60) / 1e6:.2f} MB per robot-minute of mission; "
+            "recorder CPU "
+            + (f"{float(cpu.group(1)):.1f} s over the whole recording"
+               f" = {float(cpu.group(1)) / mission_s:.2f} of a core over the mission (at most)"
+               if cpu else "not in its log")
+        )  # fmt: skip
     for derived in (True, False):
         runs = [replay(samples, swarm, tmp / f"replay-{derived}.mcap", derived) for _ in range(3)]
         r = min(runs, key=lambda x: x["s"])  # the best of 3: the least disturbed by other load

@@ -298,6 +298,7 @@ class Recorder:
         self.derived_error = ""
         self.latest_ns = 0  #: receive time of the newest sample so far
         self.live: LiveView | None = None  #: ``--live``: the derived channels, served
+        self.cpu_s = 0.0  #: CPU time this process spent while recording (set at the end)
         #: step -> (receiver, sender) of the messages delivered for it (rx batches of step - 1)
         self.heard: dict[int, set[tuple[int, int]]] = {}
 
@@ -397,16 +398,18 @@ class Recorder:
         self.derivation = Derivation(run=self.run)
 
     def poll_derived(self, now_s: float | None = None) -> None:
-        """Rows the data so far completes (``now_s``: seconds since the epoch, default now),
-        stamped with the receive time of the latest sample (the one that completed them), so
-        the channels' log times never go back."""
+        """Rows the data so far completes, stamped with the receive time of the latest sample
+        (the one that completed them), so the channels' log times never go back.  The clock
+        (``now_s``, seconds since the epoch) is by default that receive time: called after
+        every sample, as ``swarm gs report`` replays the file, it takes the same rows, also in
+        realtime, where a row is due every T, and however far behind this process runs."""
         if not self.derived or self.monitor is None:
             return
         now_ns = self.latest_ns
         from netsim.sim import METRIC_COLUMNS
 
         try:
-            rows = self.derivation.poll(time.time() if now_s is None else now_s)
+            rows = self.derivation.poll(self.latest_ns / 1e9 if now_s is None else now_s)
             monitor = self.monitor
             metrics = monitor.result.metrics
             for row in rows:
@@ -546,6 +549,7 @@ def record(
         session.get(topics.mission(swarm), lambda reply: reply.ok is not None and got(reply.ok))
         keep.append(session.liveliness().declare_token(topics.alive(swarm, READY_ROLE, 0)))
         log(f"recorder: recording swarm {swarm} to {path}")
+        cpu_start_s = time.process_time()
 
         def take() -> None:
             for event in q.drain():
@@ -553,18 +557,18 @@ def record(
                     rec.on_alive(event.received_ns, event.key, event.deleted)
                 else:
                     rec.on_sample(event.received_ns, event.key, event.payload, event.attachment)
+                rec.poll_derived()
 
         while not stop.is_set():
             q.wait(0.1)
             take()
-            rec.poll_derived()
             rec.maybe_flush(time.monotonic())
         for entity in reversed(keep):
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
         keep.clear()
         take()
-        rec.poll_derived()
+        rec.cpu_s = time.process_time() - cpu_start_s
     finally:
         for entity in reversed(keep):
             with contextlib.suppress(zenoh.ZError):
@@ -772,7 +776,8 @@ def _run_record(
     extra = f"; derived metrics off: {rec.derived_error}" if rec.derived_error else ""
     _log(
         f"recorder: {rec.messages} messages, {rec.bytes_in} payload bytes on "
-        f"{len(rec.channels)} channels; {sum(rec.malformed.values())} undecodable{extra}"
+        f"{len(rec.channels)} channels; {sum(rec.malformed.values())} undecodable; "
+        f"{rec.cpu_s:.2f} s CPU while recording{extra}"
     )
     return 0
 

@@ -4,10 +4,11 @@ its recording alone.
 The metrics are recomputed from what the swarm sent (``/mission``, ``/truth``, the agents'
 ``/agent/<i>/telemetry``, the ground station's ``/ground/ack`` and ``/alive``), in the order
 the recorder received it, by :class:`groundstation.derive.Derivation`: the ``Monitor`` of
-``swarm up``, on the functions of ``netsim.metrics`` the simulator uses.  The recording's own
-``/derived/metrics`` channel is not read.  The run's seed, step budget, CVT tolerance and
-fault come from the MCAP metadata ``run`` (``swarm up --record`` writes it), else the
-simulator's defaults.
+``swarm up``, on the functions of ``netsim.metrics`` the simulator uses, polled after every
+received sample on its receive time, as the recorder does live (so the rows are the same).
+The recording's own ``/derived/metrics`` channel is not read.  The run's seed, step budget,
+CVT tolerance and fault come from the MCAP metadata ``run`` (``swarm up --record`` writes
+it), else the simulator's defaults.
 
 A recording cut short (SIGKILL, power loss) is read up to the last whole chunk and reported
 with a note.  Exit code: 0 mission success, 1 mission failure, 2 bad input (a missing file,
@@ -36,6 +37,8 @@ from netsim.sim import SimResult, write_metrics_csv
 RUN_METADATA = "run"  #: the MCAP metadata record with the run's settings (``RunInfo``)
 #: the topics the report reads (the rest of the recording is for viewers)
 INPUT_TOPICS = ("/mission", "/truth", "/ground/ack", "/alive")
+#: what the recorder writes itself besides each received sample (not one of its events)
+_WRITTEN_BY_RECORDER = ("/derived/", "/scene/")
 
 
 class UsageError(ValueError):
@@ -48,13 +51,21 @@ class Recording:
 
     path: Path
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    messages: list[tuple[str, int, bytes]] = field(default_factory=list)  #: topic, log ns, data
+    #: (topic, log ns, data) of every sample the recorder received, in its order; data only
+    #: for the topics the report reads (:data:`INPUT_TOPICS`, telemetry), else None
+    messages: list[tuple[str, int, bytes | None]] = field(default_factory=list)
     complete: bool = False  #: read to the end of the data section
     stopped_by: str = ""  #: why reading stopped early
 
 
 def _wanted(topic: str) -> bool:
     return topic in INPUT_TOPICS or (topic.startswith("/agent/") and topic.endswith("/telemetry"))
+
+
+def _received(topic: str) -> bool:
+    """Whether messages on ``topic`` are samples the recorder received (after each of which
+    its live metrics were polled), not its decoded mirrors, metrics or scenes."""
+    return not (topic.endswith("/decoded") or topic.startswith(_WRITTEN_BY_RECORDER))
 
 
 def read_recording(path: Path) -> Recording:
@@ -81,8 +92,9 @@ def read_recording(path: Path) -> Recording:
                     topics[record.id] = record.topic
                 elif isinstance(record, Message):
                     topic = topics.get(record.channel_id, "")
-                    if _wanted(topic):
-                        out.messages.append((topic, record.log_time, record.data))
+                    if _received(topic):
+                        data = record.data if _wanted(topic) else None
+                        out.messages.append((topic, record.log_time, data))
                 elif isinstance(record, Metadata):
                     out.metadata[record.name] = dict(record.metadata)
                 elif isinstance(record, DataEnd | Footer):
@@ -111,9 +123,11 @@ def replay(recording: Recording) -> Report:
     except ValueError as exc:
         raise UsageError(f"{recording.path}: {exc}") from None
     derivation = Derivation(run=run)
-    for topic, log_ns, data in recording.messages:
+    for topic, log_ns, data in recording.messages:  # as the recorder took them live
         now_s = log_ns / 1e9
-        if topic == "/alive":
+        if data is None:
+            pass  # a sample the metrics do not read; the clock still moves
+        elif topic == "/alive":
             try:
                 change = json.loads(data)
                 derivation.on_alive(str(change["key"]), bool(change["alive"]), now_s)

@@ -86,6 +86,7 @@ def test_report_of_a_recorded_run_equals_the_simulator(recorded: Recorded, tmp_p
     assert np.array_equal(np.array(got.result.positions), np.array(want.positions), equal_nan=True)
     assert got.result.removed == want.removed and got.result.removed_at == want.removed_at
     assert bool(want.removed) == fault
+    assert _live_rows(mcap) == want.metrics  # what the recorder computed live: the same
 
     out = tmp_path / "report"
     done = _run("gs", "report", str(mcap), "--out", str(out), "--json")
@@ -111,6 +112,26 @@ def test_report_of_a_recorded_run_equals_the_simulator(recorded: Recorded, tmp_p
     steps = replay(read_recording(cut)).result.metrics["step"]
     assert 0 < len(steps) < len(want.metrics["step"])
     assert steps == want.metrics["step"][: len(steps)]
+
+
+def test_realtime_report_equals_the_recorders_live_rows(tmp_path: Path) -> None:
+    """Realtime (T = 0.1 s): a row every T of the receive clock, the same offline as live."""
+    mcap = tmp_path / "rt.mcap"
+    up = _run(
+        "up", str(CORRIDOR), "-n", "4", "--realtime", "--max-steps", "15", "--json",
+        "--record", str(mcap), "--log-dir", str(tmp_path / "logs"),
+    )  # fmt: skip
+    assert up.returncode in (0, 1), up.stderr
+    live = _live_rows(mcap)
+    assert len(live["step"]) >= 10
+    got = replay(read_recording(mcap)).result.metrics
+    assert got == live
+
+
+def _live_rows(mcap: Path) -> dict[str, list]:
+    """The recording's /derived/metrics, as columns."""
+    rows = [json.loads(data) for _s, data in _messages(mcap, "/derived/metrics")]
+    return {c: [row[c] for row in rows] for c in METRIC_COLUMNS}
 
 
 def _messages(mcap: Path, topic: str) -> list[tuple[Schema, bytes]]:
