@@ -14,6 +14,7 @@ never read here.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
@@ -110,6 +111,8 @@ class Derivation:
     removed_at: int | None = None  #: the step of the first removal
     pending_dead: dict[str, float] = field(default_factory=dict)  #: alive key -> end time
     pending_removed: list[tuple[int, list[int]]] = field(default_factory=list)
+    #: liveliness seen before the mission (agents may declare theirs first): key -> (alive, t)
+    early_alive: dict[str, tuple[bool, float]] = field(default_factory=dict)
 
     def on_sample(self, topic: str, payload: bytes, now_s: float) -> None:
         """A sample on MCAP topic ``topic`` (``/truth``, ``/agent/3/telemetry`` ...)."""
@@ -137,6 +140,7 @@ class Derivation:
     def on_alive(self, key: str, alive: bool, now_s: float) -> None:
         """A liveliness change of ``swarm/<s>/alive/<role>/<i>``."""
         if self.monitor is None:
+            self.early_alive[key] = (alive, now_s)
             return
         if not alive:  # later: the router may deliver a token's end before its last data
             self.pending_dead.setdefault(key, now_s)
@@ -153,14 +157,18 @@ class Derivation:
             self.malformed["/mission"] = self.malformed.get("/mission", 0) + 1
             return
         self.monitor = Monitor(spec, sim_config(spec, self.run), self.row_deadline_s)
+        self.monitor.last_row_s = -math.inf  # realtime: the first row on our clock, not its own
+        for key, (alive, at_s) in self.early_alive.items():
+            self.on_alive(key, alive, at_s)
+        self.early_alive.clear()
 
     def poll(self, now_s: float) -> list[Row]:
         """The rows the samples so far complete."""
         monitor = self.monitor
         if monitor is None:
             return []
-        rows = monitor.poll(now_s)
-        while True:
+        rows: list[Row] = []
+        while True:  # removals due first, then the rows they complete, until nothing changes
             due = [a for a in self.pending_removed if a[0] < monitor.next_step]
             for ack in due:
                 self.pending_removed.remove(ack)
@@ -169,6 +177,6 @@ class Derivation:
             for key in gone:
                 del self.pending_dead[key]
                 monitor.on_alive(key, True)
+            rows += monitor.poll(now_s)
             if not (due or gone):
                 return rows
-            rows += monitor.poll(now_s)

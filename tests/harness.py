@@ -186,3 +186,30 @@ def client(endpoint: str) -> Iterator[Any]:
 def swarm(*args: str) -> list[str]:
     """The argv of ``swarm ARGS`` (the console script's module, with this interpreter)."""
     return [PY, "-m", "groundstation.cli", *args]
+
+
+def small_mission(swarm: str, n: int, realtime: bool = False, scale_m: float = 100.0) -> Any:
+    """A MissionSpec of the corridor scenario with ``n`` robots (leader 0), T = 1 s or 0.1 s."""
+    from agent.controller import Method, Mission
+    from agent.mission_codec import MissionSpec, TimeMode
+    from netsim.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    mission = Mission(sc.trajectory, sc.mission_params(n=n), Method.PROPOSED, leader=0)
+    mode = TimeMode.REALTIME if realtime else TimeMode.LOCKSTEP
+    return MissionSpec(mission, swarm, mode, 0.1 if realtime else 1.0, scale_m)
+
+
+def fake_telemetry(robot: int, step: int, position: tuple[float, float], r: float) -> bytes:
+    """An agent's telemetry payload with what the ground station's metrics read: at
+    ``position``, a square cell of half side r/2, nothing moving."""
+    import json
+
+    x, y = position
+    h = r / 2
+    square = [[x - h, y - h], [x + h, y - h], [x + h, y + h], [x - h, y + h]]
+    cell = {"center": [x, y], "radius": h, "vertices": square, "area": 0.1, "centroid": [x, y]}
+    return json.dumps(
+        {"version": 1, "robot": robot, "step": step, "progress": 0.0, "v": 0.0, "o": 0.0,
+         "e_i": 0.0, "d_i": 0.0, "step_s": 0.001, "counters": {}, "cell": cell}
+    ).encode()  # fmt: skip

@@ -15,39 +15,19 @@ from pathlib import Path
 
 import zenoh
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from harness import PY, Procs, client, free_tcp_port, wait_for
+from harness import PY, Procs, client, fake_telemetry, free_tcp_port, small_mission, wait_for
 from websockets.sync.client import connect
 
 from agent import topics
-from agent.controller import Method, Mission
-from agent.mission_codec import MissionSpec, TimeMode, encode_mission
+from agent.mission_codec import encode_mission
 from agent.units import to_ned_m
-from groundstation.cli import SCENARIO_DIR
 from groundstation.recorder import wait_ready
 from groundstation.scene import ROBOTS, SCENE_TOPICS
-from netsim.scenario import load_scenario
 from netsim.truth import encode_truth
 
 SWARM = "live"
 SCALE_M = 100.0
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]  # the SDK's, and the classic one
-
-
-def _spec(n: int) -> MissionSpec:
-    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
-    mission = Mission(sc.trajectory, sc.mission_params(n=n), Method.PROPOSED, leader=0)
-    return MissionSpec(mission, SWARM, TimeMode.LOCKSTEP, 1.0, SCALE_M)
-
-
-def _telemetry(robot: int, position: tuple[float, float], r: float) -> bytes:
-    x, y = position
-    h = r / 2
-    square = [[x - h, y - h], [x + h, y - h], [x + h, y + h], [x - h, y + h]]
-    cell = {"center": [x, y], "radius": h, "vertices": square, "area": 0.1, "centroid": [x, y]}
-    return json.dumps(
-        {"version": 1, "robot": robot, "step": 0, "progress": 0.0, "v": 0.0, "o": 0.0,
-         "e_i": 0.0, "d_i": 0.0, "step_s": 0.001, "counters": {}, "cell": cell}
-    ).encode()  # fmt: skip
 
 
 def _scene_class(channel: dict) -> type:
@@ -88,13 +68,13 @@ def test_live_server_advertises_and_serves_a_step(tmp_path: Path) -> None:
             wanted = [{"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]
             ws.send(json.dumps({"op": "subscribe", "subscriptions": wanted}))
 
-            spec = _spec(2)
+            spec = small_mission(SWARM, 2, scale_m=SCALE_M)
             positions = [(-0.2, 0.0), (0.2, 0.05)]
             block = {"congestion_control": zenoh.CongestionControl.BLOCK}
             session.put(topics.mission(SWARM), encode_mission(spec), **block)
             truth = [(i, *to_ned_m(p, SCALE_M)) for i, p in enumerate(positions)]
             for i, p in enumerate(positions):
-                session.put(topics.telemetry(SWARM, i), _telemetry(i, p, 0.5), **block)
+                session.put(topics.telemetry(SWARM, i), fake_telemetry(i, 0, p, 0.5), **block)
             session.put(topics.truth(SWARM), encode_truth(0, truth), **block)
 
             got: dict[str, bytes] = {}
