@@ -45,7 +45,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -596,28 +596,39 @@ class Recovered:
     stopped_by: str  #: why reading stopped early ("" when complete)
 
 
+def open_mcap(path: Path) -> IO[bytes]:
+    """``path`` opened for reading (UsageError if it cannot be)."""
+    try:
+        return path.open("rb")
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+
+
+def mcap_records(fin: IO[bytes], path: Path) -> Iterator[Any]:
+    """The records of an MCAP stream after its header (UsageError if it is not MCAP at all),
+    chunks expanded, CRCs checked; a cut or corrupt tail raises when iteration reaches it."""
+    size = path.stat().st_size
+    records = StreamReader(fin, validate_crcs=True, record_size_limit=max(size, 1)).records
+    try:
+        next(records)  # the header
+    except InvalidMagic:
+        raise UsageError(f"{path}: not an MCAP file (bad magic)") from None
+    except (McapError, ValueError, EOFError) as exc:
+        raise UsageError(f"{path}: not an MCAP file ({str(exc) or 'too short'})") from exc
+    except StopIteration:
+        raise UsageError(f"{path}: not an MCAP file (no records)") from None
+    return records
+
+
 def recover(src: Path, dst: Path) -> Recovered:
     """Write every readable message of ``src`` (possibly truncated) to ``dst`` as a complete,
     indexed MCAP file.  A chunk cut short is dropped whole.  Raises UsageError when ``src`` is
     not an MCAP file at all."""
     if src.resolve() == dst.resolve():
         raise UsageError(f"{dst}: the output must not be the input")
-    try:
-        fin = src.open("rb")
-    except OSError as exc:
-        raise UsageError(f"{src}: cannot read: {exc.strerror or exc}") from exc
+    fin = open_mcap(src)
     with fin:
-        size = src.stat().st_size
-        records = StreamReader(fin, validate_crcs=True, record_size_limit=max(size, 1)).records
-        try:
-            first = next(records)
-        except InvalidMagic:
-            raise UsageError(f"{src}: not an MCAP file (bad magic)") from None
-        except (McapError, ValueError, EOFError) as exc:
-            raise UsageError(f"{src}: not an MCAP file ({str(exc) or 'too short'})") from exc
-        except StopIteration:
-            raise UsageError(f"{src}: not an MCAP file (no records)") from None
-        del first  # the header
+        records = mcap_records(fin, src)
         try:
             fout = dst.open("wb")
         except OSError as exc:

@@ -26,11 +26,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.exceptions import InvalidMagic, McapError
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata
-from mcap.stream_reader import StreamReader
 
 from groundstation.derive import Derivation, RunInfo
+from groundstation.recorder import UsageError, mcap_records, open_mcap
 from groundstation.summary import format_summary
 from netsim.sim import SimResult, write_metrics_csv
 
@@ -39,10 +38,6 @@ RUN_METADATA = "run"  #: the MCAP metadata record with the run's settings (``Run
 INPUT_TOPICS = ("/mission", "/truth", "/ground/ack", "/alive")
 #: what the recorder writes itself besides each received sample (not one of its events)
 _WRITTEN_BY_RECORDER = ("/derived/", "/scene/")
-
-
-class UsageError(ValueError):
-    """Bad input: one line, exit code 2."""
 
 
 @dataclass
@@ -71,20 +66,9 @@ def _received(topic: str) -> bool:
 def read_recording(path: Path) -> Recording:
     """Every message the report needs, and the metadata; raises UsageError when ``path`` is not
     a readable MCAP file.  A file cut short gives its whole chunks, ``complete`` False."""
-    try:
-        f = path.open("rb")
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read: {exc.strerror or exc}") from exc
     out = Recording(path)
-    with f:
-        size = path.stat().st_size
-        records = StreamReader(f, validate_crcs=True, record_size_limit=max(size, 1)).records
-        try:
-            next(records)  # the header
-        except InvalidMagic:
-            raise UsageError(f"{path}: not an MCAP file (bad magic)") from None
-        except (McapError, ValueError, EOFError, StopIteration) as exc:
-            raise UsageError(f"{path}: not an MCAP file ({str(exc) or 'too short'})") from None
+    with open_mcap(path) as f:
+        records = mcap_records(f, path)
         topics: dict[int, str] = {}
         try:
             for record in records:
