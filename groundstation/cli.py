@@ -126,7 +126,7 @@ PROCESSES = {
 
 #: the modules of the ``sim`` extra (pyproject.toml): a plain ``pip install .`` is the agent's
 #: install and lacks them
-SIM_MODULES = frozenset({"shapely", "scipy", "matplotlib", "tqdm", "mcap"})
+SIM_MODULES = frozenset({"shapely", "scipy", "matplotlib", "tqdm", "mcap", "foxglove"})
 
 
 def _missing_extra(exc: ModuleNotFoundError) -> bool:

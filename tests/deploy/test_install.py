@@ -13,6 +13,8 @@ from harness import ROOT
 from groundstation.cli import SIM_MODULES
 
 AGENT_DEPENDENCIES = {"numpy", "eclipse-zenoh", "pymavlink", "pyserial"}
+#: distributions whose import name differs
+MODULE_OF = {"foxglove-sdk": "foxglove"}
 
 
 def _names(requirements: list[str]) -> set[str]:
@@ -29,7 +31,8 @@ def test_base_dependencies_are_the_agents_only() -> None:
     sim = _names(project["optional-dependencies"]["sim"])
     assert base == AGENT_DEPENDENCIES
     assert not base & sim
-    assert sim == SIM_MODULES  # the names the CLI recognises as "needs the sim extra"
+    # the module names the CLI recognises as "needs the sim extra"
+    assert {MODULE_OF.get(name, name) for name in sim} == SIM_MODULES
 
 
 _BLOCKER = f"""
