@@ -1,0 +1,75 @@
+"""What the operator has ordered one robot while its mission runs: pause, abort, the waypoint
+plan and whether to flood it; and the acknowledgement each order gets.
+
+The runtime (:mod:`agent.runtime`) feeds it commands and plan revisions and asks it two
+things per step: whether the region is held (``paused``: the ``hold`` input of
+:func:`agent.controller.step`) and which plan, if any, to flood on the robot's broadcast.
+Pure: no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from agent.plan import Plan, merge
+from agent.topics import AgentAck, Command
+
+
+@dataclass
+class Orders:
+    robot: int
+    plan: Plan
+    #: steps a robot keeps flooding a plan it learnt from the ground station's teleoperated
+    #: message or from a neighbour: enough hops to cross the swarm (n bounds the diameter)
+    flood_steps: int
+    paused: bool = False
+    aborted: bool = False
+    started: bool = False
+    flood_until: int = -1  #: the last step whose broadcast carries the plan
+    refused: int = -1  #: the newest revision refused (acknowledged once, not per hearing)
+    last_cmd_id: int | None = None  #: the newest operator command taken (status reports it)
+
+    def on_command(self, command: Command) -> AgentAck | None:
+        """Take an operator command in; its acknowledgement (None for ``stop``)."""
+        name = command.name
+        ok, reason = True, ""
+        if command.id is not None:
+            self.last_cmd_id = max(command.id, self.last_cmd_id or 0)
+        if self.aborted and name in ("start", "pause", "resume"):
+            ok, reason = False, "the mission was aborted"
+        elif name == "pause":
+            self.paused = True
+        elif name == "resume":
+            self.paused = False
+        elif name == "abort":
+            self.aborted = True
+        elif name == "start":
+            self.started = True
+        else:
+            return None
+        return AgentAck(self.robot, self.plan.revision, command.id, name, ok, reason)
+
+    def on_plan(self, plan: Plan, sigma: float, direct: bool) -> tuple[bool, AgentAck | None]:
+        """A revision heard from the ground station (``direct``) or flooded by a neighbour,
+        for a robot at progress ``sigma``: whether it was adopted (:func:`agent.plan.merge`),
+        and the acknowledgement, if one is due."""
+        result = merge(self.plan, plan, sigma)
+        if result.adopted:
+            self.plan = result.plan
+            return True, AgentAck(self.robot, self.plan.revision)
+        if plan.revision > self.plan.revision and plan.revision != self.refused:
+            self.refused = plan.revision
+            return False, AgentAck(self.robot, self.plan.revision, ok=False, reason=result.reason)
+        if direct:  # the ground station sent it again: say where this robot stands
+            ok = plan.revision == self.plan.revision
+            reason = "" if ok else result.reason
+            return False, AgentAck(self.robot, self.plan.revision, ok=ok, reason=reason)
+        return False, None
+
+    def flood_from(self, step: int) -> None:
+        """Pass the current plan on for the next :attr:`flood_steps` broadcasts."""
+        self.flood_until = step + self.flood_steps
+
+    def flooded_plan(self, step: int) -> Plan | None:
+        """The plan to put on the broadcast of ``step``, or None."""
+        return self.plan if step <= self.flood_until else None
