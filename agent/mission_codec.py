@@ -12,8 +12,11 @@ trajectory and parameters bit for bit.  Layout (``version`` 1)::
 
     {"format": "cvt-swarm-mission", "version": 1, "swarm": "s", "time_mode": "lockstep",
      "period_s": 1.0, "scale_m": 417.0, "method": "proposed", "leader": 0,
-     "constant_eta": null, "params": {every Params field},
+     "constant_eta": null, "params": {every Params field}, "revision": 0,
      "waypoints": [{"center": [x, y], "angle_rad": a, "shape": [[x, y], ...]}, ...]}
+
+``revision`` counts the changes of the waypoint list while the mission runs
+(:mod:`agent.plan`); absent means 0.
 
 :func:`decode_mission` validates everything (unknown or missing keys, types, finite numbers,
 sizes, convex counter-clockwise shapes with the same vertex count, the parameters' own checks)
@@ -25,7 +28,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from enum import StrEnum
 from typing import Any
 
@@ -41,6 +44,7 @@ VERSION = 1
 MAX_MISSION_BYTES = 4 * 1024 * 1024
 MAX_WAYPOINTS = 10_000
 MAX_VERTICES = 4_096
+MAX_REVISION = 2**32 - 1
 #: a swarm id is one Zenoh key chunk: no '/', no wildcards
 SWARM_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
@@ -68,6 +72,7 @@ class MissionSpec:
     period_s: float  #: step period T [s]
     scale_m: float  #: metres of one normalised unit
     constant_eta: float | None = None  #: baselines: the operator's region speed (eq. 4 eta)
+    revision: int = 0  #: of the waypoint list (agent.plan): every edit makes a new one
 
     def __post_init__(self) -> None:
         if not SWARM_ID.fullmatch(self.swarm):
@@ -80,6 +85,8 @@ class MissionSpec:
             raise MissionError(f"leader: {self.mission.leader} outside 0..{self.n - 1}")
         if self.constant_eta is not None and not 0 < self.constant_eta <= 1:
             raise MissionError(f"constant_eta: must be in (0, 1], got {self.constant_eta!r}")
+        if not 0 <= self.revision <= MAX_REVISION:
+            raise MissionError(f"revision: must be in 0..{MAX_REVISION}, got {self.revision!r}")
 
     @property
     def n(self) -> int:
@@ -89,6 +96,20 @@ class MissionSpec:
     def period_ms(self) -> int:
         """T in whole milliseconds (what lockstep stamps time_boot_ms with)."""
         return max(1, round(self.period_s * 1000.0))
+
+
+def with_plan(spec: MissionSpec, revision: int, trajectory: Trajectory) -> MissionSpec:
+    """The same mission with another revision of its waypoint list."""
+    mission = replace(spec.mission, trajectory=trajectory)
+    return replace(spec, mission=mission, revision=revision)
+
+
+def same_but_plan(a: MissionSpec, b: MissionSpec) -> bool:
+    """Whether two missions differ at most in their waypoints and revision."""
+    da, db = mission_to_dict(a), mission_to_dict(b)
+    for d in (da, db):
+        del d["waypoints"], d["revision"]
+    return da == db
 
 
 # ----------------------------------------------------------------------------------------
@@ -109,15 +130,21 @@ def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
         "leader": m.leader,
         "constant_eta": spec.constant_eta,
         "params": {name: getattr(m.params, name) for name in _PARAM_FIELDS},
-        "waypoints": [
-            {
-                "center": [float(p.center[0]), float(p.center[1])],
-                "angle_rad": float(p.angle),
-                "shape": np.asarray(p.shape, dtype=float).tolist(),
-            }
-            for p in m.trajectory.waypoints
-        ],
+        "revision": spec.revision,
+        "waypoints": waypoints_to_list(m.trajectory),
     }
+
+
+def waypoints_to_list(trajectory: Trajectory) -> list[dict[str, Any]]:
+    """The JSON-ready waypoints of a trajectory (what :func:`trajectory_from_list` reads)."""
+    return [
+        {
+            "center": [float(p.center[0]), float(p.center[1])],
+            "angle_rad": float(p.angle),
+            "shape": np.asarray(p.shape, dtype=float).tolist(),
+        }
+        for p in trajectory.waypoints
+    ]
 
 
 def encode_mission(spec: MissionSpec) -> bytes:
@@ -178,6 +205,11 @@ def _convex_ccw(shape: np.ndarray) -> str | None:
     return None
 
 
+def trajectory_from_list(value: Any) -> Trajectory:
+    """Validate decoded JSON waypoints (raises MissionError naming the field)."""
+    return _waypoints(value)
+
+
 def _waypoints(value: Any) -> Trajectory:
     if not isinstance(value, list) or not value:
         raise _fail("waypoints", "must be a non-empty array")
@@ -236,6 +268,10 @@ def mission_from_dict(data: Any) -> MissionSpec:
         "params",
         "waypoints",
     )
+    revision = 0
+    if isinstance(data, dict) and "revision" in data:  # optional: absent is revision 0
+        data = dict(data)
+        revision = _integer(data.pop("revision"), "revision")
     if isinstance(data, dict) and data.get("format") != FORMAT:
         raise _fail("format", f"must be {FORMAT!r}")
     if isinstance(data, dict) and data.get("version") != VERSION:
@@ -265,6 +301,7 @@ def mission_from_dict(data: Any) -> MissionSpec:
         period_s=_number(t["period_s"], "period_s"),
         scale_m=_number(t["scale_m"], "scale_m"),
         constant_eta=constant_eta,
+        revision=revision,
     )
 
 

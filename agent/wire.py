@@ -1,7 +1,7 @@
 """The binary wire format of what robots say to each other: a versioned, strict, lossless codec.
 
-Three payload kinds share one 8-byte header ``magic "SWRM" | version u8 | kind u8 | reserved
-u16 (0)``, all little-endian:
+Three payload kinds share one 8-byte header ``magic "SWRM" | version u8 | kind u8 | flags
+u16``, all little-endian (flags 0 unless said otherwise below):
 
 * ``KIND_MESSAGE``: one :class:`~agent.messages.RobotMessage` (what ``.../agent/<i>/tx``
   carries).  Body: ``sender u32, step i64, position 2 x f64, degree u32, progress f64,
@@ -9,6 +9,10 @@ u16 (0)``, all little-endian:
   region_progress_prev f64, flood_n u32, age_width u8`` (101 bytes), then ``flood_n`` ages of
   ``age_width`` bytes (2: u16, 4: u32; the all-ones value of the width is
   :data:`agent.consensus.UNKNOWN_AGE`), then ``flood_n x 3`` f64 flood values (n_j, d_j, e_j).
+  Header flag bit 0 (:data:`FLAG_PLAN`): a waypoint plan flooded along (teleoperated
+  waypoints, :mod:`agent.plan`) follows: ``revision u32, length u32`` and ``length`` bytes of
+  UTF-8 JSON waypoints (:func:`agent.mission_codec.trajectory_from_list`).  Without a plan the
+  bytes are exactly those of a message without the extension.
 * ``KIND_BATCH``: what the relay hands robot i for one step (``.../agent/<i>/rx``): ``step i64,
   count u32``, then ``count`` times ``length u32`` + a complete ``KIND_MESSAGE`` payload (with
   its own header), so the relay forwards the bytes it received untouched.
@@ -26,6 +30,7 @@ raises :class:`WireError`.
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 from collections.abc import Sequence
@@ -35,12 +40,16 @@ import numpy as np
 
 from agent.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
 from agent.messages import RobotMessage
+from agent.mission_codec import MissionError, trajectory_from_list, waypoints_to_list
+from agent.plan import Plan
 
 MAGIC = b"SWRM"
 VERSION = 1
 KIND_MESSAGE = 1
 KIND_BATCH = 2
 KIND_TICK = 3
+#: header flag of a message that carries a flooded waypoint plan
+FLAG_PLAN = 1
 
 #: most robots a flood table (and a batch) may hold
 MAX_ROBOTS = 65_535
@@ -53,6 +62,7 @@ _BATCH = struct.Struct("<qI")
 _LENGTH = struct.Struct("<I")
 _TICK = struct.Struct("<qB")
 _F64 = struct.Struct("<d")
+_PLAN = struct.Struct("<II")
 
 _AGE_DTYPES = {2: np.dtype("<u2"), 4: np.dtype("<u4")}
 _AGE_UNKNOWN = {2: 0xFFFF, 4: 0xFFFF_FFFF}
@@ -71,6 +81,7 @@ class RxBatch:
 
     step: int
     messages: tuple[RobotMessage, ...]
+    plans: tuple[Plan | None, ...] = ()  #: the flooded plan each message carried, if any
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,16 +96,16 @@ class Tick:
 # header
 
 
-def _header(kind: int) -> bytes:
-    return _HEADER.pack(MAGIC, VERSION, kind, 0)
+def _header(kind: int, flags: int = 0) -> bytes:
+    return _HEADER.pack(MAGIC, VERSION, kind, flags)
 
 
 def peek_kind(payload: bytes) -> int:
     """The kind of a payload after checking its header (raises WireError)."""
-    return _check_header(payload, None)
+    return _check_header(payload, None, FLAG_PLAN)
 
 
-def _check_header(payload: bytes, kind: int | None) -> int:
+def _check_header(payload: bytes, kind: int | None, allowed_flags: int = 0) -> int:
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise WireError(f"payload must be bytes, got {type(payload).__name__}")
     if len(payload) > MAX_PAYLOAD:
@@ -106,7 +117,7 @@ def _check_header(payload: bytes, kind: int | None) -> int:
         raise WireError(f"bad magic {bytes(magic)!r}")
     if version != VERSION:
         raise WireError(f"unsupported version {version} (this build speaks {VERSION})")
-    if reserved != 0:
+    if reserved & ~allowed_flags:
         raise WireError("reserved header bits set")
     if kind is not None and got != kind:
         raise WireError(f"expected payload kind {kind}, got {got}")
@@ -136,8 +147,9 @@ def _age_width(ages: np.ndarray) -> int:
     return 2 if not known.size or int(known.max()) < _AGE_UNKNOWN[2] else 4
 
 
-def encode_message(message: RobotMessage) -> bytes:
-    """The ``KIND_MESSAGE`` payload of ``message`` (raises WireError if it cannot be encoded)."""
+def encode_message(message: RobotMessage, plan: Plan | None = None) -> bytes:
+    """The ``KIND_MESSAGE`` payload of ``message``, with ``plan`` flooded along if given
+    (raises WireError if it cannot be encoded)."""
     flood = message.flood
     ages = np.asarray(flood.ages)
     values = np.asarray(flood.values, dtype=np.float64)
@@ -180,14 +192,41 @@ def encode_message(message: RobotMessage) -> bytes:
         )
     except struct.error as exc:  # a non-number where a number belongs
         raise WireError(f"cannot encode message: {exc}") from exc
-    return b"".join(
-        (
-            _header(KIND_MESSAGE),
-            body,
-            wire_ages.astype(_AGE_DTYPES[width]).tobytes(),
-            values.astype("<f8").tobytes(),
-        )
-    )
+    parts = [
+        _header(KIND_MESSAGE, 0 if plan is None else FLAG_PLAN),
+        body,
+        wire_ages.astype(_AGE_DTYPES[width]).tobytes(),
+        values.astype("<f8").tobytes(),
+    ]
+    if plan is not None:
+        parts.append(_encode_plan(plan))
+    return b"".join(parts)
+
+
+def _encode_plan(plan: Plan) -> bytes:
+    text = json.dumps(
+        waypoints_to_list(plan.trajectory), allow_nan=False, separators=(",", ":")
+    ).encode()
+    return _PLAN.pack(_u32(plan.revision, "plan revision"), len(text)) + text
+
+
+def _decode_plan(view: memoryview) -> Plan:
+    """The plan trailer occupying exactly ``view``."""
+    if len(view) < _PLAN.size:
+        raise WireError(f"truncated plan: {len(view)} bytes")
+    revision, length = _PLAN.unpack_from(view, 0)
+    if len(view) != _PLAN.size + length:
+        kind = "truncated" if len(view) < _PLAN.size + length else "oversized"
+        raise WireError(f"{kind} plan: {len(view)} bytes, expected {_PLAN.size + length}")
+    try:
+        data = json.loads(bytes(view[_PLAN.size :]).decode("utf-8"), parse_constant=_no_constant)
+        return Plan(revision, trajectory_from_list(data))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # MissionError included
+        raise WireError(f"plan: {exc}") from exc
+
+
+def _no_constant(name: str) -> float:
+    raise MissionError(f"non-finite number {name}")
 
 
 def _finite(value: float, name: str) -> float:
@@ -196,10 +235,13 @@ def _finite(value: float, name: str) -> float:
     return value
 
 
-def _decode_message_at(payload: bytes | memoryview, start: int, end: int) -> RobotMessage:
-    """Decode the message occupying exactly payload[start:end] (header included)."""
+def _decode_message_at(
+    payload: bytes | memoryview, start: int, end: int
+) -> tuple[RobotMessage, Plan | None]:
+    """Decode the message (and plan) occupying exactly payload[start:end] (header included)."""
     view = memoryview(payload)[start:end]
-    _check_header(view, KIND_MESSAGE)
+    _check_header(view, KIND_MESSAGE, FLAG_PLAN)
+    has_plan = bool(_HEADER.unpack_from(view, 0)[3] & FLAG_PLAN)
     fixed = _HEADER.size + _MESSAGE.size
     if len(view) < fixed:
         raise WireError(f"truncated message: {len(view)} bytes, need at least {fixed}")
@@ -225,6 +267,12 @@ def _decode_message_at(payload: bytes | memoryview, start: int, end: int) -> Rob
     if n > MAX_ROBOTS:
         raise WireError(f"flood table of {n} robots exceeds {MAX_ROBOTS}")
     expected = fixed + n * width + n * 24
+    plan = None
+    if has_plan:
+        if len(view) <= expected:
+            raise WireError("plan flag set but no plan follows the message")
+        plan = _decode_plan(view[expected:])
+        view = view[:expected]
     if len(view) != expected:
         kind = "truncated" if len(view) < expected else "oversized"
         raise WireError(f"{kind} message: {len(view)} bytes, expected {expected}")
@@ -254,7 +302,7 @@ def _decode_message_at(payload: bytes | memoryview, start: int, end: int) -> Rob
     if bool(np.isnan(values).any()):
         raise WireError("flood values must not be NaN")
     try:
-        return RobotMessage(
+        message = RobotMessage(
             sender=sender,
             step=step,
             position=(px, py),
@@ -269,11 +317,18 @@ def _decode_message_at(payload: bytes | memoryview, start: int, end: int) -> Rob
         )
     except ValueError as exc:
         raise WireError(f"invalid message: {exc}") from exc
+    return message, plan
 
 
 def decode_message(payload: bytes) -> RobotMessage:
     """The RobotMessage of a ``KIND_MESSAGE`` payload (raises WireError)."""
-    _check_header(payload, KIND_MESSAGE)
+    return decode_message_plan(payload)[0]
+
+
+def decode_message_plan(payload: bytes) -> tuple[RobotMessage, Plan | None]:
+    """The RobotMessage of a ``KIND_MESSAGE`` payload and the plan it floods, if any (raises
+    WireError)."""
+    _check_header(payload, KIND_MESSAGE, FLAG_PLAN)
     return _decode_message_at(payload, 0, len(payload))
 
 
@@ -311,6 +366,7 @@ def decode_batch(payload: bytes) -> RxBatch:
         raise WireError(f"batch of {count} messages exceeds {MAX_ROBOTS}")
     pos += _BATCH.size
     messages = []
+    plans: list[Plan | None] = []
     for index in range(count):
         if len(payload) < pos + _LENGTH.size:
             raise WireError(f"truncated batch: message {index} of {count} missing")
@@ -319,13 +375,15 @@ def decode_batch(payload: bytes) -> RxBatch:
         if len(payload) < pos + length:
             raise WireError(f"truncated batch: message {index} needs {length} bytes")
         try:
-            messages.append(_decode_message_at(payload, pos, pos + length))
+            message, plan = _decode_message_at(payload, pos, pos + length)
         except WireError as exc:
             raise WireError(f"batch message {index}: {exc}") from exc
+        messages.append(message)
+        plans.append(plan)
         pos += length
     if pos != len(payload):
         raise WireError(f"oversized batch: {len(payload) - pos} trailing bytes")
-    return RxBatch(step, tuple(messages))
+    return RxBatch(step, tuple(messages), tuple(plans) if any(plans) else ())
 
 
 # ----------------------------------------------------------------------------------------

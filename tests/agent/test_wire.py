@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from hypothesis import strategies as st
 
 from agent.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
 from agent.messages import RobotMessage
+from agent.plan import Plan, same_pose
 from agent.wire import (
     MAX_PAYLOAD,
     MAX_ROBOTS,
@@ -18,12 +20,14 @@ from agent.wire import (
     WireError,
     decode_batch,
     decode_message,
+    decode_message_plan,
     decode_tick,
     encode_batch,
     encode_batch_messages,
     encode_message,
     encode_tick,
 )
+from netsim.scenario import load_scenario
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 flood_value = st.floats(allow_nan=False)  # n_j is inf for a robot without neighbours
@@ -143,7 +147,8 @@ def test_small_ages_take_two_bytes_and_large_ones_four() -> None:
         (lambda b: b"XXXX" + b[4:], "bad magic"),
         (lambda b: b[:4] + bytes([2]) + b[5:], "unsupported version 2"),
         (lambda b: b[:5] + bytes([3]) + b[6:], "expected payload kind"),
-        (lambda b: b[:6] + b"\1\0" + b[8:], "reserved"),
+        (lambda b: b[:6] + b"\2\0" + b[8:], "reserved"),
+        (lambda b: b[:6] + b"\1\0" + b[8:], "plan flag set but no plan"),
         (lambda b: b"", "truncated header"),
         (lambda b: b[:30], "truncated message"),
     ],
@@ -236,3 +241,40 @@ def test_the_codec_carries_every_field_of_robot_message() -> None:
         "region_progress",
         "region_progress_prev",
     ]
+
+
+def _corridor_plan(revision: int = 3) -> Plan:
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "corridor.toml")
+    return Plan(revision, sc.trajectory)
+
+
+def test_a_flooded_plan_rides_on_the_message_and_leaves_it_unchanged() -> None:
+    m = _message()
+    plan = _corridor_plan()
+    bare = encode_message(m)
+    carried = encode_message(m, plan)
+    assert bare[6:8] == b"\0\0" and carried[6:8] == b"\1\0"  # the flag, nothing else
+    assert carried[8 : len(bare)] == bare[8:]  # the message itself is the same bytes
+    back, got = decode_message_plan(carried)
+    assert _bits(back) == _bits(m) and decode_message_plan(bare) == (decode_message(bare), None)
+    assert got is not None and got.revision == 3
+    pairs = zip(got.trajectory.waypoints, plan.trajectory.waypoints, strict=True)
+    assert all(same_pose(a, b) for a, b in pairs)
+    batch = decode_batch(encode_batch(5, [bare, carried]))
+    assert batch.plans[0] is None and batch.plans[1] is not None
+    assert decode_batch(encode_batch(5, [bare, bare])).plans == ()
+
+
+@pytest.mark.parametrize(
+    ("cut", "match"),
+    [
+        (lambda b: b[:-1], "truncated plan"),
+        (lambda b: b + b"x", "oversized plan"),
+        (lambda b: b.replace(b'"center"', b'"centre"', 1), "plan: waypoints\\[0\\].centre"),
+        (lambda b: b.replace(b"[0.0,0.0]", b"[NaN,0.0]", 1), "plan: non-finite"),
+    ],
+)
+def test_bad_plans_are_rejected(cut, match: str) -> None:
+    carried = encode_message(_message(), _corridor_plan())
+    with pytest.raises(WireError, match=match):
+        decode_message_plan(cut(carried))
