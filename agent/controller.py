@@ -145,13 +145,16 @@ def step(
     inbox: Iterable[RobotMessage],
     mission: Mission,
     broadcast: float | None = None,
+    hold: bool = False,
 ) -> StepOutput:
     """Alg. 2 for robot ``state.robot`` at step k = ``state.step``.
 
     ``position`` is the robot's own measured position p_{i,k}; ``inbox`` the messages heard
     since the last step.  ``broadcast`` is the true region pose (as progress) that an operator
     sends this step: to every robot for ``lloyd``, to the leader for ``ff14``; unused by
-    ``proposed``, whose whole point is that nobody has to.
+    ``proposed``, whose whole point is that nobody has to.  ``hold`` is the operator's pause
+    (``swarm gs pause``): eq. (4)'s speed limit becomes 0, so the region stops advancing while
+    the robots keep deploying on it (proposed method; the baselines follow ``broadcast``).
     """
     p = mission.params
     traj = mission.trajectory
@@ -219,7 +222,7 @@ def step(
         p.flood_max_age,
     )
     o_local = overspeed(flood.n_min(), flood.e_max(), p)  # Alg. 2 l.4, Def. 4
-    v_lim = traj.limit_velocity(state.progress, p.eta, p.r)  # eq. (4)
+    v_lim = 0.0 if hold else traj.limit_velocity(state.progress, p.eta, p.r)  # eq. (4)
 
     if mission.method is Method.PROPOSED:
         degree = len(heard)
