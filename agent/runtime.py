@@ -34,7 +34,16 @@ from agent import topics
 from agent.controller import Method, RobotState, StepOutput, initial_message, initial_state, step
 from agent.events import Event, WakeQueue, reply_callback, sample_callback
 from agent.messages import RobotMessage
-from agent.mission_codec import MissionError, MissionSpec, TimeMode, decode_mission
+from agent.mission_codec import (
+    MissionError,
+    MissionSpec,
+    TimeMode,
+    decode_mission,
+    same_but_plan,
+    with_plan,
+)
+from agent.orders import Orders
+from agent.plan import Plan
 from agent.safety import (
     DEFAULT_MARGIN_R,
     DEFAULT_MAX_STEP_R,
@@ -44,9 +53,16 @@ from agent.safety import (
     mission_fence,
     safe_target,
 )
-from agent.topics import ControlError, decode_command
+from agent.topics import AgentAck, ControlError, decode_command, encode_agent_ack
 from agent.units import from_ned_m, to_ned_m
-from agent.wire import Tick, WireError, decode_batch, decode_message, decode_tick, encode_message
+from agent.wire import (
+    Tick,
+    WireError,
+    decode_batch,
+    decode_message_plan,
+    decode_tick,
+    encode_message,
+)
 from agent.zenoh_config import ZenohOptions, open_session
 
 Log = Callable[[str], None]
@@ -145,6 +161,7 @@ class Heard:
     step: int | None
     messages: tuple[RobotMessage, ...]
     sent_ns: tuple[int, ...] = ()
+    plans: tuple[Plan | None, ...] = ()  #: waypoint plans flooded along (agent.plan)
 
 
 class InboxSource(Protocol):
@@ -170,7 +187,8 @@ class RelayedInbox:
         except WireError:
             counters.rx_malformed += 1
             return None
-        return Heard(batch.step, batch.messages, _sent_times(event.attachment, len(batch.messages)))
+        sent = _sent_times(event.attachment, len(batch.messages))
+        return Heard(batch.step, batch.messages, sent, batch.plans)
 
 
 class DirectInbox:
@@ -184,14 +202,14 @@ class DirectInbox:
         if sender == robot:
             return None
         try:
-            message = decode_message(event.payload)
+            message, plan = decode_message_plan(event.payload)
         except WireError:
             counters.rx_malformed += 1
             return None
         if sender != message.sender:
             counters.rx_spoofed += 1
             return None
-        return Heard(None, (message,), _sent_times(event.attachment, 1))
+        return Heard(None, (message,), _sent_times(event.attachment, 1), (plan,) if plan else ())
 
 
 INBOX_SOURCES: dict[InboxMode, Callable[[], InboxSource]] = {
@@ -438,6 +456,8 @@ class AgentRuntime:
         self.state: RobotState | None = None
         self.pacer: LockstepPacer | RealtimePacer | None = None
         self.stop_reason: str | None = None
+        self.orders: Orders | None = None  #: the operator's pause / abort / plan (agent.orders)
+        self._early_commands: list[topics.Command] = []  #: taken once the mission is there
         self._latencies_ms: list[float] = []
         self._next_initial_s = 0.0
         self._keep: list[Any] = []  # declared Zenoh entities, alive as long as the loop
@@ -457,6 +477,14 @@ class AgentRuntime:
             session.declare_subscriber(topics.mission(s), sample_callback(q, "mission"))
         )
         self._keep.append(session.declare_subscriber(topics.cmd_all(s), sample_callback(q, "cmd")))
+        self._keep.append(  # teleoperated waypoints: a revision for this robot alone
+            session.declare_subscriber(
+                topics.agent_mission(s, c.robot), sample_callback(q, "teleop")
+            )
+        )
+        self.ack_pub = session.declare_publisher(
+            topics.agent_ack(s, c.robot), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         self._keep.append(session.declare_subscriber(topics.clock(s), sample_callback(q, "clock")))
         self._keep.append(
             session.declare_subscriber(
@@ -494,6 +522,9 @@ class AgentRuntime:
             self.counters.mission_malformed += 1
             self.log(f"dropped a malformed mission: {exc}")
             return
+        if self.spec is not None and self.orders is not None and same_but_plan(spec, self.spec):
+            self._on_plan(Plan(spec.revision, spec.mission.trajectory), event.kind)
+            return
         if self.spec is not None:
             if event.payload != self.mission_bytes:
                 self.counters.mission_rejected += 1
@@ -511,6 +542,13 @@ class AgentRuntime:
         self.mission_bytes = event.payload
         self._safety_limits(spec)
         self.state = initial_state(self.config.robot, spec.mission)
+        plan = Plan(spec.revision, spec.mission.trajectory)
+        self.orders = Orders(self.config.robot, plan, spec.n)
+        if event.kind == "teleop":  # joined on a teleoperated revision: pass it on
+            self.orders.flood_from(0)
+        for command in self._early_commands:
+            self._on_command(command, time.monotonic())
+        self._early_commands.clear()
         if spec.time_mode is TimeMode.LOCKSTEP:
             self.pacer = LockstepPacer(
                 spec, self.config.step_timeout_s, self.config.inbox is InboxMode.RELAYED
@@ -528,11 +566,52 @@ class AgentRuntime:
             f"{spec.mission.method.value}"
         )
 
+    def _on_plan(self, plan: Plan, source: str) -> None:
+        """A waypoint revision from the ground station ("mission": to all, "teleop": to this
+        robot alone) or flooded by a neighbour ("heard from J"): merged by agent.plan's rule."""
+        assert self.orders is not None and self.state is not None and self.spec is not None
+        sigma = self.state.progress
+        adopted, ack = self.orders.on_plan(plan, sigma, source in ("mission", "teleop"))
+        if adopted:
+            self.spec = with_plan(self.spec, plan.revision, plan.trajectory)
+            self._safety_limits(self.spec)  # the geofence covers the new waypoints too
+            if source != "mission":  # teleoperated or flooded: pass it on through the radio
+                self.orders.flood_from(self.state.step)
+            self.log(f"waypoints: revision {plan.revision} ({source}), "
+                     f"{len(plan.trajectory.waypoints)} waypoints, at step {self.state.step}, "
+                     f"progress {sigma!r}")  # fmt: skip
+        if ack is not None:
+            self._ack(ack)
+
+    def _ack(self, ack: AgentAck) -> None:
+        self.ack_pub.put(encode_agent_ack(ack))
+
+    def _on_command(self, command: topics.Command, now_s: float) -> None:
+        """The operator's start / pause / resume / abort (groundstation.ops): acknowledged."""
+        if self.orders is None:  # Zenoh may hand it over before the mission sent ahead of it
+            self._early_commands.append(command)
+            return
+        if command.name == "start" and isinstance(self.pacer, RealtimePacer):
+            self.pacer.command_start(command.at_unix_s, now_s)
+        ack = self.orders.on_command(command)
+        if command.name == "abort" and ack is not None and ack.ok:
+            self._hold_position()
+        if ack is not None and command.id is not None:
+            self._ack(ack)
+
+    def _hold_position(self) -> None:
+        """Abort: the vehicle's target becomes where it is now."""
+        pos = self.link.position()
+        if pos is not None:
+            down = self.link.down_m()
+            self.link.send_target(pos[0], pos[1], down if down is not None else 0.0, pos[2])
+        self.log("aborted: holding position")
+
     def _on_event(self, event: Event, now_s: float) -> None:
         kind = event.kind
         if event.key != topics.tx(self.config.swarm, self.config.robot):  # not our own echo
             self._zenoh_heard_s = now_s
-        if kind == "mission":
+        if kind in ("mission", "teleop"):
             self._on_mission(event)
         elif kind == "cmd":
             try:
@@ -542,8 +621,8 @@ class AgentRuntime:
                 return
             if command.name == "stop":
                 self.stop_reason = command.reason or "stop command"
-            elif command.name == "start" and isinstance(self.pacer, RealtimePacer):
-                self.pacer.command_start(command.at_unix_s, now_s)
+                return
+            self._on_command(command, now_s)
         elif kind == "clock":
             try:
                 tick = decode_tick(event.payload)
@@ -556,6 +635,9 @@ class AgentRuntime:
             heard = self.inbox_source.decode(event, self.config.robot, self.counters)
             if heard is None or self.spec is None or self.pacer is None:
                 return
+            for message, plan in zip(heard.messages, heard.plans, strict=False):
+                if plan is not None:
+                    self._on_plan(plan, f"heard from {message.sender}")
             n = self.spec.n
             kept = tuple(m for m in heard.messages if m.sender < n)
             self.counters.rx_foreign += len(heard.messages) - len(kept)
@@ -568,7 +650,10 @@ class AgentRuntime:
     # -- stepping
 
     def _publish_message(self, message: RobotMessage) -> None:
-        self.tx_pub.put(encode_message(message), attachment=time.time_ns().to_bytes(8, "little"))
+        plan = None if self.orders is None else self.orders.flooded_plan(message.step)
+        self.tx_pub.put(
+            encode_message(message, plan), attachment=time.time_ns().to_bytes(8, "little")
+        )
 
     def _maybe_announce(self, now_s: float) -> None:
         """Lockstep step -1: (re)publish the initial message until the first tick."""
@@ -608,7 +693,8 @@ class AgentRuntime:
             mission.method is Method.FF14 and self.config.robot == mission.leader
         ):
             broadcast = plan.broadcast
-        out = step(state, position, plan.inbox, mission, broadcast)
+        hold = self.orders is not None and self.orders.paused
+        out = step(state, position, plan.inbox, mission, broadcast, hold)
         setpoint = self._safe_setpoint(out.target, position)
         north_m, east_m = to_ned_m(setpoint, spec.scale_m)
         down = self.link.down_m()
@@ -696,6 +782,9 @@ class AgentRuntime:
                     self.queue.wait(0.5, [self.link.fileno()])
                     continue
                 assert self.pacer is not None and self.state is not None
+                if self.orders is not None and self.orders.aborted:  # holds until stopped
+                    self.queue.wait(0.5, [self.link.fileno()])
+                    continue
                 self._maybe_announce(now)
                 if self.pacer.started():
                     plan = self.pacer.due(now, self.state, self.link)
@@ -726,6 +815,8 @@ class AgentRuntime:
             return "refused" if refused else "arming"  # why: the status's "autopilot"
         if not self.pacer.started():
             return "ready"  # realtime: waiting for cmd/start
+        if self.orders is not None and (self.orders.aborted or self.orders.paused):
+            return "aborted" if self.orders.aborted else "paused"
         return "running"
 
     def _publish_status(self, phase: str | None = None) -> None:
@@ -738,6 +829,8 @@ class AgentRuntime:
                     "phase": phase or self._phase(),
                     "hold": None if self.hold is None else self.hold.value,
                     "step": None if self.state is None else self.state.step,
+                    "revision": None if self.spec is None else self.spec.revision,
+                    "cmd_id": None if self.orders is None else self.orders.last_cmd_id,
                     "counters": self.counters.as_dict(),
                     "link": _link_stats(self.link),
                     "autopilot": self.link.autopilot_status(),

@@ -70,6 +70,24 @@ def ground_ack(s: str) -> str:
     return f"swarm/{s}/ground/ack"
 
 
+def agent_mission(s: str, i: int) -> str:
+    """A mission revision for robot i alone (teleoperated waypoints, agent.plan)."""
+    return f"swarm/{s}/agent/{i}/mission"
+
+
+def agent_ack(s: str, i: int) -> str:
+    return f"swarm/{s}/agent/{i}/ack"
+
+
+def agent_ack_all(s: str) -> str:
+    return f"swarm/{s}/agent/*/ack"
+
+
+def operator(s: str) -> str:
+    """The mission server's queryable: the operator CLI's requests (groundstation.ops)."""
+    return f"swarm/{s}/gs/op"
+
+
 def cmd(s: str, name: str) -> str:
     return f"swarm/{s}/cmd/{name}"
 
@@ -109,20 +127,25 @@ class ControlError(ValueError):
 @dataclass(frozen=True, slots=True)
 class Command:
     """``swarm/<s>/cmd/<name>``: ``{"cmd": name, "reason": text}``, and for ``start``
-    ``"at_unix_s"``: the wall-clock time (s since the epoch) of step 0 (realtime missions)."""
+    ``"at_unix_s"``: the wall-clock time (s since the epoch) of step 0 (realtime missions).
+    ``"id"``: the operator's command number, which the agents acknowledge (``.../ack``)."""
 
     name: str
     reason: str = ""
     at_unix_s: float | None = None
+    id: int | None = None
 
 
-COMMANDS = frozenset({"stop", "start"})
+#: stop: the run is over (the processes exit); the rest are the operator's (groundstation.ops)
+COMMANDS = frozenset({"stop", "start", "pause", "resume", "abort"})
 
 
 def encode_command(command: Command) -> bytes:
     data: dict[str, object] = {"cmd": command.name, "reason": command.reason}
     if command.at_unix_s is not None:
         data["at_unix_s"] = command.at_unix_s
+    if command.id is not None:
+        data["id"] = command.id
     return json.dumps(data).encode()
 
 
@@ -142,7 +165,7 @@ def decode_json_object(payload: bytes, what: str) -> dict:
 def decode_command(key: str, payload: bytes) -> Command:
     """The command of a ``cmd/<name>`` sample (the key and the payload must agree)."""
     data = decode_json_object(payload, "command")
-    if set(data) - {"cmd", "reason", "at_unix_s"} or not isinstance(data.get("cmd"), str):
+    if set(data) - {"cmd", "reason", "at_unix_s", "id"} or not isinstance(data.get("cmd"), str):
         raise ControlError("command: expected {'cmd': name, 'reason': text}")
     reason = data.get("reason", "")
     if not isinstance(reason, str):
@@ -157,7 +180,51 @@ def decode_command(key: str, payload: bytes) -> Command:
         raise ControlError("command: at_unix_s must be a finite number")
     if at is not None and name != "start":
         raise ControlError("command: only start takes at_unix_s")
-    return Command(name, reason, None if at is None else float(at))
+    cid = data.get("id")
+    if cid is not None and not _count(cid):
+        raise ControlError("command: id must be a non-negative integer")
+    return Command(name, reason, None if at is None else float(at), cid)
+
+
+def _count(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**63
+
+
+@dataclass(frozen=True, slots=True)
+class AgentAck:
+    """``swarm/<s>/agent/<i>/ack``: robot i took command ``cmd_id`` (``cmd``) in, or adopted
+    (``ok``) or refused a waypoint revision; ``revision`` is the one it now holds."""
+
+    robot: int
+    revision: int
+    cmd_id: int | None = None
+    cmd: str | None = None
+    ok: bool = True
+    reason: str = ""
+
+
+def encode_agent_ack(ack: AgentAck) -> bytes:
+    return json.dumps(
+        {"robot": ack.robot, "revision": ack.revision, "cmd_id": ack.cmd_id, "cmd": ack.cmd,
+         "ok": ack.ok, "reason": ack.reason}
+    ).encode()  # fmt: skip
+
+
+def decode_agent_ack(key: str, payload: bytes) -> AgentAck:
+    """An agent's acknowledgement (the key and the payload must name the same robot)."""
+    d = decode_json_object(payload, "agent ack")
+    if set(d) != {"robot", "revision", "cmd_id", "cmd", "ok", "reason"}:
+        raise ControlError("agent ack: expected robot, revision, cmd_id, cmd, ok, reason")
+    robot, revision, cid, name = d["robot"], d["revision"], d["cmd_id"], d["cmd"]
+    if not _count(robot) or agent_of(key) != robot:
+        raise ControlError(f"agent ack: robot {robot!r} does not match {key}")
+    if not _count(revision) or (cid is not None and not _count(cid)):
+        raise ControlError("agent ack: revision and cmd_id must be non-negative integers")
+    if name is not None and name not in COMMANDS:
+        raise ControlError(f"agent ack: unknown command {name!r}")
+    if not isinstance(d["ok"], bool) or not isinstance(d["reason"], str):
+        raise ControlError("agent ack: ok must be true or false, reason a string")
+    return AgentAck(robot, revision, cid, name, d["ok"], d["reason"])
 
 
 @dataclass(frozen=True, slots=True)
