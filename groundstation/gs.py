@@ -1,7 +1,8 @@
 """``swarm gs COMMAND ...``: the ground station's commands, each in its own module.
 
-``record`` and ``recover`` live in :mod:`groundstation.recorder`; further commands (mission,
-waypoint, status, report) are added to :data:`COMMANDS`.
+``record`` and ``recover`` live in :mod:`groundstation.recorder`, the operator's commands
+(mission, waypoint, start, pause, resume, abort, status, serve) in :mod:`groundstation.ops`;
+further commands are added to :data:`COMMANDS`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,10 @@ COMMANDS = {
     "record": "groundstation.recorder",
     "recover": "groundstation.recorder",
     "report": "groundstation.report",
+    **dict.fromkeys(
+        ("mission", "waypoint", "start", "pause", "resume", "abort", "status", "serve"),
+        "groundstation.ops",
+    ),
 }
 
 

@@ -166,6 +166,11 @@ class Monitor:
         self.last_row_s = time.monotonic()
         self.row_times_s: list[float] = []  #: monotonic time each row was computed
 
+    def set_mission(self, spec: MissionSpec) -> None:
+        """A new waypoint revision (groundstation.mission_server): the end is decided on it."""
+        self.spec = spec
+        self.config = replace(self.config, trajectory=spec.mission.trajectory)
+
     # -- events
 
     def on_alive(self, key: str, deleted: bool) -> None:

@@ -40,10 +40,11 @@ import zenoh
 from agent import topics
 from agent.controller import Method, Mission
 from agent.events import WakeQueue, sample_callback
-from agent.mission_codec import MissionSpec, TimeMode, encode_mission
+from agent.mission_codec import MissionSpec, TimeMode
 from agent.topics import Ack, Command, encode_ack, encode_command
 from agent.units import to_ned_m, vehicle_roundtrip
 from agent.zenoh_config import ZenohOptions, open_session
+from groundstation.mission_server import MissionServer
 from groundstation.monitor import Monitor
 from groundstation.summary import format_summary
 from netsim.sim import SimConfig, SimResult, initial_deployment, write_metrics_csv
@@ -198,6 +199,7 @@ class UpConfig:
     agent_nice: int = 0
     record: Path | None = None  #: ``--record``: an MCAP file (groundstation.recorder)
     live: int | None = None  #: ``--live``: the recorder's Foxglove WebSocket port
+    wait_start: bool = False  #: ``--wait-start``: the mission goes out at ``swarm gs start``
 
 
 def _leader(positions: np.ndarray, region: np.ndarray) -> int:
@@ -305,6 +307,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         agent_nice=args.agent_nice,
         record=args.record,
         live=args.live,
+        wait_start=args.wait_start,
     )
 
 
@@ -348,14 +351,14 @@ def run(config: UpConfig, log: Any) -> Outcome:
             ZenohOptions("client", (ep,)), lambda text: log(f"up: {text}"), give_up_s=30.0
         )
         s = spec.swarm
-        mission_bytes = encode_mission(spec)
         recorder = _start_recorder(config, sup, session, s, zargs, log)
 
-        def serve_mission(query: zenoh.Query) -> None:  # replies with data we already hold
-            query.reply(topics.mission(s), mission_bytes)
-
+        # the authoritative mission: its queryable, the operator's requests (swarm gs ...)
+        server = MissionServer(
+            session, s, lambda text: log(f"up: {text}"), spec, wake=q, held=config.wait_start
+        )
         keep += [
-            session.declare_queryable(topics.mission(s), serve_mission),
+            server,
             session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
             session.declare_subscriber(topics.telemetry_all(s), sample_callback(q, "telemetry")),
             session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
@@ -397,13 +400,12 @@ def run(config: UpConfig, log: Any) -> Outcome:
         ack_pub = session.declare_publisher(
             topics.ground_ack(s), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        session.put(
-            topics.mission(s), mission_bytes, congestion_control=zenoh.CongestionControl.BLOCK
-        )
+        server.announce()  # the mission to every robot (held: at the operator's start)
         log(
             f"up: {n} agents, {spec.time_mode.value}, swarm {s}, router {ep}, logs {config.log_dir}"
         )
         monitor = Monitor(spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0)
+        server.on_change = monitor.set_mission
         started = time.monotonic()
         last_progress = started
         statuses: dict[str, Any] = {}
@@ -411,6 +413,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
         def take_events(now: float) -> None:
             nonlocal relay_stats
             for event in q.drain():
+                server.on_event(event)
                 if event.kind == "truth":
                     monitor.on_truth(event.payload)
                 elif event.kind == "telemetry":
@@ -460,6 +463,10 @@ def run(config: UpConfig, log: Any) -> Outcome:
                 outcome.failure = "crashed: " + "; ".join(outcome.crashed)
                 break
             take_events(time.monotonic())
+            server.poll()
+            if server.state == "aborted":
+                outcome.failure = "aborted by the operator"
+                break
             if realtime and time.monotonic() >= next_start_s:
                 next_start_s = send_start()
             rows = monitor.poll(time.monotonic())
@@ -518,7 +525,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
         _ignore_signals()  # a second Ctrl-C must not interrupt the cleanup
         for entity in keep:
             with contextlib.suppress(zenoh.ZError):
-                entity.undeclare()
+                entity.close() if isinstance(entity, MissionServer) else entity.undeclare()
         if session is not None:
             session.close()
         sup.stop_all()
@@ -634,6 +641,11 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--record", type=Path, metavar="FILE", help="record every topic (MCAP)")
     up.add_argument(
         "--live", type=int, metavar="PORT", help="with --record: Foxglove WebSocket live view"
+    )
+    up.add_argument(
+        "--wait-start",
+        action="store_true",
+        help="hold the mission until `swarm gs start` (edit it with swarm gs meanwhile)",
     )
 
 
