@@ -170,7 +170,8 @@ class MissionServer:
         assert self.spec is not None
         return {
             "revision": self.spec.revision,
-            "state": "held" if self.held else self.state,
+            "state": self.state,
+            "held": self.held,
             "current_waypoint": self.current(),
             "alive": sorted(self.alive),
             "last_command": self.last_command,
@@ -283,26 +284,34 @@ class MissionServer:
             raise RequestError(f"unknown command {name!r} (one of {', '.join(OPERATOR_COMMANDS)})")
         if self.state == "aborted":
             raise RequestError("the mission was aborted")
+        if name in ("pause", "abort"):
+            self.state = "paused" if name == "pause" else "aborted"
+        elif name == "resume":
+            self.state = "running"
+        if self.held and name != "start":  # nobody has the mission: it starts that way
+            self.log(f"gs: {name} while held: the mission starts {self.state}")
+            return {"cmd_id": None, **self._describe()}
+        if name == "start" and self.held:  # the mission first, then the commands, in order
+            self.held = False
+            self.announce()
+            if self.state == "paused":  # paused while held: every robot starts paused
+                self._send("pause")
+        return {"cmd_id": self._send(name), **self._describe()}
+
+    def _send(self, name: str) -> int:
+        """Publish an operator command with a new id (BLOCK: it reaches every live agent)."""
         cid = self.next_cmd_id
         self.next_cmd_id += 1
-        at = None
-        if name == "start":
-            if self.held:  # the mission first, then the command (one session: in order)
-                self.held = False
-                self.announce()
-            at = time.time() + 0.3  # realtime: a common step 0 for robots that share a clock
+        # realtime: step 0 a moment from now, common to robots that share a clock
+        at = time.time() + 0.3 if name == "start" else None
         self.session.put(
             topics.cmd(self.swarm, name),
             encode_command(Command(name, "operator", at_unix_s=at, id=cid)),
             congestion_control=BLOCK,
         )
-        if name in ("pause", "abort"):
-            self.state = "paused" if name == "pause" else "aborted"
-        elif name == "resume":
-            self.state = "running"
         self.last_command = {"cmd": name, "id": cid}
         self.log(f"gs: command {name} (id {cid})")
-        return {"cmd_id": cid, **self._describe()}
+        return cid
 
 
 _HANDLERS: dict[str, Callable[[MissionServer, dict[str, Any]], dict[str, Any]]] = {

@@ -19,6 +19,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -200,14 +201,19 @@ class Link:
                     else:
                         self.alive.add(parsed[1])
 
-    def wait_acks(self, done: Callable[[AgentAck], bool], deadline: float) -> tuple[set, set]:
-        """Wait until every live agent sent an ack ``done`` accepts: (acked, refused) ids."""
+    def wait_acks(self, done: Callable[[AgentAck], bool], deadline: float) -> Acks:
+        """Wait until every agent alive when the request went out has sent an ack ``done``
+        accepts, or has died (its liveliness token went away), or the deadline."""
+        expected = set(self.alive)
         while True:
             self.take()
+            expected |= self.alive  # tokens the first look had not seen yet
             acked = {a.robot for a in self.acks if done(a) and a.ok}
             refused = {a.robot for a in self.acks if done(a) and not a.ok} - acked
-            if (self.alive and self.alive <= acked | refused) or time.monotonic() >= deadline:
-                return acked, refused
+            gone = (expected & self.dead) - acked - refused - self.alive
+            answered = acked | refused | gone
+            if (expected and expected <= answered) or time.monotonic() >= deadline:
+                return Acks(expected - gone, acked, refused, gone)
             self.queue.wait(0.05)
 
     def close(self) -> None:
@@ -222,20 +228,30 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def _report_acks(link: Link, what: str, acked: set, refused: set) -> int:
+@dataclass(frozen=True)
+class Acks:
+    live: set[int]  #: alive when asked, and not dead without answering
+    acked: set[int]
+    refused: set[int]
+    gone: set[int]  #: died before they answered
+
+
+def _report_acks(link: Link, what: str, acks: Acks) -> int:
     """One line: who acknowledged; exit 1 with the list of those who did not."""
-    live = link.alive
-    missing = sorted(live - acked - refused)
-    reasons = {a.robot: a.reason for a in link.acks if a.robot in refused and not a.ok}
+    live, acked, refused = acks.live, acks.acked, acks.refused
     if not live:
         _say(f"{what}: no live agent to acknowledge it")
         return 1
+    missing = sorted(live - acked - refused)
+    reasons = {a.robot: a.reason for a in link.acks if a.robot in refused and not a.ok}
     line = f"{what}: acknowledged by {len(acked & live)}/{len(live)} live agents"
     if refused:
         first = reasons[min(reasons)] if reasons else ""
         line += f"; refused by {sorted(refused)} ({first})"
     if missing:
         line += f"; not acknowledged by {missing}"
+    if acks.gone:
+        line += f"; died meanwhile: {sorted(acks.gone)}"
     print(line, flush=True)
     return 0 if not missing and not refused else 1
 
@@ -301,8 +317,11 @@ def run_op(args: argparse.Namespace) -> int:
         if args.op in ("start", "pause", "resume", "abort"):
             answer = link.request({"op": "command", "cmd": args.op})
             cid = answer["cmd_id"]
-            acked, refused = link.wait_acks(lambda a: a.cmd_id == cid, deadline)
-            return _report_acks(link, f"{args.op} (command {cid})", acked, refused)
+            if cid is None:
+                print(f"{args.op}: held; the mission starts {answer['state']}")
+                return 0
+            acks = link.wait_acks(lambda a: a.cmd_id == cid, deadline)
+            return _report_acks(link, f"{args.op} (command {cid})", acks)
         if args.op == "mission":
             answer = link.request({"op": "load", "mission": _mission_dict(args, _current(link))})
         elif args.action == "add":
@@ -315,13 +334,13 @@ def run_op(args: argparse.Namespace) -> int:
             answer = link.request({"op": "clear_after", "index": args.index, "to": args.to})
         rev = answer["revision"]
         waypoints = len(answer["mission"]["waypoints"])
-        if answer["state"] == "held":
+        if answer["held"]:
             print(f"revision {rev} ({waypoints} waypoints): held; every robot gets it at start")
             return 0
-        acked, refused = link.wait_acks(_revision_done(rev), deadline)
+        acks = link.wait_acks(_revision_done(rev), deadline)
         to = answer.get("teleop_targets")
         how = f"sent to robots {to}, flooding" if to else "sent to every robot"
-        return _report_acks(link, f"revision {rev} ({waypoints} waypoints, {how})", acked, refused)
+        return _report_acks(link, f"revision {rev} ({waypoints} waypoints, {how})", acks)
     finally:
         link.close()
 
@@ -337,7 +356,8 @@ def _current(link: Link) -> dict[str, Any] | None:
 def format_waypoints(answer: dict[str, Any]) -> str:
     spec = mission_from_dict(answer["mission"])
     current = answer["current_waypoint"]
-    lines = [f"revision {spec.revision}, state {answer['state']}, heading to waypoint {current}"]
+    state = answer["state"] + (" (held until start)" if answer["held"] else "")
+    lines = [f"revision {spec.revision}, {state}, heading to waypoint {current}"]
     for w, pose in enumerate(spec.mission.trajectory.waypoints):
         mark = "passed" if w < current else ("current" if w == current else "")
         lines.append(

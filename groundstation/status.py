@@ -113,6 +113,7 @@ class Watch:
             "robots": spec.n,
             "alive": len(alive),
             "state": server["state"],
+            "held": server["held"],
             "revision": revision,
             "waypoints": len(traj.waypoints),
             "current_waypoint": server["current_waypoint"],
@@ -143,7 +144,7 @@ class Watch:
             rb["robot"]
             for rb in robots
             if rb["alive"]
-            and server["state"] != "held"
+            and not server["held"]
             and (rb["revision"] < revision or (cmd_id is not None and (rb["cmd_id"] or 0) < cmd_id))
         )
         summary["per_robot"] = robots
@@ -169,7 +170,8 @@ def format_table(t: dict[str, Any]) -> str:
     cmd = t["last_command"]
     last = "-" if not cmd else f"{cmd['cmd']} (id {cmd['id']})"
     lines = [
-        f"swarm {t['swarm']}: {t['alive']}/{t['robots']} alive, {t['state']}, revision "
+        f"swarm {t['swarm']}: {t['alive']}/{t['robots']} alive, {t['state']}"
+        f"{' (held until start)' if t['held'] else ''}, revision "
         f"{t['revision']} ({t['waypoints']} waypoints), heading to waypoint "
         f"{t['current_waypoint']}, last command "
         f"{last}",

@@ -1,0 +1,192 @@
+"""The operator's CLI against a running ``swarm up`` (real processes on loopback, lockstep):
+bad input, acknowledged commands, a teleoperated waypoint that floods hop by hop through the
+range-gated relay and is then flown through, a killed agent shown as not alive, a stopped one
+as not acknowledging, and abort."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from harness import ROOT, Procs, children_of, client, cmdline, swarm, wait_for
+
+from agent import topics
+
+CORRIDOR = ROOT / "scenarios" / "corridor.toml"
+RANGE_M = 100.0  #: swarm up's default r in metres
+
+
+def _gs(s: str, endpoint: str, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        swarm("gs", *args, "--swarm", s, "--connect", endpoint),
+        capture_output=True, text=True, timeout=timeout_s, cwd=ROOT,
+    )  # fmt: skip
+
+
+def _up(
+    procs: Procs, tmp_path: Path, s: str, endpoint: str, n: int, *args: str
+) -> subprocess.Popen:
+    return procs.start(
+        "up",
+        swarm("up", str(CORRIDOR), "-n", str(n), "--no-fault", "--wait-start", "--json",
+              "--swarm", s, "--endpoint", endpoint, "--log-dir", str(tmp_path / "logs"),
+              "--positions-out", str(tmp_path / "positions.npy"), *args),
+    )  # fmt: skip
+
+
+def _served(s: str, endpoint: str) -> str:
+    def ready() -> str | None:
+        done = _gs(s, endpoint, "waypoint", "list", "--timeout", "2")
+        return done.stdout if done.returncode == 0 else None
+
+    return wait_for(ready, 90, "the mission server to answer", poll_s=0.2)
+
+
+def _bad(done: subprocess.CompletedProcess, match: str) -> None:
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.search(match, lines[0]), done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def _status(s: str, endpoint: str) -> dict:
+    done = _gs(s, endpoint, "status", "--once", "--json")
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def _agent_pid(up: subprocess.Popen, robot: int) -> int:
+    for pid in children_of(up.pid):
+        argv = cmdline(pid)
+        if "agent.main" in argv and argv[argv.index("--id") + 1] == str(robot):
+            return pid
+    raise AssertionError(f"no agent {robot} under swarm up")
+
+
+def _hops(positions_m: list[list[float]]) -> list[list[int]]:
+    """Hop counts between robots within RANGE_M of each other (BFS from each)."""
+    p = np.array(positions_m)
+    near = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1)) <= RANGE_M
+    out = []
+    for a in range(len(p)):
+        hops = [-1] * len(p)
+        hops[a] = 0
+        todo = deque([a])
+        while todo:
+            i = todo.popleft()
+            for j in np.flatnonzero(near[i]):
+                if hops[j] < 0:
+                    hops[j] = hops[i] + 1
+                    todo.append(j)
+        out.append(hops)
+    return out
+
+
+def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint: str) -> None:
+    s, n = "ops1", 10
+    up = _up(procs, tmp_path, s, endpoint, n)
+    listing = _served(s, endpoint)
+    assert "held until start" in listing and len(listing.splitlines()) == 1 + 6
+
+    # bad input: one line, exit 2, nothing sent
+    bad_file = tmp_path / "bad.toml"
+    bad_file.write_text(CORRIDOR.read_text().replace("a = 0.65, b = 0.49", "a = -1, b = 0.49"))
+    _bad(_gs(s, endpoint, "mission", "load", str(bad_file)), r"waypoint\[0\]\.shape\.a")
+    _bad(_gs(s, endpoint, "mission", "load", str(tmp_path / "nope.toml")), "no such scenario")
+    _bad(_gs(s, endpoint, "waypoint", "add", "1", "nan"), "must be finite")
+    _bad(_gs(s, endpoint, "waypoint", "add", "1", "2", "--to", "99"), r"robot ids in 0\.\.9")
+    _bad(_gs(s, endpoint, "waypoint", "clear-after", "-1"), "waypoint -1 does not exist")
+    nobody = _gs("elsewhere", endpoint, "pause", "--timeout", "1")
+    assert nobody.returncode == 1 and "no mission server for swarm 'elsewhere'" in nobody.stderr
+
+    # paused before the start: every robot starts with the region held on waypoint 0
+    held = _gs(s, endpoint, "pause")
+    assert held.returncode == 0 and "held; the mission starts paused" in held.stdout
+    started = _gs(s, endpoint, "start")
+    assert started.returncode == 0, started.stdout + started.stderr
+    assert f"acknowledged by {n}/{n} live agents" in started.stdout
+    table = _status(s, endpoint)
+    assert table["state"] == "paused" and table["alive"] == n and table["revision"] == 0
+    assert table["not_acknowledged"] == []
+    assert {r["phase"] for r in table["per_robot"]} == {"paused"}
+    assert all(r["v"] == 0.0 for r in table["per_robot"])
+    _bad(_gs(s, endpoint, "waypoint", "clear-after", "0"), "cannot remove waypoint 1")
+
+    # teleoperated: the new waypoint goes to the robot farthest (in hops) from the others
+    hops = _hops(json.loads((tmp_path / "logs" / "positions.json").read_text()))
+    target = int(np.argmax([max(h) for h in hops]))
+    assert min(min(h) for h in hops) >= 0 and max(hops[target]) >= 2  # connected, multi-hop
+    added = _gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--to", str(target))
+    assert added.returncode == 0, added.stdout + added.stderr
+    assert f"sent to robots [{target}], flooding): acknowledged by {n}/{n}" in added.stdout
+    heard_from: dict[int, int] = {}
+    for i in range(n):
+        log = (tmp_path / "logs" / f"agent-{i}.log").read_text()
+        how = re.search(r"waypoints: revision 1 \((teleop|heard from (\d+))\), 7 waypoints", log)
+        assert how, log
+        assert (how.group(1) == "teleop") == (i == target)
+        if i != target:
+            heard_from[i] = int(how.group(2))
+    far = [i for i in heard_from if hops[target][i] >= 2]
+    assert far and all(heard_from[i] != target for i in far)  # relayed by another robot
+    listing = _gs(s, endpoint, "waypoint", "list").stdout
+    assert listing.startswith("revision 1, paused") and "  6  x    2.9000  y    4.2000" in listing
+
+    # a robot that does not answer (stopped) is named, exit 1; it acknowledges once resumed
+    quiet = 1 if target != 1 else 2
+    pid = _agent_pid(up, quiet)
+    late: list[topics.AgentAck] = []
+    with client(endpoint) as session:
+        key = topics.agent_ack(s, quiet)
+        sub = session.declare_subscriber(
+            key, lambda sample: late.append(topics.decode_agent_ack(key, sample.payload.to_bytes()))
+        )
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            resumed = _gs(s, endpoint, "resume", "--timeout", "2")
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        assert resumed.returncode == 1
+        assert f"acknowledged by {n - 1}/{n} live agents; not acknowledged by [{quiet}]" in (
+            resumed.stdout
+        )
+        cid = int(re.search(r"resume \(command (\d+)\)", resumed.stdout).group(1))
+        wait_for(lambda: any(a.cmd_id == cid and a.ok for a in late), 30, "the late ack")
+        sub.undeclare()
+
+    # the mission flies through the added waypoint and ends there
+    assert up.wait(timeout=180) == 0, procs.log("up")
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == n
+    last = np.load(tmp_path / "positions.npy")[-1]
+    assert abs(np.nanmean(last[:, 1]) - 4.2) < 0.1 < abs(np.nanmean(last[:, 1]) - 3.0)
+
+
+def test_killed_agent_is_not_alive_and_abort_ends_the_mission(
+    procs: Procs, tmp_path: Path, endpoint: str
+) -> None:
+    s, n = "ops2", 4
+    # swarm up SIGKILLs one of the four at step 2 (a child killed behind its back would be
+    # reported as a crash and end the run)
+    up = _up(procs, tmp_path, s, endpoint, n, "--kill-at", "2", "--kill-fraction", "0.25")
+    _served(s, endpoint)
+    assert _gs(s, endpoint, "pause").returncode == 0
+    assert _gs(s, endpoint, "start").returncode == 0
+    table = wait_for(
+        lambda: (t := _status(s, endpoint))["alive"] == n - 1 and t, 30, "a robot to be gone"
+    )
+    dead = [r["robot"] for r in table["per_robot"] if not r["alive"]]
+    assert len(dead) == 1 and table["not_acknowledged"] == []  # the dead owe nothing
+    aborted = _gs(s, endpoint, "abort")
+    assert aborted.returncode == 0, aborted.stdout + aborted.stderr
+    assert "acknowledged by 3/3 live agents" in aborted.stdout
+    assert up.wait(timeout=60) == 1
+    assert "aborted by the operator" in procs.log("up")
+    for i in set(range(n)) - set(dead):
+        assert "aborted: holding position" in (tmp_path / "logs" / f"agent-{i}.log").read_text()
