@@ -546,9 +546,6 @@ class AgentRuntime:
         self.orders = Orders(self.config.robot, plan, spec.n)
         if event.kind == "teleop":  # joined on a teleoperated revision: pass it on
             self.orders.flood_from(0)
-        for command in self._early_commands:
-            self._on_command(command, time.monotonic())
-        self._early_commands.clear()
         if spec.time_mode is TimeMode.LOCKSTEP:
             self.pacer = LockstepPacer(
                 spec, self.config.step_timeout_s, self.config.inbox is InboxMode.RELAYED
@@ -565,6 +562,31 @@ class AgentRuntime:
             f"mission: n = {spec.n}, {spec.time_mode.value}, T = {spec.period_s} s, "
             f"{spec.mission.method.value}"
         )
+        # commands that came ahead of the mission, and those in force when it was asked for
+        self._early_commands += self._standing_commands(event.attachment)
+        for command in self._early_commands:
+            self._on_command(command, time.monotonic())
+        self._early_commands.clear()
+
+    def _standing_commands(self, attachment: bytes | None) -> list[topics.Command]:
+        """The commands in force that the mission server attaches to its queryable's reply
+        (a JSON array of commands): a robot joining late takes them in too."""
+        if not attachment:
+            return []
+        try:
+            items = json.loads(attachment)
+            if not isinstance(items, list):
+                raise ControlError("standing commands: not a list")
+            return [
+                decode_command(
+                    topics.cmd(self.config.swarm, str(c.get("cmd"))), json.dumps(c).encode()
+                )
+                for c in items
+                if isinstance(c, dict)
+            ]
+        except (ValueError, ControlError):  # ControlError is a ValueError; JSON errors too
+            self.counters.cmd_malformed += 1
+            return []
 
     def _on_plan(self, plan: Plan, source: str) -> None:
         """A waypoint revision from the ground station ("mission": to all, "teleop": to this

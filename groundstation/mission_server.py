@@ -79,6 +79,10 @@ class MissionServer:
     def __post_init__(self) -> None:
         self._requests: queue.SimpleQueue[zenoh.Query] = queue.SimpleQueue()
         self._bytes = b"" if self.spec is None else encode_mission(self.spec)
+        #: the commands in force (start, and pause or abort), attached to the mission's
+        #: queryable replies so a robot that joins late or restarts takes them in too
+        self._standing: dict[str, dict[str, Any]] = {}
+        self._standing_bytes: bytes | None = None
         s = self.swarm
         self._keep = [
             self.session.declare_queryable(topics.mission(s), self._serve_mission),
@@ -88,9 +92,9 @@ class MissionServer:
     # -- Zenoh callbacks (only read an immutable value, or enqueue)
 
     def _serve_mission(self, query: zenoh.Query) -> None:
-        payload = self._bytes
+        payload, standing = self._bytes, self._standing_bytes
         if payload and not self.held:
-            query.reply(topics.mission(self.swarm), payload)
+            query.reply(topics.mission(self.swarm), payload, attachment=standing)
 
     def _enqueue(self, query: zenoh.Query) -> None:
         self._requests.put(query)
@@ -304,11 +308,13 @@ class MissionServer:
         self.next_cmd_id += 1
         # realtime: step 0 a moment from now, common to robots that share a clock
         at = time.time() + 0.3 if name == "start" else None
-        self.session.put(
-            topics.cmd(self.swarm, name),
-            encode_command(Command(name, "operator", at_unix_s=at, id=cid)),
-            congestion_control=BLOCK,
-        )
+        payload = encode_command(Command(name, "operator", at_unix_s=at, id=cid))
+        self.session.put(topics.cmd(self.swarm, name), payload, congestion_control=BLOCK)
+        if name == "resume":
+            self._standing.pop("pause", None)
+        else:
+            self._standing[name] = json.loads(payload)
+        self._standing_bytes = json.dumps(list(self._standing.values())).encode()
         self.last_command = {"cmd": name, "id": cid}
         self.log(f"gs: command {name} (id {cid})")
         return cid

@@ -14,9 +14,10 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-from harness import ROOT, Procs, children_of, client, cmdline, swarm, wait_for
+from harness import ROOT, Procs, children_of, client, cmdline, free_udp_ports, swarm, wait_for
 
 from agent import topics
+from agent.mission_codec import decode_mission
 
 CORRIDOR = ROOT / "scenarios" / "corridor.toml"
 RANGE_M = 100.0  #: swarm up's default r in metres
@@ -40,12 +41,16 @@ def _up(
     )  # fmt: skip
 
 
-def _served(s: str, endpoint: str) -> str:
+def _served(s: str, endpoint: str, n: int) -> str:
+    """The waypoint listing, once the server answers and all n agents are up."""
+
     def ready() -> str | None:
         done = _gs(s, endpoint, "waypoint", "list", "--timeout", "2")
         return done.stdout if done.returncode == 0 else None
 
-    return wait_for(ready, 90, "the mission server to answer", poll_s=0.2)
+    listing = wait_for(ready, 90, "the mission server to answer", poll_s=0.2)
+    wait_for(lambda: _status(s, endpoint)["alive"] == n, 90, f"{n} agents", poll_s=0.2)
+    return listing
 
 
 def _bad(done: subprocess.CompletedProcess, match: str) -> None:
@@ -91,7 +96,7 @@ def _hops(positions_m: list[list[float]]) -> list[list[int]]:
 def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint: str) -> None:
     s, n = "ops1", 10
     up = _up(procs, tmp_path, s, endpoint, n)
-    listing = _served(s, endpoint)
+    listing = _served(s, endpoint, n)
     assert "held until start" in listing and len(listing.splitlines()) == 1 + 6
 
     # bad input: one line, exit 2, nothing sent
@@ -175,7 +180,7 @@ def test_killed_agent_is_not_alive_and_abort_ends_the_mission(
     # swarm up SIGKILLs one of the four at step 2 (a child killed behind its back would be
     # reported as a crash and end the run)
     up = _up(procs, tmp_path, s, endpoint, n, "--kill-at", "2", "--kill-fraction", "0.25")
-    _served(s, endpoint)
+    _served(s, endpoint, n)
     assert _gs(s, endpoint, "pause").returncode == 0
     assert _gs(s, endpoint, "start").returncode == 0
     table = wait_for(
@@ -190,3 +195,78 @@ def test_killed_agent_is_not_alive_and_abort_ends_the_mission(
     assert "aborted by the operator" in procs.log("up")
     for i in set(range(n)) - set(dead):
         assert "aborted: holding position" in (tmp_path / "logs" / f"agent-{i}.log").read_text()
+
+
+def test_teleoperated_waypoint_floods_while_the_swarm_moves(
+    procs: Procs, tmp_path: Path, endpoint: str
+) -> None:
+    """Realtime (T = 0.2 s, so the mission lasts long enough for an operator): the next
+    waypoint is given to one robot while the region is moving; every robot has it before the
+    swarm reaches the old last waypoint, and the swarm flies through it."""
+    s, n = "ops3", 10
+    up = _up(procs, tmp_path, s, endpoint, n, "--realtime", "--period-s", "0.2", "--eta", "0.15")
+    _served(s, endpoint, n)
+    assert _gs(s, endpoint, "start").returncode == 0
+    added = _gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--teleop", "1")
+    assert added.returncode == 0, added.stdout + added.stderr
+    assert f"sent to robots [0], flooding): acknowledged by {n}/{n}" in added.stdout
+    old_final = 5.0
+    for i in range(n):
+        log = (tmp_path / "logs" / f"agent-{i}.log").read_text()
+        how = re.search(r"waypoints: revision 1 \((teleop|heard from \d+)\).* progress (\S+)", log)
+        assert how, log
+        assert (how.group(1) == "teleop") == (i == 0)
+        assert float(how.group(2)) < old_final - 1.0  # well before it is needed
+    assert up.wait(timeout=180) == 0, procs.log("up")
+    assert json.loads(procs.log("up").strip().splitlines()[-1])["success"]
+    last = np.load(tmp_path / "positions.npy")[-1]
+    assert abs(np.nanmean(last[:, 1]) - 4.2) < 0.1
+
+
+def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
+    procs: Procs, tmp_path: Path, endpoint: str
+) -> None:
+    """``swarm gs serve`` without ``swarm up`` (a field deployment): no mission until
+    ``mission load``; an agent that joins after ``start`` and ``pause`` gets the mission, its
+    revision and the commands in force from the mission queryable, and acknowledges them."""
+    s = "ops4"
+    procs.start("router", swarm("router", "--listen", endpoint))
+    procs.start("serve", swarm("gs", "serve", "--swarm", s, "--connect", endpoint))
+    none = wait_for(
+        lambda: (d := _gs(s, endpoint, "waypoint", "list", "--timeout", "2")).returncode == 2 and d,
+        60,
+        "the server",
+        poll_s=0.2,
+    )
+    assert "no mission loaded yet" in none.stderr
+    loaded = _gs(s, endpoint, "mission", "load", "corridor", "-n", "1", "--realtime")
+    assert loaded.returncode == 1 and "no live agent to acknowledge it" in loaded.stderr
+    added = _gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--scale", "0.5", "--timeout", "1")
+    assert added.returncode == 1 and "no live agent" in added.stderr
+    for command in ("start", "pause"):
+        assert _gs(s, endpoint, command, "--timeout", "1").returncode == 1  # nobody there yet
+    with client(endpoint) as session:
+        replies = list(session.get(topics.mission(s), timeout=5.0))
+    spec = decode_mission(replies[0].ok.payload.to_bytes())
+    assert (spec.n, spec.revision, spec.time_mode.value) == (1, 1, "realtime")
+    assert len(spec.mission.trajectory.waypoints) == 7
+
+    port = free_udp_ports(1)[0]
+    procs.start(
+        "vehicles",
+        swarm("vehicles", "--positions", "[[10.0, 20.0]]", "--ports", str(port), "--realtime",
+              "--swarm", s, "--connect", endpoint),
+    )  # fmt: skip
+    procs.start(
+        "agent",
+        swarm("agent", "--id", "0", "--swarm", s, "--vehicle", f"udpout:127.0.0.1:{port}",
+              "--connect", endpoint),
+    )  # fmt: skip
+    table = wait_for(
+        lambda: (t := _status(s, endpoint))["per_robot"][0]["phase"] == "paused" and t,
+        60,
+        "the late agent to be paused",
+    )
+    assert table["not_acknowledged"] == [] and table["per_robot"][0]["revision"] == 1
+    listing = _gs(s, endpoint, "waypoint", "list").stdout
+    assert listing.startswith("revision 1, paused, heading to waypoint 1")
