@@ -53,6 +53,7 @@ from agent.topics import Command, ControlError, decode_json_object, encode_comma
 Log = Callable[[str], None]
 BLOCK = zenoh.CongestionControl.BLOCK
 OPERATOR_COMMANDS = ("start", "pause", "resume", "abort")
+ABORT_GRACE_S = 1.0
 
 
 class RequestError(ValueError):
@@ -75,6 +76,7 @@ class MissionServer:
     last_command: dict[str, Any] = field(default_factory=dict)
     last_targets: list[int] | None = None  #: teleoperated: the robots of the last revision
     on_change: Callable[[MissionSpec], None] | None = None  #: a new revision (swarm up's monitor)
+    aborted_at: float | None = None  #: monotonic time of the abort
 
     def __post_init__(self) -> None:
         self._requests: queue.SimpleQueue[zenoh.Query] = queue.SimpleQueue()
@@ -122,6 +124,11 @@ class MissionServer:
                     self.on_telemetry(robot, float(sigma))
         elif event.kind == "alive":
             self.on_alive(event.key, event.deleted)
+
+    def ended(self) -> bool:
+        """Aborted, and the agents have had ``ABORT_GRACE_S`` to get their acks out before
+        the owner stops them (an ack put just before a process exits can be lost)."""
+        return self.aborted_at is not None and time.monotonic() - self.aborted_at > ABORT_GRACE_S
 
     def announce(self) -> None:
         """Put the mission (if any, and not held) to every robot that is subscribed now."""
@@ -290,6 +297,7 @@ class MissionServer:
             raise RequestError("the mission was aborted")
         if name in ("pause", "abort"):
             self.state = "paused" if name == "pause" else "aborted"
+            self.aborted_at = time.monotonic() if name == "abort" else None
         elif name == "resume":
             self.state = "running"
         if self.held and name != "start":  # nobody has the mission: it starts that way

@@ -146,19 +146,20 @@ class Link:
         self.alive: set[int] = set()
         self.dead: set[int] = set()
         self.malformed = 0
-        self._keep = [
-            self.session.declare_subscriber(
-                topics.agent_ack_all(s), sample_callback(self.queue, "ack")
-            ),
-            self.session.liveliness().declare_subscriber(
-                topics.alive_all(s, "agent"), sample_callback(self.queue, "alive"), history=True
-            ),
-        ]
-        # who is alive now, before any request goes out (the subscriber keeps it current)
+        # who is alive now, before any request goes out; first, because a liveliness get
+        # after declaring a liveliness subscriber with history returns nothing (zenoh 1.x)
         for reply in self.session.liveliness().get(topics.alive_all(s, "agent"), timeout=2.0):
             parsed = None if reply.ok is None else topics.alive_of(str(reply.ok.key_expr))
             if parsed is not None:
                 self.alive.add(parsed[1])
+        self._keep = [  # then the changes, and the acks
+            self.session.declare_subscriber(
+                topics.agent_ack_all(s), sample_callback(self.queue, "ack")
+            ),
+            self.session.liveliness().declare_subscriber(
+                topics.alive_all(s, "agent"), sample_callback(self.queue, "alive")
+            ),
+        ]
 
     def request(self, body: dict[str, Any]) -> dict[str, Any]:
         """The server's answer (raises NoServer, or UsageError for a refused request)."""

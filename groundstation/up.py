@@ -464,7 +464,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
                 break
             take_events(time.monotonic())
             server.poll()
-            if server.state == "aborted":
+            if server.ended():
                 outcome.failure = "aborted by the operator"
                 break
             if realtime and time.monotonic() >= next_start_s:

@@ -74,6 +74,13 @@ def _agent_pid(up: subprocess.Popen, robot: int) -> int:
     raise AssertionError(f"no agent {robot} under swarm up")
 
 
+def _inside_added_waypoint(positions: np.ndarray) -> bool:
+    """Every robot inside the added waypoint's region: W5's ellipse (semi-axes 0.65 along
+    its body x, turned 90 deg, and 0.49) centred on (2.9, 4.2), where W5 is 1.1 or more away."""
+    x, y = positions[:, 0] - 2.9, positions[:, 1] - 4.2
+    return bool(np.all((x / 0.49) ** 2 + (y / 0.65) ** 2 <= 1.0))
+
+
 def _hops(positions_m: list[list[float]]) -> list[list[int]]:
     """Hop counts between robots within RANGE_M of each other (BFS from each)."""
     p = np.array(positions_m)
@@ -123,6 +130,18 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
     assert all(r["v"] == 0.0 for r in table["per_robot"])
     _bad(_gs(s, endpoint, "waypoint", "clear-after", "0"), "cannot remove waypoint 1")
 
+    # a mission file on a running swarm: only the waypoints after the current one may change
+    moved_w1 = tmp_path / "moved_w1.toml"
+    moved_w1.write_text(CORRIDOR.read_text().replace("center = [1.4, 0.0]", "center = [1.5, 0.0]"))
+    _bad(_gs(s, endpoint, "mission", "load", str(moved_w1)), "waypoint 1 differs")
+    moved_w5 = tmp_path / "moved_w5.toml"
+    moved_w5.write_text(CORRIDOR.read_text().replace("center = [2.9, 3.0]", "center = [2.9, 3.1]"))
+    loaded = _gs(s, endpoint, "mission", "load", str(moved_w5))
+    assert loaded.returncode == 0, loaded.stdout + loaded.stderr
+    assert f"revision 1 (6 waypoints, sent to every robot): acknowledged by {n}/{n}" in (
+        loaded.stdout
+    )
+
     # teleoperated: the new waypoint goes to the robot farthest (in hops) from the others
     hops = _hops(json.loads((tmp_path / "logs" / "positions.json").read_text()))
     target = int(np.argmax([max(h) for h in hops]))
@@ -133,7 +152,7 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
     heard_from: dict[int, int] = {}
     for i in range(n):
         log = (tmp_path / "logs" / f"agent-{i}.log").read_text()
-        how = re.search(r"waypoints: revision 1 \((teleop|heard from (\d+))\), 7 waypoints", log)
+        how = re.search(r"waypoints: revision 2 \((teleop|heard from (\d+))\), 7 waypoints", log)
         assert how, log
         assert (how.group(1) == "teleop") == (i == target)
         if i != target:
@@ -141,7 +160,8 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
     far = [i for i in heard_from if hops[target][i] >= 2]
     assert far and all(heard_from[i] != target for i in far)  # relayed by another robot
     listing = _gs(s, endpoint, "waypoint", "list").stdout
-    assert listing.startswith("revision 1, paused") and "  6  x    2.9000  y    4.2000" in listing
+    assert listing.startswith("revision 2, paused") and "  6  x    2.9000  y    4.2000" in listing
+    assert "  5  x    2.9000  y    3.1000" in listing
 
     # a robot that does not answer (stopped) is named, exit 1; it acknowledges once resumed
     quiet = 1 if target != 1 else 2
@@ -169,8 +189,7 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
     assert up.wait(timeout=180) == 0, procs.log("up")
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     assert summary["success"] and summary["robots_end"] == n
-    last = np.load(tmp_path / "positions.npy")[-1]
-    assert abs(np.nanmean(last[:, 1]) - 4.2) < 0.1 < abs(np.nanmean(last[:, 1]) - 3.0)
+    assert _inside_added_waypoint(np.load(tmp_path / "positions.npy")[-1])
 
 
 def test_killed_agent_is_not_alive_and_abort_ends_the_mission(
@@ -219,8 +238,7 @@ def test_teleoperated_waypoint_floods_while_the_swarm_moves(
         assert float(how.group(2)) < old_final - 1.0  # well before it is needed
     assert up.wait(timeout=180) == 0, procs.log("up")
     assert json.loads(procs.log("up").strip().splitlines()[-1])["success"]
-    last = np.load(tmp_path / "positions.npy")[-1]
-    assert abs(np.nanmean(last[:, 1]) - 4.2) < 0.1
+    assert _inside_added_waypoint(np.load(tmp_path / "positions.npy")[-1])
 
 
 def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
