@@ -39,7 +39,14 @@ import zenoh
 
 from agent import topics
 from agent.events import Event, WakeQueue, reply_callback, sample_callback
-from agent.mission_codec import SWARM_ID, MissionError, MissionSpec, TimeMode, decode_mission
+from agent.mission_codec import (
+    SWARM_ID,
+    MissionError,
+    MissionSpec,
+    TimeMode,
+    decode_mission,
+    same_but_plan,
+)
 from agent.process import sigterm_as_interrupt, stderr_log
 from agent.topics import ControlError, decode_ack, decode_command
 from agent.units import from_ned_m
@@ -181,6 +188,8 @@ class Relay:
             self.malformed["mission"] += 1
             self.log(f"dropped a malformed mission: {exc}")
             return
+        if self.spec is not None and same_but_plan(spec, self.spec):
+            return  # a new waypoint revision: nothing the radio depends on
         if self.spec is not None or spec.swarm != self.config.swarm:
             if payload != self.mission_bytes:
                 self.malformed["mission_rejected"] += 1
