@@ -16,7 +16,10 @@ from agent.mission_codec import (
     decode_mission,
     encode_mission,
     mission_to_dict,
+    same_but_plan,
+    with_plan,
 )
+from agent.region import Trajectory
 from netsim.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
@@ -90,3 +93,18 @@ def test_garbage_is_rejected() -> None:
     nan = _mutated(lambda d: d.update(scale_m=float("nan")))
     with pytest.raises(MissionError, match="non-finite"):
         decode_mission(nan)
+
+
+def test_revision_round_trips_and_is_checked() -> None:
+    spec = _spec()
+    assert mission_to_dict(spec)["revision"] == 0
+    shorter = with_plan(spec, 4, Trajectory(spec.mission.trajectory.waypoints[:3]))
+    back = decode_mission(encode_mission(shorter))
+    assert back.revision == 4 and len(back.mission.trajectory.waypoints) == 3
+    assert same_but_plan(back, spec) and not same_but_plan(back, _spec(n=11))
+    data = mission_to_dict(spec)
+    del data["revision"]  # absent: revision 0 (missions written before revisions existed)
+    assert decode_mission(json.dumps(data).encode()).revision == 0
+    for bad, match in ((-1, "revision: must be in 0"), (1.5, "revision: must be an integer")):
+        with pytest.raises(MissionError, match=match):
+            decode_mission(json.dumps(mission_to_dict(spec) | {"revision": bad}).encode())

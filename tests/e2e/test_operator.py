@@ -288,3 +288,7 @@ def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
     assert table["not_acknowledged"] == [] and table["per_robot"][0]["revision"] == 1
     listing = _gs(s, endpoint, "waypoint", "list").stdout
     assert listing.startswith("revision 1, paused, heading to waypoint 1")
+    text = _gs(s, endpoint, "status", "--once").stdout.splitlines()
+    assert text[0].startswith("swarm ops4: 1/1 alive, paused, revision 1 (7 waypoints)")
+    assert text[2].startswith("robot alive           phase  step  wp       v       o     n_i")
+    assert text[3].split()[:3] == ["0", "yes", "paused"]
