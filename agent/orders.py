@@ -20,7 +20,7 @@ class Orders:
     robot: int
     plan: Plan
     #: steps a robot keeps flooding a plan it learnt from the ground station's teleoperated
-    #: message or from a neighbour: enough hops to cross the swarm (n bounds the diameter)
+    #: message or from a neighbour: enough hops to cross the swarm
     flood_steps: int
     paused: bool = False
     aborted: bool = False

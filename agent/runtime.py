@@ -543,7 +543,9 @@ class AgentRuntime:
         self._safety_limits(spec)
         self.state = initial_state(self.config.robot, spec.mission)
         plan = Plan(spec.revision, spec.mission.trajectory)
-        self.orders = Orders(self.config.robot, plan, spec.n)
+        # a flooded plan is passed on as long as a flooded n, d, e entry lives: more hops
+        # than the swarm's diameter (agent.params.auto_flood_max_age)
+        self.orders = Orders(self.config.robot, plan, spec.mission.params.flood_max_age)
         if event.kind == "teleop":  # joined on a teleoperated revision: pass it on
             self.orders.flood_from(0)
         if spec.time_mode is TimeMode.LOCKSTEP:

@@ -234,6 +234,9 @@ class MissionServer:
                 )
             ):
                 raise RequestError(f"--to: robot ids in 0..{self.spec.n - 1}")
+            gone = sorted(set(to) - self.alive) if self.alive else []
+            if gone:  # a dead robot would not pass it on
+                raise RequestError(f"--to: robot(s) {gone} not alive")
             return sorted(set(to))
         if teleop is not None:
             if isinstance(teleop, bool) or not isinstance(teleop, int) or teleop < 1:
@@ -253,16 +256,18 @@ class MissionServer:
         traj = spec.mission.trajectory
         last = traj.waypoints[-1]
         center, angle, scale = request.get("center"), request.get("angle_rad"), request.get("scale")
+        if scale is None:
+            scale = 1.0
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale < 1e6:
+            raise RequestError(f"--scale must be a positive number, got {scale!r}")
         try:
-            pose_dict = {
+            pose_dict = {  # the last waypoint's shape (scaled) and, by default, its angle
                 "center": center,
                 "angle_rad": last.angle if angle is None else angle,
-                "shape": (np.asarray(last.shape) * (1.0 if scale is None else scale)).tolist(),
+                "shape": (np.asarray(last.shape) * scale).tolist(),
             }
-            if scale is not None and not (isinstance(scale, int | float) and scale > 0):
-                raise RequestError(f"--scale must be a positive number, got {scale!r}")
             pose: Pose = trajectory_from_list([pose_dict]).waypoints[0]
-        except (MissionError, TypeError) as exc:
+        except MissionError as exc:
             raise RequestError(f"waypoint: {exc}") from exc
         plan = append(Plan(spec.revision, traj), pose)
         return self._revise(plan, request)

@@ -161,6 +161,10 @@ class Link:
             ),
         ]
 
+    def subscribe(self, key: str, kind: str) -> None:
+        """Also queue the samples of ``key`` (as events of ``kind``) for :meth:`take`."""
+        self._keep.append(self.session.declare_subscriber(key, sample_callback(self.queue, kind)))
+
     def request(self, body: dict[str, Any]) -> dict[str, Any]:
         """The server's answer (raises NoServer, or UsageError for a refused request)."""
         replies = self.session.get(

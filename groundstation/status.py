@@ -22,7 +22,7 @@ import numpy as np
 
 from agent import topics
 from agent.cell import polygon_halfplanes
-from agent.events import Event, sample_callback
+from agent.events import Event
 from agent.mission_codec import MissionError, mission_from_dict
 from agent.plan import current_waypoint
 from agent.region import as_points, polygon_area
@@ -42,13 +42,9 @@ class Watch:
         self.links: list[list[int]] = []
         self.malformed = 0
         s = link.swarm
-        q = link.queue
-        session = link.session
-        link._keep += [
-            session.declare_subscriber(topics.telemetry_all(s), sample_callback(q, "telemetry")),
-            session.declare_subscriber(topics.status_all(s), sample_callback(q, "status")),
-            session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
-        ]
+        link.subscribe(topics.telemetry_all(s), "telemetry")
+        link.subscribe(topics.status_all(s), "status")
+        link.subscribe(topics.relay_stats(s), "stats")
 
     def take(self) -> None:
         self.link.take(self._on_event)

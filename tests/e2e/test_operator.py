@@ -66,6 +66,11 @@ def _status(s: str, endpoint: str) -> dict:
     return json.loads(done.stdout)
 
 
+def _stepped(table: dict) -> dict | None:
+    """The status table once every robot has stepped (and reported) at least once."""
+    return table if all(r["v"] is not None for r in table["per_robot"]) else None
+
+
 def _agent_pid(up: subprocess.Popen, robot: int) -> int:
     for pid in children_of(up.pid):
         argv = cmdline(pid)
@@ -123,7 +128,7 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
     started = _gs(s, endpoint, "start")
     assert started.returncode == 0, started.stdout + started.stderr
     assert f"acknowledged by {n}/{n} live agents" in started.stdout
-    table = _status(s, endpoint)
+    table = wait_for(lambda: _stepped(_status(s, endpoint)), 60, "telemetry from every robot")
     assert table["state"] == "paused" and table["alive"] == n and table["revision"] == 0
     assert table["not_acknowledged"] == []
     assert {r["phase"] for r in table["per_robot"]} == {"paused"}
@@ -207,6 +212,7 @@ def test_killed_agent_is_not_alive_and_abort_ends_the_mission(
     )
     dead = [r["robot"] for r in table["per_robot"] if not r["alive"]]
     assert len(dead) == 1 and table["not_acknowledged"] == []  # the dead owe nothing
+    _bad(_gs(s, endpoint, "waypoint", "add", "3", "1", "--to", str(dead[0])), "not alive")
     aborted = _gs(s, endpoint, "abort")
     assert aborted.returncode == 0, aborted.stdout + aborted.stderr
     assert "acknowledged by 3/3 live agents" in aborted.stdout
