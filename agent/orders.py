@@ -9,10 +9,12 @@ Pure: no clock, no I/O.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
+from agent import topics
 from agent.plan import Plan, merge
-from agent.topics import AgentAck, Command
+from agent.topics import AgentAck, Command, ControlError, decode_command
 
 
 @dataclass
@@ -73,3 +75,21 @@ class Orders:
     def flooded_plan(self, step: int) -> Plan | None:
         """The plan to put on the broadcast of ``step``, or None."""
         return self.plan if step <= self.flood_until else None
+
+
+def decode_standing(swarm: str, attachment: bytes | None) -> list[Command]:
+    """The commands in force that the mission server attaches to its mission queryable's
+    reply (a JSON array of commands), so a robot that joins late takes them in too (raises
+    ControlError)."""
+    if not attachment:
+        return []
+    try:
+        items = json.loads(attachment)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ControlError(f"standing commands: not JSON: {exc}") from exc
+    if not isinstance(items, list) or not all(isinstance(c, dict) for c in items):
+        raise ControlError("standing commands: expected a list of commands")
+    return [
+        decode_command(topics.cmd(swarm, str(c.get("cmd"))), json.dumps(c).encode())
+        for c in items
+    ]

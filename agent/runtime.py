@@ -42,7 +42,7 @@ from agent.mission_codec import (
     same_but_plan,
     with_plan,
 )
-from agent.orders import Orders
+from agent.orders import Orders, decode_standing
 from agent.plan import Plan
 from agent.safety import (
     DEFAULT_MARGIN_R,
@@ -571,22 +571,9 @@ class AgentRuntime:
         self._early_commands.clear()
 
     def _standing_commands(self, attachment: bytes | None) -> list[topics.Command]:
-        """The commands in force that the mission server attaches to its queryable's reply
-        (a JSON array of commands): a robot joining late takes them in too."""
-        if not attachment:
-            return []
         try:
-            items = json.loads(attachment)
-            if not isinstance(items, list):
-                raise ControlError("standing commands: not a list")
-            return [
-                decode_command(
-                    topics.cmd(self.config.swarm, str(c.get("cmd"))), json.dumps(c).encode()
-                )
-                for c in items
-                if isinstance(c, dict)
-            ]
-        except (ValueError, ControlError):  # ControlError is a ValueError; JSON errors too
+            return decode_standing(self.config.swarm, attachment)
+        except ControlError:
             self.counters.cmd_malformed += 1
             return []
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.orders import Orders
+from agent.orders import Orders, decode_standing
 from agent.plan import (
     EditError,
     Plan,
@@ -20,7 +20,7 @@ from agent.plan import (
     same_pose,
 )
 from agent.region import Pose, Trajectory
-from agent.topics import Command
+from agent.topics import Command, ControlError
 
 SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
 
@@ -153,3 +153,12 @@ def test_orders_acknowledge_commands_and_revisions() -> None:
     ack = orders.on_command(Command("resume", id=10))
     assert orders.aborted and ack is not None and not ack.ok
     assert orders.on_command(Command("stop")) is None
+
+
+def test_standing_commands_decode_strictly() -> None:
+    got = decode_standing("s", b'[{"cmd": "start", "reason": "", "id": 1}, {"cmd": "pause"}]')
+    assert [(c.name, c.id) for c in got] == [("start", 1), ("pause", None)]
+    assert decode_standing("s", None) == []
+    for bad in (b"{", b'{"cmd": "pause"}', b'[{"cmd": "fly"}]', b'[{"cmd": "pause", "id": -1}]'):
+        with pytest.raises(ControlError):
+            decode_standing("s", bad)
