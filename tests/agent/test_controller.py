@@ -579,3 +579,19 @@ def test_final_pose_is_absorbing():
     out_behind = step(behind, (1.1, 0.0), [initial_message(done, (0.9, 0.0))], mission)
     assert out_behind.state.velocity.x > 0.05  # not dragged toward the arrived robot's 0
     assert out_behind.state.progress == 1.0  # averaged to 0.95, plus v: arrives now
+
+
+def test_hold_stops_the_region_and_keeps_the_deployment() -> None:
+    """The operator's pause (hold=True): v is 0 and the progress does not advance beyond the
+    neighbours' average; the robot still computes the same CVT target on the same region."""
+    mission = moving_square_mission(9)
+    _history, states, outbox, pos = lockstep(mission, grid(3, 1 / 6, 5 / 6), 6)
+    i = 4
+    inbox = [outbox[j] for j in range(9) if j != i]
+    moving = step(states[i], pos[i], inbox, mission)
+    held = step(states[i], pos[i], inbox, mission, hold=True)
+    assert moving.state.velocity.x > 0 and held.state.velocity.x == 0.0
+    highest = max([states[i].progress, *(m.progress for m in inbox)])
+    assert held.state.progress <= highest < moving.state.progress
+    assert held.target == moving.target  # the step's deployment is the same
+    assert step(states[i], pos[i], inbox, mission, hold=False) == moving
