@@ -77,6 +77,7 @@ class MissionServer:
     last_targets: list[int] | None = None  #: teleoperated: the robots of the last revision
     on_change: Callable[[MissionSpec], None] | None = None  #: a new revision (swarm up's monitor)
     aborted_at: float | None = None  #: monotonic time of the abort
+    malformed: int = 0  #: requests that failed in a way no check names
 
     def __post_init__(self) -> None:
         self._requests: queue.SimpleQueue[zenoh.Query] = queue.SimpleQueue()
@@ -176,6 +177,11 @@ class MissionServer:
             return {"ok": True, **handler(self, request)}
         except (RequestError, ControlError, EditError, MissionError) as exc:
             return {"ok": False, "error": str(exc)}
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:  # a request of a shape
+            # no check foresaw: refused and counted, and the swarm's server carries on
+            self.malformed += 1
+            self.log(f"gs: refused a malformed request: {exc!r}")
+            return {"ok": False, "error": f"malformed request: {exc}"}
 
     def _describe(self) -> dict[str, Any]:
         assert self.spec is not None

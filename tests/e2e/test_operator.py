@@ -275,6 +275,9 @@ def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
         assert _gs(s, endpoint, command, "--timeout", "1").returncode == 1  # nobody there yet
     with client(endpoint) as session:
         replies = list(session.get(topics.mission(s), timeout=5.0))
+        for garbage in (b"\xff", b"[]", b'{"op": "fly"}', b'{"op": "waypoint_add"}'):
+            answer = list(session.get(topics.operator(s), payload=garbage, timeout=5.0))
+            assert json.loads(answer[0].ok.payload.to_bytes())["ok"] is False  # and it goes on
     spec = decode_mission(replies[0].ok.payload.to_bytes())
     assert (spec.n, spec.revision, spec.time_mode.value) == (1, 1, "realtime")
     assert len(spec.mission.trajectory.waypoints) == 7
