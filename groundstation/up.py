@@ -467,6 +467,8 @@ def run(config: UpConfig, log: Any) -> Outcome:
             if server.ended():
                 outcome.failure = "aborted by the operator"
                 break
+            if server.held:  # --wait-start: the start deadline runs from the operator's start
+                started = last_progress = time.monotonic()
             if realtime and time.monotonic() >= next_start_s:
                 next_start_s = send_start()
             rows = monitor.poll(time.monotonic())
