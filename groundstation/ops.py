@@ -53,7 +53,7 @@ class NoServer(RuntimeError):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message}")
+        raise UsageError(f"{self.prog.removeprefix('swarm gs').strip() or 'usage'}: {message}")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -139,7 +139,10 @@ class Link:
     def __init__(self, args: argparse.Namespace) -> None:
         self.swarm = args.swarm
         self.timeout_s = args.timeout
-        self.session = open_session(options_from_args(args), _say, give_up_s=self.timeout_s)
+        # no retry line: a CLI either reaches the router within --timeout or says so once
+        self.session = open_session(
+            options_from_args(args), lambda _text: None, give_up_s=self.timeout_s
+        )
         self.queue = WakeQueue()
         s = self.swarm
         self.acks: list[AgentAck] = []
