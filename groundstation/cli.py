@@ -120,7 +120,11 @@ PROCESSES = {
     "vehicles": ("netsim.vehicles", "the MAVLink vehicle emulator (publishes the truth)"),
     "netsim": ("netsim.relay", "the range-gated radio relay and the lockstep clock"),
     "router": ("groundstation.router", "an embedded Zenoh router"),
-    "gs": ("groundstation.gs", "ground station: record, recover (swarm gs COMMAND --help)"),
+    "gs": (
+        "groundstation.gs",
+        "ground station: mission, waypoint, start/pause/resume/abort, status, serve, record, "
+        "recover, report",
+    ),
 }
 
 
