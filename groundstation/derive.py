@@ -19,7 +19,7 @@ import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
 
-from agent.mission_codec import MissionError, MissionSpec, decode_mission
+from agent.mission_codec import MissionError, MissionSpec, decode_mission, same_but_plan
 from agent.topics import ControlError, decode_ack
 
 if TYPE_CHECKING:
@@ -33,6 +33,7 @@ DEAD_GRACE_S = 1.0
 ROW_DEADLINE_S = 11.0
 
 _TELEMETRY = re.compile(r"/agent/\d+/telemetry")
+_AGENT_MISSION = re.compile(r"/agent/\d+/mission")  #: a teleoperated revision (mission_server)
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,8 @@ class Derivation:
                 self._start(payload)
             elif self.monitor is None:
                 return
+            elif topic == "/mission" or _AGENT_MISSION.fullmatch(topic):
+                self._revise(topic, payload)
             elif topic == "/truth":
                 self.monitor.on_truth(payload)
             elif _TELEMETRY.fullmatch(topic):
@@ -161,6 +164,18 @@ class Derivation:
         for key, (alive, at_s) in self.early_alive.items():
             self.on_alive(key, alive, at_s)
         self.early_alive.clear()
+
+    def _revise(self, topic: str, payload: bytes) -> None:
+        """A later waypoint revision, to every robot or to some (teleoperated): the end of the
+        mission is decided on the newest, as ``swarm up``'s Monitor does."""
+        assert self.monitor is not None
+        try:
+            spec = decode_mission(payload)
+        except MissionError:
+            self.malformed[topic] = self.malformed.get(topic, 0) + 1
+            return
+        if spec.revision > self.monitor.spec.revision and same_but_plan(self.monitor.spec, spec):
+            self.monitor.set_mission(spec)
 
     def poll(self, now_s: float) -> list[Row]:
         """The rows the samples so far complete."""

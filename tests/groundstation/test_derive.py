@@ -5,7 +5,9 @@ from __future__ import annotations
 from harness import fake_telemetry, small_mission
 
 from agent import topics
-from agent.mission_codec import encode_mission
+from agent.mission_codec import encode_mission, with_plan
+from agent.plan import Plan, append
+from agent.region import Pose
 from agent.units import to_ned_m
 from groundstation.derive import Derivation
 from netsim.truth import encode_truth
@@ -48,3 +50,20 @@ def test_a_liveliness_end_counts_after_the_grace_and_acks_after_their_step() -> 
     d.on_sample("/ground/ack", b'{"step": 2, "removed": [1]}', 2.2)
     assert d.removed == [1] and d.removed_at == 2
     assert [r.live for r in d.poll(2.3)] == [(0,)]  # row 3: after step 2
+
+
+def test_later_waypoint_revisions_reach_the_monitor_the_first_mission_starts() -> None:
+    d = Derivation()
+    first = small_mission(SWARM, 2)
+    d.on_sample("/mission", encode_mission(first), 0.0)
+    last = first.mission.trajectory.waypoints[-1]
+    longer = append(Plan(0, first.mission.trajectory), Pose((5.0, 0.0), 0.0, last.shape))
+    revised = with_plan(first, 1, longer.trajectory)
+    d.on_sample("/agent/1/mission", encode_mission(revised), 1.0)  # teleoperated: one robot
+    assert d.monitor is not None and d.monitor.spec.revision == 1
+    assert len(d.monitor.config.trajectory.waypoints) == len(longer.trajectory.waypoints)
+    assert d.monitor.config.trajectory.waypoints[-1].center == (5.0, 0.0)
+    d.on_sample("/mission", encode_mission(first), 2.0)  # an older revision changes nothing
+    assert d.monitor.spec.revision == 1
+    d.on_sample("/agent/0/mission", b"{not json", 3.0)
+    assert d.malformed == {"/agent/0/mission": 1} and d.monitor.spec.revision == 1
