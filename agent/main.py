@@ -11,9 +11,10 @@ import sys
 from collections.abc import Sequence
 
 from agent.config_file import ConfigFileError, apply_config_file
+from agent.inbox import InboxMode
 from agent.mission_codec import SWARM_ID
 from agent.process import sigterm_as_interrupt, stderr_log
-from agent.runtime import AgentConfig, AgentRuntime, InboxMode
+from agent.runtime import AgentConfig, AgentRuntime
 from agent.zenoh_config import add_zenoh_args, options_from_args
 
 DEFAULT_VEHICLE_BASE_PORT = 14600  #: vehicle i listens on this + i (``swarm vehicles``)

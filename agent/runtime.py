@@ -3,12 +3,10 @@ Zenoh links (mission, neighbours, clock, commands, telemetry) and its MAVLink ve
 
 Two independent choices, each made once, as an object, not as ``if``s through the loop:
 
-* where neighbours' messages come from, an :class:`InboxSource`: :class:`RelayedInbox` hears
-  ``.../agent/<i>/rx`` batches from the range-gated relay (simulation);
-  :class:`DirectInbox` hears every ``.../agent/*/tx`` (real radios: the physical range gates);
-* when to step, a :class:`Pacer` chosen by the mission's time mode: :class:`LockstepPacer`
-  steps on clock ticks, with the step's rx batch and the vehicle at ``k * T`` (docs/runtime.md);
-  :class:`RealtimePacer` steps every wall-clock period T on what was heard since the last step.
+* where neighbours' messages come from, an :class:`agent.inbox.InboxSource`: the relay's rx
+  batches (simulation) or every robot's tx heard directly (real radios);
+* when to step, an :class:`agent.pacing.Pacer` chosen by the mission's time mode: on lockstep
+  clock ticks, or every wall-clock period T.
 
 Zenoh callbacks only enqueue (:mod:`agent.events`); decoding, stepping and publishing happen in
 :meth:`AgentRuntime.run`'s loop.  Every target goes through :mod:`agent.safety` (geofence, step
@@ -24,15 +22,16 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
-from enum import StrEnum
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import zenoh
 
 from agent import topics
 from agent.controller import Method, RobotState, StepOutput, initial_message, initial_state, step
+from agent.counters import Counters
 from agent.events import Event, WakeQueue, reply_callback, sample_callback
+from agent.inbox import INBOX_SOURCES, Heard, InboxMode
 from agent.messages import RobotMessage
 from agent.mission_codec import (
     MissionError,
@@ -43,6 +42,7 @@ from agent.mission_codec import (
     with_plan,
 )
 from agent.orders import Orders, decode_standing
+from agent.pacing import LockstepPacer, RealtimePacer, StepPlan
 from agent.plan import Plan
 from agent.safety import (
     DEFAULT_MARGIN_R,
@@ -56,10 +56,7 @@ from agent.safety import (
 from agent.topics import AgentAck, ControlError, decode_command, encode_agent_ack
 from agent.units import from_ned_m, to_ned_m
 from agent.wire import (
-    Tick,
     WireError,
-    decode_batch,
-    decode_message_plan,
     decode_tick,
     encode_message,
 )
@@ -72,11 +69,6 @@ _UINT32 = 2**32
 STATUS_PERIOD_S = 1.0
 #: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
 VEHICLE_SERVICE_S = 0.1
-
-
-class InboxMode(StrEnum):
-    RELAYED = "relayed"
-    DIRECT = "direct"
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,32 +95,6 @@ class AgentConfig:
     arm: bool = False  #: arm and switch to offboard / GUIDED itself (agent.autopilot)
 
 
-@dataclass(slots=True)
-class Counters:
-    """What the robot dropped or missed, by reason (sent with every telemetry sample)."""
-
-    rx_malformed: int = 0  #: rx batches / tx messages that did not decode
-    rx_spoofed: int = 0  #: direct mode: a tx whose key names another sender than the payload
-    rx_foreign: int = 0  #: messages of robots outside the mission
-    rx_stale: int = 0  #: lockstep: batches for a step already computed
-    clock_malformed: int = 0
-    clock_stale: int = 0
-    mission_malformed: int = 0
-    mission_rejected: int = 0  #: valid, but not for this swarm / robot, or a second mission
-    cmd_malformed: int = 0
-    timeouts_rx: int = 0  #: lockstep: stepped without the rx batch (deadline)
-    timeouts_position: int = 0  #: stepped on an older vehicle position (deadline)
-    skipped_steps: int = 0  #: lockstep: ticks jumped over; realtime: periods missed
-    deadline_missed: int = 0  #: realtime: steps that finished after their period
-    steps: int = 0
-    fence_clamped: int = 0  #: targets the geofence moved (agent.safety)
-    step_clamped: int = 0  #: targets the max step distance moved
-    holds: int = 0  #: times the robot started holding (a silent vehicle or Zenoh link)
-
-    def as_dict(self) -> dict[str, int]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
 class VehicleIO(Protocol):
     """What the runtime needs of ``agent.mavlink_link.VehicleLink``."""
 
@@ -147,272 +113,6 @@ class VehicleIO(Protocol):
     def ready(self) -> bool: ...
     def autopilot_status(self) -> dict[str, object]: ...
     def close(self) -> None: ...
-
-
-# ----------------------------------------------------------------------------------------
-# where neighbours' messages come from
-
-
-@dataclass(frozen=True, slots=True)
-class Heard:
-    """What one rx sample brought: the relay's step (None in direct mode) and the messages,
-    with the senders' publication times [ns] when they were attached."""
-
-    step: int | None
-    messages: tuple[RobotMessage, ...]
-    sent_ns: tuple[int, ...] = ()
-    plans: tuple[Plan | None, ...] = ()  #: waypoint plans flooded along (agent.plan)
-
-
-class InboxSource(Protocol):
-    def key(self, swarm: str, robot: int) -> str: ...
-    def decode(self, event: Event, robot: int, counters: Counters) -> Heard | None: ...
-
-
-def _sent_times(attachment: bytes | None, count: int) -> tuple[int, ...]:
-    if attachment is None or len(attachment) != 8 * count:
-        return ()
-    return tuple(int.from_bytes(attachment[8 * j : 8 * j + 8], "little") for j in range(count))
-
-
-class RelayedInbox:
-    """``.../agent/<i>/rx``: one batch per step from the relay (simulation)."""
-
-    def key(self, swarm: str, robot: int) -> str:
-        return topics.rx(swarm, robot)
-
-    def decode(self, event: Event, robot: int, counters: Counters) -> Heard | None:
-        try:
-            batch = decode_batch(event.payload)
-        except WireError:
-            counters.rx_malformed += 1
-            return None
-        sent = _sent_times(event.attachment, len(batch.messages))
-        return Heard(batch.step, batch.messages, sent, batch.plans)
-
-
-class DirectInbox:
-    """Every ``.../agent/*/tx``: what the radio hears (real robots; range is physical)."""
-
-    def key(self, swarm: str, robot: int) -> str:
-        return topics.tx_all(swarm)
-
-    def decode(self, event: Event, robot: int, counters: Counters) -> Heard | None:
-        sender = topics.agent_of(event.key)
-        if sender == robot:
-            return None
-        try:
-            message, plan = decode_message_plan(event.payload)
-        except WireError:
-            counters.rx_malformed += 1
-            return None
-        if sender != message.sender:
-            counters.rx_spoofed += 1
-            return None
-        return Heard(None, (message,), _sent_times(event.attachment, 1), (plan,) if plan else ())
-
-
-INBOX_SOURCES: dict[InboxMode, Callable[[], InboxSource]] = {
-    InboxMode.RELAYED: RelayedInbox,
-    InboxMode.DIRECT: DirectInbox,
-}
-
-
-# ----------------------------------------------------------------------------------------
-# when to step
-
-
-@dataclass(frozen=True, slots=True)
-class StepPlan:
-    """One step to compute now."""
-
-    step: int
-    inbox: list[RobotMessage]
-    position_ned: tuple[float, float, int]  #: (north_m, east_m, time_boot_ms) used
-    target_time_boot_ms: int
-    broadcast: float | None
-    scheduled_s: float  #: monotonic time the step was due
-    batch_missing: bool = False  #: lockstep: stepping without the rx batch (deadline)
-
-
-class Pacer(Protocol):
-    wake_on_vehicle: bool
-
-    def started(self) -> bool: ...
-    def start(self, now_s: float, link: VehicleIO) -> bool: ...
-    def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None: ...
-    def on_heard(self, heard: Heard, now_s: float, counters: Counters) -> None: ...
-    def due(self, now_s: float, state: RobotState, link: VehicleIO) -> StepPlan | None: ...
-    def wait_s(self, now_s: float) -> float: ...
-    def deadline_met(self, plan: StepPlan, done_s: float) -> bool: ...
-
-
-class LockstepPacer:
-    """Steps on clock ticks (docs/runtime.md, "Lockstep protocol").
-
-    Tick k: wait (at most ``timeout_s``) for the rx batch of step k-1 and for the vehicle's
-    position stamped ``time_boot_ms >= k * T_ms``; then step; the target goes out stamped
-    ``k * T_ms``.
-    """
-
-    wake_on_vehicle = True  #: the step waits for the vehicle's position report
-
-    def __init__(self, spec: MissionSpec, timeout_s: float, needs_batch: bool) -> None:
-        self.period_ms = spec.period_ms
-        self.timeout_s = timeout_s
-        self.needs_batch = needs_batch
-        self.batches: dict[int, list[RobotMessage]] = {}
-        self.tick: Tick | None = None
-        self.tick_deadline_s = 0.0
-        self.last_step = -1
-        self._started = False
-
-    def started(self) -> bool:
-        return self._started
-
-    def start(self, now_s: float, link: VehicleIO) -> bool:
-        """Ready for step -1 once the vehicle has reported its time-0 position."""
-        pos = link.position()
-        self._started = pos is not None
-        return self._started
-
-    def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None:
-        if tick.step <= self.last_step or (self.tick is not None and tick.step <= self.tick.step):
-            counters.clock_stale += 1
-            return
-        if self.tick is not None:  # a tick came before the previous one could be served
-            counters.skipped_steps += tick.step - self.tick.step
-        self.tick = tick
-        self.tick_deadline_s = now_s + self.timeout_s
-
-    def on_heard(self, heard: Heard, now_s: float, counters: Counters) -> None:
-        if heard.step is None:
-            return
-        if heard.step < self.last_step:
-            counters.rx_stale += 1
-            return
-        self.batches.setdefault(heard.step, []).extend(heard.messages)
-
-    def due(self, now_s: float, state: RobotState, link: VehicleIO) -> StepPlan | None:
-        tick = self.tick
-        if tick is None:
-            return None
-        k = tick.step
-        want_ms = (k * self.period_ms) % _UINT32
-        pos = link.position()
-        have_pos = pos is not None and pos[2] >= want_ms
-        have_batch = (k - 1) in self.batches or not self.needs_batch
-        timed_out = now_s >= self.tick_deadline_s
-        if not ((have_pos and have_batch) or timed_out) or pos is None:
-            return None
-        return StepPlan(
-            step=k,
-            inbox=self.batches.pop(k - 1, []),
-            position_ned=pos,
-            target_time_boot_ms=want_ms,
-            broadcast=tick.broadcast,
-            scheduled_s=now_s,
-            batch_missing=not have_batch,
-        )
-
-    def taken(self, plan: StepPlan, counters: Counters) -> None:
-        if plan.batch_missing:
-            counters.timeouts_rx += 1
-        if plan.position_ned[2] < plan.target_time_boot_ms:
-            counters.timeouts_position += 1
-        self.last_step = plan.step
-        self.tick = None
-        for s in [s for s in self.batches if s < plan.step - 1]:
-            del self.batches[s]
-
-    def wait_s(self, now_s: float) -> float:
-        if self.tick is None:
-            return 0.5
-        return max(0.0, min(0.5, self.tick_deadline_s - now_s))
-
-    def deadline_met(self, plan: StepPlan, done_s: float) -> bool:
-        return True
-
-
-class RealtimePacer:
-    """Steps every period T of wall-clock time on the messages heard since the last step
-    (a neighbour's newest message counts for ``hold_periods`` periods, so that jitter around
-    a period boundary does not make it vanish for a step)."""
-
-    wake_on_vehicle = False  #: the latest position is read when the period starts
-
-    def __init__(self, spec: MissionSpec, hold_periods: float) -> None:
-        self.period_s = spec.period_s
-        self.hold_s = hold_periods * spec.period_s
-        self.t0_s = 0.0
-        self.boot_s = time.monotonic()
-        self.index = 0
-        self.heard: dict[int, tuple[float, RobotMessage]] = {}
-        self.start_at_s: float | None = None  #: monotonic time of step 0, from cmd/start
-        self._started = False
-
-    def started(self) -> bool:
-        return self._started
-
-    def command_start(self, at_unix_s: float | None, now_s: float) -> None:
-        """``cmd/start``: step 0 at that wall-clock time (now if none), so that robots that
-        share a clock step in phase."""
-        delay = 0.0 if at_unix_s is None else at_unix_s - time.time()
-        if self.start_at_s is None:
-            self.start_at_s = now_s + delay
-
-    def start(self, now_s: float, link: VehicleIO) -> bool:
-        """Ready once the vehicle has a position and the start command came."""
-        if link.position() is None or self.start_at_s is None:
-            return False
-        self._started = True
-        self.t0_s = self.start_at_s
-        # joining after step 0: take the current period, in phase with the others
-        self.index = max(0, math.ceil((now_s - self.t0_s) / self.period_s))
-        return True
-
-    def on_tick(self, tick: Tick, now_s: float, counters: Counters) -> None:
-        counters.clock_stale += 1  # no clock in realtime
-
-    def on_heard(self, heard: Heard, now_s: float, counters: Counters) -> None:
-        for m in heard.messages:
-            seen = self.heard.get(m.sender)
-            if seen is None or m.step >= seen[1].step:
-                self.heard[m.sender] = (now_s, m)
-
-    def due(self, now_s: float, state: RobotState, link: VehicleIO) -> StepPlan | None:
-        scheduled = self.t0_s + self.index * self.period_s
-        if now_s < scheduled:
-            return None
-        pos = link.position()
-        if pos is None:
-            return None
-        fresh = now_s - self.hold_s
-        inbox = [m for t, m in self.heard.values() if t >= fresh]
-        return StepPlan(
-            step=state.step,
-            inbox=inbox,
-            position_ned=pos,
-            target_time_boot_ms=int((now_s - self.boot_s) * 1000.0) % _UINT32,
-            broadcast=None,
-            scheduled_s=scheduled,
-        )
-
-    def taken(self, plan: StepPlan, counters: Counters) -> None:
-        now = time.monotonic()
-        self.index += 1
-        behind = math.floor((now - self.t0_s) / self.period_s) - self.index + 1
-        if behind > 0:  # whole periods went by while stepping: skip them
-            counters.skipped_steps += behind
-            self.index += behind
-        for sender in [s for s, (t, _) in self.heard.items() if t < now - self.hold_s]:
-            del self.heard[sender]
-
-    def wait_s(self, now_s: float) -> float:
-        return max(0.0, self.t0_s + self.index * self.period_s - now_s)
-
-    def deadline_met(self, plan: StepPlan, done_s: float) -> bool:
-        return done_s < plan.scheduled_s + self.period_s
 
 
 # ----------------------------------------------------------------------------------------

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 from harness import ROOT, swarm
 
+from agent.inbox import InboxMode
 from agent.main import config_from_args, parse_args
-from agent.runtime import InboxMode
 
 EXAMPLE = ROOT / "deploy" / "agent.toml"
 UNIT = ROOT / "deploy" / "cvt-swarm-agent.service"
