@@ -27,7 +27,9 @@ class Orders:
     paused: bool = False
     aborted: bool = False
     started: bool = False
-    flood_until: int = -1  #: the last step whose broadcast carries the plan
+    #: the last step whose broadcast carries the plan; None: nothing to flood (a plan every
+    #: robot got from the mission itself, whose step -1 announcement must not carry it either)
+    flood_until: int | None = None
     refused: int = -1  #: the newest revision refused (acknowledged once, not per hearing)
     last_cmd_id: int | None = None  #: the newest operator command taken (status reports it)
 
@@ -74,7 +76,7 @@ class Orders:
 
     def flooded_plan(self, step: int) -> Plan | None:
         """The plan to put on the broadcast of ``step``, or None."""
-        return self.plan if step <= self.flood_until else None
+        return self.plan if self.flood_until is not None and step <= self.flood_until else None
 
 
 def decode_standing(swarm: str, attachment: bytes | None) -> list[Command]:

@@ -133,6 +133,8 @@ def test_edits() -> None:
 
 def test_orders_acknowledge_commands_and_revisions() -> None:
     orders = Orders(3, Plan(0, traj([0.0, 1.0, 2.0])), flood_steps=4)
+    # the mission's own plan is flooded by nobody, not even on the step -1 announcement
+    assert orders.flooded_plan(-1) is None and orders.flooded_plan(0) is None
     ack = orders.on_command(Command("pause", id=7))
     assert orders.paused and ack is not None and (ack.robot, ack.cmd_id, ack.ok) == (3, 7, True)
     orders.on_command(Command("resume", id=8))
