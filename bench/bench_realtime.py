@@ -194,7 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     print(f"machine: {os.cpu_count()} cores; scenario {SCENARIO.name}; T = {args.period_s} s")
     for n in [int(x) for x in args.scan.split(",") if x]:
-        r = realtime(n, args.period_s, args.steps)
+        try:
+            r = realtime(n, args.period_s, args.steps)
+        except subprocess.TimeoutExpired as exc:  # far slower than real time: say so, go on
+            print(f"realtime N={n:3d}: did not finish within {exc.timeout:.0f} s", flush=True)
+            continue
         lat = r["latency_ms"] or {}
         cpu = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["cpu_cores"].items()))
         print(
