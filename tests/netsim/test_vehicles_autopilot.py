@@ -240,7 +240,9 @@ def test_mavsdk_connects_reads_position_arms_flies_offboard_holds_and_lands(
     assert not ap.failsafe  # asked for, not a failsafe
     action.land()  # MAV_CMD_NAV_LAND: 1 m down at 1 m/s, then disarmed
     wait_for(lambda: not telemetry.armed(), 10.0, "MAVSDK to see it land and disarm")
-    assert telemetry.landed_state() == LandedState.ON_GROUND
+    # the landed state comes in EXTENDED_SYS_STATE (1 Hz), the armed flag in HEARTBEAT: MAVSDK
+    # may see the disarm up to a second before the ON_GROUND
+    wait_for(lambda: telemetry.landed_state() == LandedState.ON_GROUND, 5.0, "ON_GROUND")
     assert emu.positions()[0] == pytest.approx((12.0, 23.0, 0.0), abs=1e-3)
     assert emu.autopilot_totals().refused == 0
     assert emu.totals().unexpected == 0  # everything MAVSDK sent was understood (PING too)
