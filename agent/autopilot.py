@@ -216,7 +216,6 @@ class Sequencer:
         self._retry_at_s: float | None = None  #: TEMPORARILY_REJECTED: when to try again
         self._pending: Request | None = None
         self._tries = 0
-        self._engaged_s = 0.0
 
     # -- inputs
 
@@ -244,7 +243,7 @@ class Sequencer:
         ):  # done, though its COMMAND_ACK was lost: go on
             self._pending = None
             self._advance(now_s)
-        elif self.phase is Phase.ENGAGED and now_s - self._engaged_s >= GRACE_S:
+        elif self.phase is Phase.ENGAGED and now_s - self._since_s >= GRACE_S:
             if not self.armed:
                 self._release("the vehicle disarmed")
             elif not self._in_offboard():
@@ -364,7 +363,6 @@ class Sequencer:
                 )
             return
         self._enter(Phase.ENGAGED, now_s)
-        self._engaged_s = now_s
         self.log(f"autopilot: armed and in {self._mode_text()}")
 
     def _enter(self, phase: Phase, now_s: float) -> None:

@@ -66,7 +66,6 @@ _IGNORED = frozenset(
         mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
     )
 )
-#: ICMP errors a UDP socket may report from an earlier send (the vehicle not up yet)
 
 _log = logging.getLogger(__name__)
 
@@ -87,6 +86,7 @@ class LinkStats:
     ignored: int = 0  #: autopilot telemetry the agent does not use (SYS_STATUS, ATTITUDE, ...)
     acks: int = 0  #: COMMAND_ACKs from the autopilot
     sent: int = 0  #: datagrams sent
+    unsent: int = 0  #: frames not sent: no peer or connection yet, a full buffer or queue
 
     def as_dict(self) -> dict[str, int]:
         """The counters by name."""
@@ -146,8 +146,7 @@ class VehicleLink:
         self._learned_component = False
         self._learn_system_id = learn_system_id
         self._warned_system = False
-        self._keepalive = False
-        self._control_started = False
+        self._keepalive = False  #: realtime: repeat the latest target (start_control)
         self._last_sent: tuple[float, float, float, int, float] | None = None  #: n, e, d, ms, at
         self._send_heartbeat()
 
@@ -326,7 +325,6 @@ class VehicleLink:
         """Begin streaming (``keepalive``: repeat the latest target, realtime) and, with
         ``arm``, the arming / offboard sequence (:mod:`agent.autopilot`)."""
         self._keepalive = keepalive
-        self._control_started = True
         if arm:
             self.autopilot.request(time.monotonic())
 
@@ -355,16 +353,21 @@ class VehicleLink:
         due = last is None or now_s - last[4] >= STREAM_PERIOD_S
         if not due or self._position is None:
             return
-        if self.autopilot.streams_before_arming:  # at the current position, at its time
+        if self.autopilot.streams_before_arming or (self._keepalive and last is None):
+            self.hold_here(self._position[2])  # at the current position, at its time
+        elif self._keepalive:
+            assert last is not None
+            elapsed_ms = int((now_s - last[4]) * 1000.0)
+            self.send_target(last[0], last[1], last[2], (last[3] + elapsed_ms) & UINT32_MAX)
+
+    def hold_here(self, time_boot_ms: int) -> tuple[float, float, int] | None:
+        """Send the vehicle's latest reported position as its target; returns that position,
+        or None (nothing sent) before the first one."""
+        pos = self._position
+        if pos is not None:
             down = self._down_m if self._down_m is not None else 0.0
-            self.send_target(self._position[0], self._position[1], down, self._position[2])
-        elif self._keepalive and self._control_started:
-            if last is None:
-                down = self._down_m if self._down_m is not None else 0.0
-                self.send_target(self._position[0], self._position[1], down, self._position[2])
-            else:
-                elapsed_ms = int((now_s - last[4]) * 1000.0)
-                self.send_target(last[0], last[1], last[2], (last[3] + elapsed_ms) & UINT32_MAX)
+            self.send_target(pos[0], pos[1], down, time_boot_ms)
+        return pos
 
     def _send_heartbeat(self) -> None:
         msg = self._codec.mav.heartbeat_encode(
@@ -379,6 +382,8 @@ class VehicleLink:
     def _send(self, frame: bytes) -> None:
         if self._transport.send(frame):
             self.stats.sent += 1
+        else:
+            self.stats.unsent += 1
 
     def close(self) -> None:
         """Close the transport and persist the signing timestamp (idempotent)."""

@@ -145,10 +145,17 @@ class SigningMAVLink(mavlink.MAVLink):
     (module docstring)."""
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
-        before = dict(self.signing.stream_timestamps)
+        # pymavlink records only this frame's stream, (link id, system, component), before
+        # it checks the signature: put that one entry back when the signature is wrong
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        timestamps = self.signing.stream_timestamps
+        had, before = stream in timestamps, timestamps.get(stream)
         ok = super().check_signature(msgbuf, srcSystem, srcComponent)
         if not ok:
-            self.signing.stream_timestamps = before
+            if had:
+                timestamps[stream] = before
+            else:
+                timestamps.pop(stream, None)
         return ok
 
 
@@ -230,11 +237,6 @@ class Signing:
                 if not self._failing:
                     self._log(f"signing timestamp file {self.store.path}: {exc}")
                 self._failing = True
-
-    def timestamp(self) -> int:
-        """The timestamp the next frame will carry."""
-        assert self._mav is not None
-        return int(self._mav.signing.timestamp)
 
     def close(self) -> None:
         """Persist the exact timestamp (the next one unused).  Idempotent; a failed write is

@@ -222,8 +222,6 @@ class _StreamTransport:
         self._queue = bytearray()
         self._ever_connected = False
         self._failure_logged = False
-        self.dropped_frames = 0  #: frames not sent because the queue was full
-        self.connects = 0  #: connections made
         # a descriptor that never becomes readable, for select() while disconnected
         self._idle_r, self._idle_w = socket.socketpair()
         self._attempt()
@@ -291,7 +289,6 @@ class _StreamTransport:
 
     def _up(self) -> None:
         self._connected = True
-        self.connects += 1
         self._ever_connected = True
         self._failure_logged = False
         self._log(f"{self.name}: connected")
@@ -325,8 +322,7 @@ class _StreamTransport:
         if not self._connected:
             return False
         if len(self._queue) + len(frame) > MAX_QUEUED_BYTES:
-            self.dropped_frames += 1
-            return False
+            return False  # counted by the link (LinkStats.unsent)
         self._queue += frame
         self._flush()
         return True
@@ -334,7 +330,7 @@ class _StreamTransport:
     def _flush(self) -> None:
         while self._connected and self._queue:
             try:
-                n = self._write(bytes(self._queue))
+                n = self._write(self._queue)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError as exc:

@@ -199,10 +199,14 @@ class RealtimePacer:
             step=state.step,
             inbox=inbox,
             position_ned=pos,
-            target_time_boot_ms=int((now_s - self.boot_s) * 1000.0) % _UINT32,
+            target_time_boot_ms=self.time_boot_ms(now_s),
             broadcast=None,
             scheduled_s=scheduled,
         )
+
+    def time_boot_ms(self, now_s: float) -> int:
+        """The setpoint stamp at monotonic time ``now_s``: ms since this pacer began (uint32)."""
+        return int((now_s - self.boot_s) * 1000.0) % _UINT32
 
     def taken(self, plan: StepPlan, counters: Counters) -> None:
         now = time.monotonic()

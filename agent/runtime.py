@@ -64,7 +64,6 @@ from agent.zenoh_config import ZenohOptions, open_session
 
 Log = Callable[[str], None]
 Point = tuple[float, float]
-_UINT32 = 2**32
 #: how often the robot publishes its status (phase and counters) on ``.../agent/<i>/status``
 STATUS_PERIOD_S = 1.0
 #: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
@@ -110,6 +109,7 @@ class VehicleIO(Protocol):
     def heartbeat_if_due(self, now_s: float) -> None: ...
     def service(self, now_s: float) -> None: ...
     def start_control(self, arm: bool, keepalive: bool) -> None: ...
+    def hold_here(self, time_boot_ms: int) -> tuple[float, float, int] | None: ...
     def ready(self) -> bool: ...
     def autopilot_status(self) -> dict[str, object]: ...
     def close(self) -> None: ...
@@ -165,6 +165,7 @@ class AgentRuntime:
         self.max_step = math.inf  #: normalised
         self.hold: Hold | None = None
         self._zenoh_heard_s: float | None = None
+        self._own_tx_key = topics.tx(config.swarm, config.robot)  #: our broadcasts' echo
         self._last_setpoint: Point | None = None
 
     # -- setup
@@ -314,13 +315,12 @@ class AgentRuntime:
         """Abort: the vehicle's target becomes where it is now."""
         pos = self.link.position()
         if pos is not None:
-            down = self.link.down_m()
-            self.link.send_target(pos[0], pos[1], down if down is not None else 0.0, pos[2])
+            self.link.hold_here(pos[2])
         self.log("aborted: holding position")
 
     def _on_event(self, event: Event, now_s: float) -> None:
         kind = event.kind
-        if event.key != topics.tx(self.config.swarm, self.config.robot):  # not our own echo
+        if event.key != self._own_tx_key:  # not our own echo
             self._zenoh_heard_s = now_s
         if kind in ("mission", "teleop"):
             self._on_mission(event)
@@ -604,14 +604,10 @@ class AgentRuntime:
             self.hold = reason
 
     def _send_hold_setpoint(self, now_s: float, pacer: RealtimePacer) -> None:
-        pos = self.link.position()
-        if pos is None:
-            return
-        down = self.link.down_m()
-        ms = int((now_s - pacer.boot_s) * 1000.0) % _UINT32
-        self.link.send_target(pos[0], pos[1], down if down is not None else 0.0, ms)
-        assert self.spec is not None
-        self._last_setpoint = from_ned_m(pos[0], pos[1], self.spec.scale_m)
+        pos = self.link.hold_here(pacer.time_boot_ms(now_s))
+        if pos is not None:
+            assert self.spec is not None
+            self._last_setpoint = from_ned_m(pos[0], pos[1], self.spec.scale_m)
 
     def close(self) -> None:
         for entity in reversed(self._keep):
