@@ -26,7 +26,6 @@ class Orders:
     flood_steps: int
     paused: bool = False
     aborted: bool = False
-    started: bool = False
     #: the last step whose broadcast carries the plan; None: nothing to flood (a plan every
     #: robot got from the mission itself, whose step -1 announcement must not carry it either)
     flood_until: int | None = None
@@ -47,9 +46,7 @@ class Orders:
             self.paused = False
         elif name == "abort":
             self.aborted = True
-        elif name == "start":
-            self.started = True
-        else:
+        elif name != "start":
             return None
         return AgentAck(self.robot, self.plan.revision, command.id, name, ok, reason)
 

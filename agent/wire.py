@@ -30,6 +30,7 @@ raises :class:`WireError`.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import struct
@@ -218,8 +219,16 @@ def _decode_plan(view: memoryview) -> Plan:
     if len(view) != _PLAN.size + length:
         kind = "truncated" if len(view) < _PLAN.size + length else "oversized"
         raise WireError(f"{kind} plan: {len(view)} bytes, expected {_PLAN.size + length}")
+    return _plan_of(revision, bytes(view[_PLAN.size :]))
+
+
+@functools.lru_cache(maxsize=16)
+def _plan_of(revision: int, text: bytes) -> Plan:
+    """The plan of a trailer's JSON.  Memoised: a flooded plan arrives in every neighbour's
+    broadcast for many steps, and validating its waypoints costs milliseconds each time.
+    (Plans are frozen; a failed decode raises again each time, as it is not cached.)"""
     try:
-        data = json.loads(bytes(view[_PLAN.size :]).decode("utf-8"), parse_constant=_no_constant)
+        data = json.loads(text.decode("utf-8"), parse_constant=_no_constant)
         return Plan(revision, trajectory_from_list(data))
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # MissionError included
         raise WireError(f"plan: {exc}") from exc

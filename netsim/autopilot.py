@@ -313,7 +313,7 @@ class Autopilot:
         command, p = msg.command, (msg.param1, msg.param2, msg.param3)
         extra: list[Message] = []
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            result, why = self._arm(now_ms, p[0], p[1])
+            result, why = self._arm(p[0], p[1])
         elif command == mavlink.MAV_CMD_DO_SET_MODE:
             custom = mode_from_command(self.config.flavour, *p)
             result, why = self._set_mode(now_ms, custom, down_m)
@@ -351,7 +351,7 @@ class Autopilot:
         )
         return [ack] if why is None else [_text(mavlink.MAV_SEVERITY_CRITICAL, why), ack]
 
-    def _arm(self, now_ms: int, arm: float, force: float) -> tuple[int, str | None]:
+    def _arm(self, arm: float, force: float) -> tuple[int, str | None]:
         forced = force == FORCE_MAGIC  # floats compare exactly; NaN (unused) is never equal
         if arm == 1.0:
             if self.armed:
@@ -479,16 +479,20 @@ def position_messages(
     position: tuple[float, float, float],
     velocity: tuple[float, float, float],
     origin: Origin = GEODETIC_ORIGIN,
+    full: bool = True,
 ) -> list[Message]:
-    """LOCAL_POSITION_NED and GLOBAL_POSITION_INT of one vehicle state, and ATTITUDE (level,
-    facing north)."""
+    """LOCAL_POSITION_NED and, with ``full``, GLOBAL_POSITION_INT of one vehicle state and
+    ATTITUDE (level, facing north)."""
     n, e, d = position
     vn, ve, vd = velocity
     t = time_ms & 0xFFFFFFFF
+    local = mavlink.MAVLink_local_position_ned_message(t, n, e, d, vn, ve, vd)
+    if not full:
+        return [local]
     lat, lon, alt = _geodetic(origin, n, e, d)
     cms = [max(-32768, min(32767, round(v * 100.0))) for v in velocity]
     return [
-        mavlink.MAVLink_local_position_ned_message(t, n, e, d, vn, ve, vd),
+        local,
         mavlink.MAVLink_global_position_int_message(
             t, lat, lon, alt, round(-d * 1000.0), cms[0], cms[1], cms[2], 0
         ),

@@ -661,8 +661,8 @@ class VehicleEmulator:
         slot = vehicle.slot
         p = (float(self._pos[slot, 0]), float(self._pos[slot, 1]), float(self._pos[slot, 2]))
         v = (float(self._vel[slot, 0]), float(self._vel[slot, 1]), float(self._vel[slot, 2]))
-        msgs = position_messages(self._vehicle_ms(vehicle), p, v, GEODETIC_ORIGIN)
-        frames = [vehicle.codec.encode(m) for m in (msgs if full else msgs[:1])]
+        msgs = position_messages(self._vehicle_ms(vehicle), p, v, GEODETIC_ORIGIN, full)
+        frames = [vehicle.codec.encode(m) for m in msgs]
         self._send(vehicle, b"".join(frames), only_to)
 
     def _send(self, vehicle: _Vehicle, frame: bytes, only_to: tuple | None = None) -> None:
