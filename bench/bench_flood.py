@@ -14,18 +14,19 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import socket
 import subprocess
 import sys
 import tempfile
 import time
-from collections import defaultdict, deque
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from groundstation.up import DEFAULT_RANGE_M, free_tcp_port
+from netsim.metrics import hop_counts
+
 ROOT = Path(__file__).resolve().parent.parent
-RANGE_M = 100.0  #: swarm up's default r in metres
 
 
 def swarm(*args: str) -> list[str]:
@@ -37,28 +38,12 @@ def gs(s: str, endpoint: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(argv, capture_output=True, text=True, cwd=ROOT)
 
 
-def hops_from(positions: np.ndarray, a: int) -> list[int]:
-    d = np.hypot(*(positions[:, None, :] - positions[None, :, :]).transpose(2, 0, 1))
-    hops = [-1] * len(positions)
-    hops[a] = 0
-    todo = deque([a])
-    while todo:
-        i = todo.popleft()
-        for j in np.flatnonzero(d[i] <= RANGE_M):
-            if hops[j] < 0:
-                hops[j] = hops[i] + 1
-                todo.append(j)
-    return hops
-
-
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("-n", type=int, default=30)
     args = p.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-flood-"))
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        endpoint = f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     s = "benchflood"
     up = subprocess.Popen(
         swarm("up", "corridor", "-n", str(args.n), "--no-fault", "--wait-start", "--swarm", s,
@@ -73,7 +58,7 @@ def main() -> int:
         gs(s, endpoint, "pause")
         gs(s, endpoint, "start")
         positions = np.array(json.loads((tmp / "logs" / "positions.json").read_text()))
-        hops = [hops_from(positions, a) for a in range(args.n)]
+        hops = hop_counts(positions, DEFAULT_RANGE_M).tolist()
         target = int(np.argmax([max(h) for h in hops]))
         t0 = time.monotonic()
         done = gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--to", str(target))

@@ -787,7 +787,8 @@ def _run_record(
     extra = f"; derived metrics off: {rec.derived_error}" if rec.derived_error else ""
     _log(
         f"recorder: {rec.messages} messages, {rec.bytes_in} payload bytes on "
-        f"{len(rec.channels)} channels; {sum(rec.malformed.values())} undecodable; "
+        f"{len(rec.channels)} channels; {sum(rec.malformed.values())} undecodable, "
+        f"{sum(rec.derivation.malformed.values())} unusable for the metrics; "
         f"{rec.cpu_s:.2f} s CPU while recording{extra}"
     )
     return 0

@@ -29,7 +29,7 @@ import numpy as np
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata
 
 from groundstation.derive import Derivation, RunInfo
-from groundstation.recorder import UsageError, mcap_records, open_mcap
+from groundstation.recorder import UsageError, _Parser, mcap_records, open_mcap
 from groundstation.summary import format_summary
 from netsim.sim import SimResult, write_metrics_csv
 
@@ -227,11 +227,6 @@ def write_report(report: Report, source: Path, out: Path, plot: bool = True) -> 
 
 # ----------------------------------------------------------------------------------------
 # command line
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        raise UsageError(f"{self.prog}: {message}")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, shortest_path
 
 from agent.cell import Cell, HalfPlane, clipped_moments, polygon_halfplanes, voronoi_cell
 from agent.region import as_points, polygon_area
@@ -57,6 +57,15 @@ def pair_stats(positions: np.ndarray, r: float, safety: float) -> PairStats:
     collisions = int(np.count_nonzero(dist[iu] < safety))
     neighbours = [np.flatnonzero(row) for row in adjacency]
     return PairStats(float(dist.min()), n_components == 1, collisions, neighbours)
+
+
+def hop_counts(positions: np.ndarray, r: float) -> np.ndarray:
+    """Hops between every pair of robots (rows of ``positions``) over the r-disk graph, the
+    simulated radio; -1 where no path exists."""
+    diff = positions[:, None, :] - positions[None, :, :]
+    adjacency = np.hypot(diff[..., 0], diff[..., 1]) <= r
+    hops = shortest_path(csr_matrix(adjacency), directed=False, unweighted=True)
+    return np.where(np.isinf(hops), -1, hops).astype(int)
 
 
 def true_coverage(

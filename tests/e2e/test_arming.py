@@ -7,12 +7,10 @@ import json
 import threading
 
 import zenoh
-from harness import PY, ROOT, Procs, client, free_udp_ports, swarm, wait_for
+from harness import PY, Procs, client, free_udp_ports, small_mission, swarm, wait_for
 
 from agent import topics
-from agent.controller import Method, Mission
-from agent.mission_codec import MissionSpec, TimeMode, encode_mission
-from netsim.scenario import load_scenario
+from agent.mission_codec import encode_mission
 
 
 def test_a_refused_arm_is_reported_and_the_robot_stays_out(procs: Procs, endpoint: str) -> None:
@@ -29,9 +27,7 @@ def test_a_refused_arm_is_reported_and_the_robot_stays_out(procs: Procs, endpoin
         "agent", swarm("agent", "--id", "0", "--swarm", s, "--vehicle", f"udpout:127.0.0.1:{port}",
                        "--arm", *zargs)
     )  # fmt: skip
-    sc = load_scenario(ROOT / "scenarios" / "corridor.toml")
-    mission = Mission(sc.trajectory, sc.mission_params(n=1), Method.PROPOSED, 0)
-    payload = encode_mission(MissionSpec(mission, s, TimeMode.LOCKSTEP, 1.0, 100.0))
+    payload = encode_mission(small_mission(s, 1))
     statuses: list[dict] = []
     sent: list[bytes] = []
     lock = threading.Lock()

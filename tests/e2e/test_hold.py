@@ -19,15 +19,14 @@ import time
 from typing import Any
 
 import zenoh
-from harness import ROOT, Procs, client, emulator_thread, swarm, wait_for
+from harness import Procs, client, emulator_thread, small_mission, swarm, wait_for
 
 from agent import topics
-from agent.controller import Method, Mission, initial_message, initial_state
+from agent.controller import initial_message, initial_state
 from agent.mavlink_setup import mavlink
-from agent.mission_codec import MissionSpec, TimeMode, encode_mission
+from agent.mission_codec import MissionSpec, encode_mission
 from agent.topics import Command, encode_command
 from agent.wire import encode_message
-from netsim.scenario import load_scenario
 from netsim.vehicles import TimeMode as VehicleTime
 from netsim.vehicles import VehiclesConfig
 
@@ -113,9 +112,7 @@ class LatestTelemetry:
 
 
 def _mission() -> MissionSpec:
-    sc = load_scenario(ROOT / "scenarios" / "corridor.toml")
-    mission = Mission(sc.trajectory, sc.mission_params(n=2), Method.PROPOSED, leader=0)
-    return MissionSpec(mission, SWARM, TimeMode.REALTIME, 0.1, SCALE_M)
+    return small_mission(SWARM, 2, realtime=True, scale_m=SCALE_M)
 
 
 def _log_has(procs: Procs, name: str, text: str) -> bool:

@@ -10,7 +10,6 @@ import os
 import re
 import signal
 import subprocess
-from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +17,10 @@ from harness import ROOT, Procs, children_of, client, cmdline, free_udp_ports, s
 
 from agent import topics
 from agent.mission_codec import decode_mission
+from groundstation.up import DEFAULT_RANGE_M
+from netsim.metrics import hop_counts
 
 CORRIDOR = ROOT / "scenarios" / "corridor.toml"
-RANGE_M = 100.0  #: swarm up's default r in metres
 
 
 def _gs(s: str, endpoint: str, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
@@ -87,22 +87,8 @@ def _inside_added_waypoint(positions: np.ndarray) -> bool:
 
 
 def _hops(positions_m: list[list[float]]) -> list[list[int]]:
-    """Hop counts between robots within RANGE_M of each other (BFS from each)."""
-    p = np.array(positions_m)
-    near = np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1)) <= RANGE_M
-    out = []
-    for a in range(len(p)):
-        hops = [-1] * len(p)
-        hops[a] = 0
-        todo = deque([a])
-        while todo:
-            i = todo.popleft()
-            for j in np.flatnonzero(near[i]):
-                if hops[j] < 0:
-                    hops[j] = hops[i] + 1
-                    todo.append(j)
-        out.append(hops)
-    return out
+    """Hop counts between robots within swarm up's r of each other."""
+    return hop_counts(np.array(positions_m), DEFAULT_RANGE_M).tolist()
 
 
 def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint: str) -> None:

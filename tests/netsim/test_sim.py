@@ -286,3 +286,12 @@ def test_proposed_is_faster_than_ff14_with_equal_or_better_coverage(proposed):
     eta, ff14 = fastest_success(Method.FF14, [0.4, 0.35, 0.3, 0.25, 0.2, 0.15, 0.1])
     assert proposed.steps < ff14.steps, (proposed.steps, eta, ff14.steps)
     assert proposed.summary()["coverage_mean"] >= ff14.summary()["coverage_mean"]
+
+
+def test_hop_counts_over_the_r_disk_graph() -> None:
+    from netsim.metrics import hop_counts
+
+    chain_and_loner = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [9.0, 9.0]])
+    hops = hop_counts(chain_and_loner, 1.0)
+    assert hops[:4, :4].tolist() == [[abs(i - j) for j in range(4)] for i in range(4)]
+    assert hops[4].tolist() == [-1, -1, -1, -1, 0] and hops[:, 4].tolist() == hops[4].tolist()
