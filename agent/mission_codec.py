@@ -312,11 +312,12 @@ def decode_mission(payload: bytes) -> MissionSpec:
     if len(payload) > MAX_MISSION_BYTES:
         raise MissionError(f"payload of {len(payload)} bytes exceeds {MAX_MISSION_BYTES}")
     try:
-        data = json.loads(bytes(payload).decode("utf-8"), parse_constant=_no_constant)
+        data = json.loads(bytes(payload).decode("utf-8"), parse_constant=reject_constant)
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise MissionError(f"not a JSON document: {exc}") from exc
     return mission_from_dict(data)
 
 
-def _no_constant(name: str) -> float:
-    raise MissionError(f"non-finite number {name} in mission")
+def reject_constant(name: str) -> float:
+    """``json.loads(parse_constant=...)``: NaN and infinities are not valid mission numbers."""
+    raise MissionError(f"non-finite number {name}")

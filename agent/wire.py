@@ -41,7 +41,7 @@ import numpy as np
 
 from agent.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
 from agent.messages import RobotMessage
-from agent.mission_codec import MissionError, trajectory_from_list, waypoints_to_list
+from agent.mission_codec import reject_constant, trajectory_from_list, waypoints_to_list
 from agent.plan import Plan
 
 MAGIC = b"SWRM"
@@ -228,14 +228,10 @@ def _plan_of(revision: int, text: bytes) -> Plan:
     broadcast for many steps, and validating its waypoints costs milliseconds each time.
     (Plans are frozen; a failed decode raises again each time, as it is not cached.)"""
     try:
-        data = json.loads(text.decode("utf-8"), parse_constant=_no_constant)
+        data = json.loads(text.decode("utf-8"), parse_constant=reject_constant)
         return Plan(revision, trajectory_from_list(data))
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # MissionError included
         raise WireError(f"plan: {exc}") from exc
-
-
-def _no_constant(name: str) -> float:
-    raise MissionError(f"non-finite number {name}")
 
 
 def _finite(value: float, name: str) -> float:
