@@ -1,7 +1,7 @@
-"""``swarm agent --id I``: one robot's process (see :mod:`agent.runtime`).
+"""``swarm agent --id I``: one robot's process (see :mod:`agent.runtime.loop`).
 
 ``swarm agent --config FILE`` reads the same settings from a TOML file
-(:mod:`agent.config_file`; example: ``deploy/agent.toml``); flags given as well win."""
+(:mod:`agent.runtime.config_file`; example: ``deploy/agent.toml``); flags given as well win."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ import math
 import sys
 from collections.abc import Sequence
 
-from agent.config_file import ConfigFileError, apply_config_file
-from agent.inbox import InboxMode
-from agent.mission_codec import SWARM_ID
-from agent.process import sigterm_as_interrupt, stderr_log
-from agent.runtime import AgentConfig, AgentRuntime
-from agent.zenoh_config import add_zenoh_args, options_from_args
+from agent.codec.mission import SWARM_ID
+from agent.net.inbox import InboxMode
+from agent.net.zenoh_config import add_zenoh_args, options_from_args
+from agent.runtime.config_file import ConfigFileError, apply_config_file
+from agent.runtime.loop import AgentConfig, AgentRuntime
+from agent.runtime.process import sigterm_as_interrupt, stderr_log
 
 DEFAULT_VEHICLE_BASE_PORT = 14600  #: vehicle i listens on this + i (``swarm vehicles``)
 
@@ -67,11 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--arm",
         action="store_true",
         help="arm the vehicle and switch it to offboard (PX4) / GUIDED (ArduPilot) once the "
-        "mission is in, after streaming setpoints at its position (agent.autopilot)",
+        "mission is in, after streaming setpoints at its position (agent.mavlink.autopilot)",
     )
     p.add_argument("--step-timeout-s", type=float, default=5.0)
     p.add_argument("--mission-timeout-s", type=float, default=0.0, help="0: wait for ever")
-    safety = p.add_argument_group("safety (agent.safety)")
+    safety = p.add_argument_group("safety (agent.core.safety)")
     safety.add_argument(
         "--geofence-margin-m",
         type=float,
@@ -166,8 +166,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sigterm_as_interrupt()
     log = stderr_log(f"agent {config.robot}")
 
-    from agent.mavlink_link import VehicleLink  # selects MAVLink 2 before pymavlink loads
-    from agent.mavlink_signing import Signing, SigningError
+    from agent.mavlink.link import VehicleLink  # selects MAVLink 2 before pymavlink loads
+    from agent.mavlink.signing import Signing, SigningError
 
     try:
         signing = None

@@ -1,4 +1,4 @@
-"""Benchmark of agent.cell.voronoi_cell (cell + exact moments, Alg. 1 l.11-14).
+"""Benchmark of agent.core.cell.voronoi_cell (cell + exact moments, Alg. 1 l.11-14).
 
 Repeatable (fixed seed): a 16-vertex polygon inscribed in an ellipse, n = 50 robots at a
 near-CVT (Lloyd iterations from random points), each with its neighbours within
@@ -25,7 +25,7 @@ import numpy as np
 from shapely.geometry import Point as SPoint
 from shapely.geometry import Polygon
 
-from agent.cell import Point, bisector_halfplane, contains, polygon_halfplanes, voronoi_cell
+from agent.core.cell import Point, bisector_halfplane, contains, polygon_halfplanes, voronoi_cell
 
 SEED = 12345
 N_ROBOTS = 50
@@ -180,7 +180,7 @@ def run_case(
         f"agreement with shapely (64-gon disk): max rel. area diff {rel_area:.2e}, "
         f"max centroid diff {d_centroid:.2e}\n"
         f"samples: {ROUNDS} rounds x {len(robots)} robots (each the mean of a batch)\n"
-        f"voronoi_cell (agent.cell): {summary(ours)}\n"
+        f"voronoi_cell (agent.core.cell): {summary(ours)}\n"
         f"naive shapely            : {summary(theirs)}\n"
         f"speed-up (medians)       : {statistics.median(theirs) / statistics.median(ours):.0f}x"
     )

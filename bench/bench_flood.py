@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.up import DEFAULT_RANGE_M, free_tcp_port
-from netsim.metrics import hop_counts
+from groundstation.launch.up import DEFAULT_RANGE_M, free_tcp_port
+from netsim.sim.metrics import hop_counts
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -59,9 +59,9 @@ def _role(pid: int) -> str:
         return "?"
     return {
         "agent.main": "agent",
-        "netsim.relay": "netsim",
-        "netsim.vehicles": "vehicles",
-        "groundstation.router": "router",
+        "netsim.radio.relay": "netsim",
+        "netsim.vehicle.emulator": "vehicles",
+        "groundstation.launch.router": "router",
     }.get(argv[2] if len(argv) > 2 else "", "?")
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from groundstation.recorder import Recorder
+from groundstation.record.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parent.parent
 #: channels the recorder computes (not received samples)

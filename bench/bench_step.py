@@ -3,8 +3,8 @@
 Runs the corridor scenario in the simulator until mid-mission, freezes every robot's state,
 position and inbox there, then times
 
-* ``agent.controller.step`` for each robot, many times (what a robot's own process runs), and
-* ``netsim.batch.batch_step`` for all robots at once (what the vectorised simulator runs),
+* ``agent.core.controller.step`` for each robot, many times (what a robot's own process runs), and
+* ``netsim.sim.batch.batch_step`` for all robots at once (what the vectorised simulator runs),
   amortised: the time of one batch divided by the robots in it;
 
 and the whole simulator's cost per robot-step (step + world + metrics, initial deployment
@@ -27,12 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-import agent.controller as controller
-from agent.controller import Method, Mission
-from netsim.batch import BatchMessages, BatchState, Heard, batch_step
-from netsim.batch_geometry import RegionMemo
-from netsim.scenario import load_scenario
-from netsim.sim import SimConfig, initial_deployment, run
+import agent.core.controller as controller
+from agent.core.controller import Method, Mission
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.batch import BatchMessages, BatchState, Heard, batch_step
+from netsim.sim.batch_geometry import RegionMemo
+from netsim.sim.simulator import SimConfig, initial_deployment, run
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -40,7 +41,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def capture(n: int, at_step: int) -> list[tuple]:
     """(state, position, inbox, mission, broadcast) of every robot at ``at_step`` of the
     corridor run."""
-    scenario = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    scenario = load_scenario(SCENARIO_DIR / "corridor.toml")
     params = scenario.mission_params(n=n)
     captured: list[tuple] = []
     real_step = controller.step
@@ -50,7 +51,7 @@ def capture(n: int, at_step: int) -> list[tuple]:
             captured.append((state, position, list(inbox), mission, broadcast))
         return real_step(state, position, inbox, mission, broadcast)
 
-    import netsim.sim as sim
+    import netsim.sim.simulator as sim
 
     sim.step = spy
     try:
@@ -61,7 +62,7 @@ def capture(n: int, at_step: int) -> list[tuple]:
 
 
 def time_per_robot(cases: list[tuple], repeat: int) -> list[float]:
-    """Microseconds of each ``agent.controller.step`` call."""
+    """Microseconds of each ``agent.core.controller.step`` call."""
     samples: list[float] = []
     for _ in range(repeat):
         for state, position, inbox, mission, broadcast in cases:
@@ -136,14 +137,14 @@ def main(argv: list[str] | None = None) -> int:
           f"{neighbours:.1f} neighbours heard on average")
     per_robot = sorted(time_per_robot(cases, args.repeat))
     p90 = per_robot[int(0.9 * len(per_robot))]
-    print(f"  agent.controller.step, per robot:    median {statistics.median(per_robot):7.1f} us"
+    print(f"  agent.core.controller.step, per robot:  median {statistics.median(per_robot):7.1f} us"
           f"   p90 {p90:7.1f} us   ({len(per_robot)} calls)")
     batched, agree = time_batched(cases, args.repeat)
-    print(f"  netsim.batch.batch_step, amortised:  median {statistics.median(batched):7.1f} us"
+    print(f"  netsim.sim.batch.batch_step, amortised: median {statistics.median(batched):7.1f} us"
           f"   best {min(batched):7.1f} us   ({len(batched)} batches of {len(cases)};"
           f" outputs {'equal' if agree else 'DIFFER'})")
 
-    scenario = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    scenario = load_scenario(SCENARIO_DIR / "corridor.toml")
     cfg = SimConfig(scenario.trajectory, scenario.mission_params(n=args.n), Method.PROPOSED,
                     seed=1, fault=scenario.fault, cvt_tolerance=scenario.cvt_tolerance)
     print(f"whole simulator (step + world + metrics), corridor n={args.n}, {args.runs} runs:")

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.controller import Method
-from netsim.scenario import load_scenario
-from netsim.sim import SimConfig, run
+from agent.core.controller import Method
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.simulator import SimConfig, run
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -28,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n", default="50,150,300")
     parser.add_argument("--etas", default="0.4,0.6")
     args = parser.parse_args(argv)
-    scenario = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    scenario = load_scenario(SCENARIO_DIR / "corridor.toml")
     print("| n | eta | pose consensus | spread mean | spread p90 | steps | coverage |")
     print("|---|---|---|---|---|---|---|")
     for n in (int(x) for x in args.n.split(",")):

@@ -1,5 +1,5 @@
 """How close the shipped scenarios come to the agent's default safety limits
-(``agent.safety``: geofence margin 1 r around the region's bounding box, max step 2 r).
+(``agent.core.safety``: geofence margin 1 r around the region's bounding box, max step 2 r).
 
 Runs every scenario in ``scenarios/`` with n = 10, 20, 50 and every method (the vectorised
 simulator, scenario seed and fault), and prints, in units of r, the largest distance a robot
@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.controller import Method
-from agent.safety import DEFAULT_MARGIN_R, DEFAULT_MAX_STEP_R, mission_fence
-from netsim.scenario import load_scenario
-from netsim.sim import SimConfig, run
+from agent.core.controller import Method
+from agent.core.safety import DEFAULT_MARGIN_R, DEFAULT_MAX_STEP_R, mission_fence
+from netsim.scenario.loader import load_scenario
+from netsim.sim.simulator import SimConfig, run
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 

@@ -12,10 +12,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agent.controller import Method
-
-#: where the shipped scenarios live (a name without a suffix is looked up here)
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+from agent.core.controller import Method
+from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
 
 
 class UsageError(Exception):
@@ -90,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--vectorised",
         action="store_true",
-        help="step all robots at once (netsim.batch: same result as per robot, faster)",
+        help="step all robots at once (netsim.sim.batch: same result as per robot, faster)",
     )
 
     exp = sub.add_parser("experiment", help="the paper's experiments")
@@ -105,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     fig3.add_argument("--workers", type=_positive_int, default=None)
     fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
 
-    from groundstation.up import add_arguments as add_up_arguments
+    from groundstation.launch.up import add_arguments as add_up_arguments
 
     add_up_arguments(sub.add_parser("up", help="the whole swarm as real processes"))
     for name, (_module, text) in PROCESSES.items():  # listed for --help; run by main()
@@ -117,9 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
 #: ``MODULE.main(...)`` (also runnable as ``python -m MODULE``)
 PROCESSES = {
     "agent": ("agent.main", "one robot: core step + Zenoh links + its MAVLink vehicle"),
-    "vehicles": ("netsim.vehicles", "the MAVLink vehicle emulator (publishes the truth)"),
-    "netsim": ("netsim.relay", "the range-gated radio relay and the lockstep clock"),
-    "router": ("groundstation.router", "an embedded Zenoh router"),
+    "vehicles": ("netsim.vehicle.emulator", "the MAVLink vehicle emulator (publishes the truth)"),
+    "netsim": ("netsim.radio.relay", "the range-gated radio relay and the lockstep clock"),
+    "router": ("groundstation.launch.router", "an embedded Zenoh router"),
     "gs": (
         "groundstation.gs",
         "ground station: mission, waypoint, start/pause/resume/abort, status, serve, record, "
@@ -171,7 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "experiment":
             return cmd_fig3(args)
         if args.command == "up":
-            from groundstation.up import cmd_up
+            from groundstation.launch.up import cmd_up
 
             return cmd_up(args)
         raise UsageError(f"unknown command {args.command}")
@@ -190,7 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _load(text: str):
-    from netsim.scenario import load_scenario
+    from netsim.scenario.loader import load_scenario
 
     return load_scenario(scenario_path(text))
 
@@ -198,8 +196,8 @@ def _load(text: str):
 def cmd_sim(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from groundstation.summary import format_summary
-    from netsim.sim import SimConfig, run, write_metrics_csv
+    from groundstation.analysis.summary import format_summary
+    from netsim.sim.simulator import SimConfig, run, write_metrics_csv
 
     scenario = _load(args.scenario)
     n = args.n or scenario.n
@@ -231,7 +229,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     stem = f"{scenario.name}-{args.method.value}-n{n}"
     summary["csv"] = str(write_metrics_csv(result.metrics, args.out / f"{stem}.csv"))
     if not args.no_plot:
-        from groundstation.plots import mission_figure
+        from groundstation.analysis.plots import mission_figure
 
         title = f"{scenario.name}: {args.method.value}, n={n}, eta={summary['eta']:g}"
         summary["png"] = str(mission_figure(result, args.out / f"{stem}.png", title=title))
@@ -245,7 +243,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def cmd_fig3(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from groundstation.experiment import (
+    from groundstation.analysis.experiment import (
         DEFAULT_ETAS,
         DEFAULT_NS,
         markdown_table,
@@ -254,7 +252,7 @@ def cmd_fig3(args: argparse.Namespace) -> int:
         trials_for,
         write_csv,
     )
-    from groundstation.plots import fig3_figure
+    from groundstation.analysis.plots import fig3_figure
 
     scenario = _load(args.scenario)
     seeds = [scenario.seed + i for i in range(args.seeds)]

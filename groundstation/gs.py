@@ -1,7 +1,8 @@
 """``swarm gs COMMAND ...``: the ground station's commands, each in its own module.
 
-``record`` and ``recover`` live in :mod:`groundstation.recorder`, the operator's commands
-(mission, waypoint, start, pause, resume, abort, status, serve) in :mod:`groundstation.ops`;
+``record`` and ``recover`` live in :mod:`groundstation.record.recorder`, the operator's commands
+(mission, waypoint, start, pause, resume, abort, status, serve) in
+:mod:`groundstation.operator.commands`;
 further commands are added to :data:`COMMANDS`.
 """
 
@@ -13,12 +14,12 @@ from collections.abc import Sequence
 
 #: command -> module whose ``main(argv)`` takes ``[command, *args]``
 COMMANDS = {
-    "record": "groundstation.recorder",
-    "recover": "groundstation.recorder",
-    "report": "groundstation.report",
+    "record": "groundstation.record.recorder",
+    "recover": "groundstation.record.recorder",
+    "report": "groundstation.record.report",
     **dict.fromkeys(
         ("mission", "waypoint", "start", "pause", "resume", "abort", "status", "serve"),
-        "groundstation.ops",
+        "groundstation.operator.commands",
     ),
 }
 

@@ -21,8 +21,9 @@ from typing import Any
 
 import pytest
 
-from agent.zenoh_config import ZenohOptions, open_session
-from groundstation.up import free_tcp_port, free_udp_ports
+from agent.net.zenoh_config import ZenohOptions, open_session
+from groundstation.launch.up import free_tcp_port, free_udp_ports
+from netsim.scenario.shipped import SCENARIO_DIR
 
 PY = sys.executable
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,9 +61,9 @@ def wait_for(
 
 @contextlib.contextmanager
 def emulator_thread(config: Any, **kwargs: Any) -> Iterator[Any]:
-    """A ``netsim.vehicles.VehicleEmulator`` serving on its own thread; stopped, joined and
+    """A ``netsim.vehicle.emulator.VehicleEmulator`` serving on its own thread; stopped, joined and
     closed afterwards."""
-    from netsim.vehicles import VehicleEmulator
+    from netsim.vehicle.emulator import VehicleEmulator
 
     emulator = VehicleEmulator(config, **kwargs)
     thread = threading.Thread(target=emulator.run, daemon=True)
@@ -190,11 +191,11 @@ def swarm(*args: str) -> list[str]:
 
 def small_mission(swarm: str, n: int, realtime: bool = False, scale_m: float = 100.0) -> Any:
     """A MissionSpec of the corridor scenario with ``n`` robots (leader 0), T = 1 s or 0.1 s."""
-    from agent.controller import Method, Mission
-    from agent.mission_codec import MissionSpec, TimeMode
-    from netsim.scenario import load_scenario
+    from agent.codec.mission import MissionSpec, TimeMode
+    from agent.core.controller import Method, Mission
+    from netsim.scenario.loader import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
     mission = Mission(sc.trajectory, sc.mission_params(n=n), Method.PROPOSED, leader=0)
     mode = TimeMode.REALTIME if realtime else TimeMode.LOCKSTEP
     return MissionSpec(mission, swarm, mode, 0.1 if realtime else 1.0, scale_m)

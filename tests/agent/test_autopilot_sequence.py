@@ -1,4 +1,5 @@
-"""Tests of agent.autopilot.Sequencer: the agent's arming / offboard sequence, with no socket.
+"""Tests of agent.mavlink.autopilot.Sequencer: the agent's arming / offboard sequence, with no
+socket.
 
 The autopilot's side is played by hand (HEARTBEATs and COMMAND_ACKs as plain arguments); time
 is a number passed in.
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from agent.autopilot import (
+from agent.mavlink.autopilot import (
     ACK_TIMEOUT_S,
     MAX_TRIES,
     RETRY_S,
@@ -19,7 +20,7 @@ from agent.autopilot import (
     Sequencer,
     custom_mode_for,
 )
-from agent.mavlink_setup import mavlink
+from agent.mavlink.setup import mavlink
 
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 SET_MODE = mavlink.MAV_CMD_DO_SET_MODE

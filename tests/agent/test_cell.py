@@ -1,4 +1,4 @@
-"""Tests of agent.cell: exact answers, degenerate cases, and properties against shapely."""
+"""Tests of agent.core.cell: exact answers, degenerate cases, and properties against shapely."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry import Point as SPoint
 from shapely.geometry.polygon import orient
 
-from agent.cell import (
+from agent.core.cell import (
     Cell,
     bisector_halfplane,
     cell_of,

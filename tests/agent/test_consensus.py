@@ -1,4 +1,4 @@
-"""Tests of agent.consensus: flooding of (n_j, d_j, e_j) with hop ages (Alg. 2 l.2) and the PI
+"""Tests of agent.core.consensus: flooding of (n_j, d_j, e_j) with hop ages (Alg. 2 l.2) and the PI
 dynamic average consensus (Alg. 2 l.3), including robots that vanish."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, shortest_path
 
-from agent.consensus import (
+from agent.core.consensus import (
     UNKNOWN_AGE,
     ConsensusState,
     FloodTable,
@@ -20,7 +20,7 @@ from agent.consensus import (
     metropolis_weight,
     pi_consensus,
 )
-from agent.params import Params
+from agent.core.params import Params
 
 KP = KI = 0.5  # the defaults of Params (consensus_kp, consensus_ki)
 
@@ -381,7 +381,7 @@ def test_pi_consensus_tracks_slowly_varying_references():
 
 
 def test_metropolis_average_is_exact_and_preserves_the_sum_on_a_symmetric_pair():
-    from agent.consensus import metropolis_average, metropolis_weight
+    from agent.core.consensus import metropolis_average, metropolis_weight
 
     w = metropolis_weight(1, 1)  # two robots hearing only each other: a_ij = 1/2
     a, b = 0.2, 1.0

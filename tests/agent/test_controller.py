@@ -1,4 +1,5 @@
-"""Tests of Alg. 1 (agent.deploy.deploy_step) and Alg. 2 (agent.controller.step): cells that
+"""Tests of Alg. 1 (agent.core.deploy.deploy_step) and Alg. 2 (agent.core.controller.step): cells
+that
 never overlap (also with re-entry), coincident robots, rigid-motion invariance, inbox order,
 static convergence (one robot, and Lloyd with n = 9), the proposed method on a static region,
 and how [14] and Lloyd receive the region pose."""
@@ -16,8 +17,8 @@ from hypothesis import strategies as st
 from shapely.geometry import Point as SPoint
 from shapely.geometry import Polygon
 
-from agent.cell import Cell, polygon_halfplanes, voronoi_cell
-from agent.controller import (
+from agent.core.cell import Cell, polygon_halfplanes, voronoi_cell
+from agent.core.controller import (
     Method,
     Mission,
     initial_message,
@@ -25,11 +26,11 @@ from agent.controller import (
     latest_by_sender,
     step,
 )
-from agent.deploy import deploy_step, split_halfplane
-from agent.params import Params, default_radius
-from agent.region import Pose, RigidMotion, Trajectory, as_points, estimate_motion
-from netsim.metrics import pair_stats, true_coverage
-from netsim.sim import constant_speed_schedule, lloyd_deploy, random_points_in
+from agent.core.deploy import deploy_step, split_halfplane
+from agent.core.params import Params, default_radius
+from agent.core.region import Pose, RigidMotion, Trajectory, as_points, estimate_motion
+from netsim.sim.metrics import pair_stats, true_coverage
+from netsim.sim.simulator import constant_speed_schedule, lloyd_deploy, random_points_in
 
 PROPS = settings(
     max_examples=60,
@@ -512,9 +513,9 @@ def test_pose_consensus_pulls_progress_toward_the_neighbours():
     trajectory moves its own progress toward it before eq. (2); without it, it does not."""
     from dataclasses import replace
 
-    from agent.controller import Method, Mission, initial_message, initial_state, step
-    from agent.params import Params
-    from agent.region import Pose, Trajectory
+    from agent.core.controller import Method, Mission, initial_message, initial_state, step
+    from agent.core.params import Params
+    from agent.core.region import Pose, Trajectory
 
     square = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])
     traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((4.0, 0.0), 0.0, square)))
@@ -540,9 +541,9 @@ def test_feedforward_extrapolates_the_region_motion_not_the_consensus_correction
     amounts extrapolated different motions: a collision on a back-and-forth patrol.)"""
     from dataclasses import replace
 
-    from agent.controller import Method, Mission, initial_message, initial_state, step
-    from agent.params import Params
-    from agent.region import Pose, Trajectory
+    from agent.core.controller import Method, Mission, initial_message, initial_state, step
+    from agent.core.params import Params
+    from agent.core.region import Pose, Trajectory
 
     square = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])
     traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((4.0, 0.0), 0.0, square)))
@@ -562,10 +563,10 @@ def test_final_pose_is_absorbing():
     steps after reaching the CVT (corridor n = 150, eta 0.6: 160 steps instead of 126)."""
     from dataclasses import replace
 
-    from agent.consensus import ConsensusState
-    from agent.controller import Method, Mission, initial_message, initial_state, step
-    from agent.params import Params
-    from agent.region import Pose, Trajectory
+    from agent.core.consensus import ConsensusState
+    from agent.core.controller import Method, Mission, initial_message, initial_state, step
+    from agent.core.params import Params
+    from agent.core.region import Pose, Trajectory
 
     square = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])
     traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((1.0, 0.0), 0.0, square)))

@@ -1,6 +1,7 @@
-"""Tests of agent.mavlink_link (and agent.mavlink_codec) over real UDP on 127.0.0.1.
+"""Tests of agent.mavlink.link (and agent.mavlink.codec) over real UDP on 127.0.0.1.
 
-The vehicle side is either the emulator of netsim.vehicles, run in a thread, or a bare socket
+The vehicle side is either the emulator of netsim.vehicle.emulator, run in a thread, or a bare
+socket
 speaking through DatagramCodec when a test needs to send what no honest vehicle would.
 """
 
@@ -15,18 +16,18 @@ import numpy as np
 import pytest
 from harness import emulator_thread, wait_for
 
-from agent.mavlink_codec import (
+from agent.core.units import vehicle_roundtrip
+from agent.mavlink.codec import (
     AUTOPILOT_COMPONENT,
     ONBOARD_COMPONENT,
     POSITION_ONLY_TYPE_MASK,
     DatagramCodec,
 )
-from agent.mavlink_link import VehicleLink, parse_endpoint
-from agent.mavlink_setup import import_mavutil, mavlink
-from agent.units import vehicle_roundtrip
-from netsim.autopilot import AutopilotOptions
-from netsim.truth import decode_truth
-from netsim.vehicles import VehiclesConfig
+from agent.mavlink.link import VehicleLink, parse_endpoint
+from agent.mavlink.setup import import_mavutil, mavlink
+from netsim.radio.truth import decode_truth
+from netsim.vehicle.autopilot import AutopilotOptions
+from netsim.vehicle.emulator import VehiclesConfig
 
 T_MS = 100
 

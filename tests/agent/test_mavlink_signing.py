@@ -1,4 +1,4 @@
-"""MAVLink 2 signing (agent.mavlink_signing): key files, timestamps that keep increasing across
+"""MAVLink 2 signing (agent.mavlink.signing): key files, timestamps that keep increasing across
 restarts, and the emulator requiring signatures over real UDP (rejects counted)."""
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 from harness import ROOT, emulator_thread, free_tcp_port, free_udp_ports, swarm, wait_for
 
-from agent.mavlink_codec import DatagramCodec
-from agent.mavlink_link import VehicleLink
-from agent.mavlink_signing import (
+from agent.mavlink.codec import DatagramCodec
+from agent.mavlink.link import VehicleLink
+from agent.mavlink.signing import (
     PERSIST_HEADROOM,
     PERSIST_PERIOD_S,
     Signing,
@@ -26,8 +26,8 @@ from agent.mavlink_signing import (
     load_key,
     wall_timestamp,
 )
-from netsim.autopilot import AutopilotOptions
-from netsim.vehicles import VehiclesConfig
+from netsim.vehicle.autopilot import AutopilotOptions
+from netsim.vehicle.emulator import VehiclesConfig
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -263,7 +263,7 @@ def test_restarted_agent_process_is_not_taken_for_a_replay(tmp_path: Path) -> No
 def test_mavutil_with_setup_signing_talks_to_the_signed_emulator() -> None:
     """pymavlink's mavutil, signing the way its users do (setup_signing), as a ground station
     (255/190): the vehicle answers it; the same program unsigned is refused."""
-    from agent.mavlink_setup import import_mavutil
+    from agent.mavlink.setup import import_mavutil
 
     mavutil = import_mavutil()
     with emulator_thread(signed_config()) as emu:
@@ -290,7 +290,7 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
     key = key_file(tmp_path)
     (port,) = free_udp_ports(1)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "netsim.vehicles", "--count", "1", "--ports", str(port),
+        [sys.executable, "-m", "netsim.vehicle.emulator", "--count", "1", "--ports", str(port),
          "--no-zenoh", "--signing-key", str(key), "--start-offboard"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
@@ -310,7 +310,7 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
     counts = json.loads(stopped[0].split("stopped: ", 1)[1])
     assert counts["unsigned"] == 2 and counts["setpoints"] == 1 and counts["bad_signature"] == 0
     bad = subprocess.run(
-        [sys.executable, "-m", "netsim.vehicles", "--count", "1", "--no-zenoh",
+        [sys.executable, "-m", "netsim.vehicle.emulator", "--count", "1", "--no-zenoh",
          "--signing-key", str(tmp_path / "none.key")],
         capture_output=True, text=True, timeout=60, cwd=ROOT,
     )  # fmt: skip

@@ -1,4 +1,4 @@
-"""Tests of agent.mavlink_transport: endpoint strings, TCP against a real local TCP server that
+"""Tests of agent.mavlink.transport: endpoint strings, TCP against a real local TCP server that
 speaks MAVLink (a miniature MAVLink router in front of the emulator), serial over a real pty
 pair, and the agent process refusing bad endpoint strings."""
 
@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 from harness import ROOT, emulator_thread, free_tcp_port, swarm, wait_for
 
-from agent.mavlink_codec import AUTOPILOT_COMPONENT, StreamCodec
-from agent.mavlink_link import VehicleLink
-from agent.mavlink_setup import mavlink
-from agent.mavlink_transport import DEFAULT_BAUD, Endpoint, parse_endpoint
-from netsim.autopilot import AutopilotOptions
-from netsim.vehicles import VehiclesConfig
+from agent.mavlink.codec import AUTOPILOT_COMPONENT, StreamCodec
+from agent.mavlink.link import VehicleLink
+from agent.mavlink.setup import mavlink
+from agent.mavlink.transport import DEFAULT_BAUD, Endpoint, parse_endpoint
+from netsim.vehicle.autopilot import AutopilotOptions
+from netsim.vehicle.emulator import VehiclesConfig
 
 T_MS = 100
 

@@ -1,15 +1,13 @@
-"""agent.mission_codec: exact round trips and validation that names the field."""
+"""agent.codec.mission: exact round trips and validation that names the field."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from agent.controller import Method, Mission
-from agent.mission_codec import (
+from agent.codec.mission import (
     MissionError,
     MissionSpec,
     TimeMode,
@@ -19,10 +17,12 @@ from agent.mission_codec import (
     same_but_plan,
     with_plan,
 )
-from agent.region import Trajectory
-from netsim.scenario import load_scenario
+from agent.core.controller import Method, Mission
+from agent.core.region import Trajectory
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+SCENARIOS = SCENARIO_DIR
 
 
 def _spec(name: str = "corridor", n: int = 10) -> MissionSpec:

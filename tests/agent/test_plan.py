@@ -1,5 +1,5 @@
-"""agent.plan: the merge rule of waypoint revisions (newest wins, append-only beyond the
-current waypoint) and the server's edits, as properties; agent.orders' acknowledgements."""
+"""agent.core.plan: the merge rule of waypoint revisions (newest wins, append-only beyond the
+current waypoint) and the server's edits, as properties; agent.runtime.orders' acknowledgements."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.orders import Orders, decode_standing
-from agent.plan import (
+from agent.core.plan import (
     EditError,
     Plan,
     append,
@@ -19,8 +18,9 @@ from agent.plan import (
     replace_after,
     same_pose,
 )
-from agent.region import Pose, Trajectory
-from agent.topics import Command, ControlError
+from agent.core.region import Pose, Trajectory
+from agent.net.topics import Command, ControlError
+from agent.runtime.orders import Orders, decode_standing
 
 SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
 

@@ -1,4 +1,4 @@
-"""Tests of agent.region: waypoint interpolation (Def. 5, eq. 2), pose distance (Def. 6), leg
+"""Tests of agent.core.region: waypoint interpolation (Def. 5, eq. 2), pose distance (Def. 6), leg
 length and limit velocity (eq. 4), progress arithmetic, and the motion estimate / extrapolation
 of the feedforward (Alg. 1 l.4-6, Def. 3)."""
 
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from agent.region import (
+from agent.core.region import (
     IDENTITY,
     Pose,
     RigidMotion,

@@ -1,4 +1,4 @@
-"""agent.safety: the geofence and step clamps (exact answers and properties), the hold rule."""
+"""agent.core.safety: the geofence and step clamps (exact answers and properties), the hold rule."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agent.region import Pose, Trajectory
-from agent.safety import Fence, Hold, hold_reason, limit_step, mission_fence, safe_target
+from agent.core.region import Pose, Trajectory
+from agent.core.safety import Fence, Hold, hold_reason, limit_step, mission_fence, safe_target
 
 BOX = Fence(0.0, 0.0, 4.0, 2.0)
 

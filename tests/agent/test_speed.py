@@ -1,4 +1,5 @@
-"""Tests of agent.speed (Def. 4 eq. 1, eqs. 5 and 6) and agent.params (the paper's values)."""
+"""Tests of agent.core.speed (Def. 4 eq. 1, eqs. 5 and 6) and agent.core.params (the paper's
+values)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.params import Params, auto_flood_max_age, default_radius
-from agent.speed import drag_force, next_velocity, overspeed
+from agent.core.params import Params, auto_flood_max_age, default_radius
+from agent.core.speed import drag_force, next_velocity, overspeed
 
 R1 = Params(n=25, r=1.0)  # r = 1: thresholds read directly; n = 25: T_d = 1
 

@@ -1,19 +1,15 @@
-"""agent.wire: lossless round trips (hypothesis) and strict rejection of bad payloads."""
+"""agent.codec.wire: lossless round trips (hypothesis) and strict rejection of bad payloads."""
 
 from __future__ import annotations
 
 import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
-from agent.messages import RobotMessage
-from agent.plan import Plan, same_pose
-from agent.wire import (
+from agent.codec.wire import (
     MAX_PAYLOAD,
     MAX_ROBOTS,
     Tick,
@@ -27,7 +23,11 @@ from agent.wire import (
     encode_message,
     encode_tick,
 )
-from netsim.scenario import load_scenario
+from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
+from agent.core.messages import RobotMessage
+from agent.core.plan import Plan, same_pose
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 flood_value = st.floats(allow_nan=False)  # n_j is inf for a robot without neighbours
@@ -244,7 +244,7 @@ def test_the_codec_carries_every_field_of_robot_message() -> None:
 
 
 def _corridor_plan(revision: int = 3) -> Plan:
-    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "corridor.toml")
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
     return Plan(revision, sc.trajectory)
 
 

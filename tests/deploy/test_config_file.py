@@ -1,4 +1,4 @@
-"""`swarm agent --config FILE` (agent.config_file) and the deploy/ examples."""
+"""`swarm agent --config FILE` (agent.runtime.config_file) and the deploy/ examples."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 from harness import ROOT, swarm
 
-from agent.inbox import InboxMode
 from agent.main import config_from_args, parse_args
+from agent.net.inbox import InboxMode
 
 EXAMPLE = ROOT / "deploy" / "agent.toml"
 UNIT = ROOT / "deploy" / "cvt-swarm-agent.service"

@@ -56,8 +56,8 @@ def _run_blocked(code: str) -> subprocess.CompletedProcess[str]:
 def test_the_agent_runs_without_the_simulation_packages() -> None:
     proc = _run_blocked(
         "import importlib, pkgutil, agent\n"
-        "names = sorted(m.name for m in pkgutil.iter_modules(agent.__path__))\n"
-        "for n in names: importlib.import_module('agent.' + n)\n"
+        "names = sorted(m.name for m in pkgutil.walk_packages(agent.__path__, 'agent.'))\n"
+        "for n in names: importlib.import_module(n)\n"
         "print(len(names))\n"
         "from groundstation.cli import main\n"
         "sys.exit(main(['agent', '--id', '0', '--vehicle', 'serial:relative/path']))\n"

@@ -12,23 +12,24 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from harness import PY, ROOT, Procs, client, free_udp_ports, swarm, wait_for
+from harness import PY, Procs, client, free_udp_ports, swarm, wait_for
 
-from agent import topics
-from agent.controller import Method, Mission, initial_message, initial_state
-from agent.mission_codec import MissionSpec, TimeMode, encode_mission, mission_to_dict
-from agent.units import to_ned_m, vehicle_roundtrip
-from agent.wire import MAX_PAYLOAD, Tick, encode_batch, encode_message, encode_tick
-from netsim.scenario import load_scenario
-from netsim.sim import SimConfig, initial_deployment
-from netsim.truth import encode_truth
+from agent.codec.mission import MissionSpec, TimeMode, encode_mission, mission_to_dict
+from agent.codec.wire import MAX_PAYLOAD, Tick, encode_batch, encode_message, encode_tick
+from agent.core.controller import Method, Mission, initial_message, initial_state
+from agent.core.units import to_ned_m, vehicle_roundtrip
+from agent.net import topics
+from netsim.radio.truth import encode_truth
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.simulator import SimConfig, initial_deployment
 
 N = 3
 SWARM = "badin"
 
 
 def _mission(scale_m: float) -> tuple[MissionSpec, np.ndarray]:
-    sc = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
     params = sc.mission_params(n=N)
     deployed, _ = initial_deployment(SimConfig(sc.trajectory, params, seed=sc.seed))
     start = np.array([vehicle_roundtrip(tuple(q), scale_m) for q in deployed])
@@ -97,7 +98,7 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
         ]
         procs.start(
             "vehicles",
-            [PY, "-m", "netsim.vehicles", "--positions", str(positions), "--ports",
+            [PY, "-m", "netsim.vehicle.emulator", "--positions", str(positions), "--ports",
              ",".join(map(str, ports)), "--lockstep", "--swarm", SWARM, *zargs],
         )  # fmt: skip
         relay = procs.start(

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from harness import ROOT, swarm
 
-from netsim.scenario import load_scenario
-from netsim.sim import SimConfig, run
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.simulator import SimConfig, run
 
-CORRIDOR = ROOT / "scenarios" / "corridor.toml"
+CORRIDOR = SCENARIO_DIR / "corridor.toml"
 
 
 def _up(tmp_path: Path, *args: str, timeout_s: float = 120.0) -> tuple[int, dict, dict, Path]:

@@ -21,14 +21,14 @@ from typing import Any
 import zenoh
 from harness import Procs, client, emulator_thread, small_mission, swarm, wait_for
 
-from agent import topics
-from agent.controller import initial_message, initial_state
-from agent.mavlink_setup import mavlink
-from agent.mission_codec import MissionSpec, encode_mission
-from agent.topics import Command, encode_command
-from agent.wire import encode_message
-from netsim.vehicles import TimeMode as VehicleTime
-from netsim.vehicles import VehiclesConfig
+from agent.codec.mission import MissionSpec, encode_mission
+from agent.codec.wire import encode_message
+from agent.core.controller import initial_message, initial_state
+from agent.mavlink.setup import mavlink
+from agent.net import topics
+from agent.net.topics import Command, encode_command
+from netsim.vehicle.emulator import TimeMode as VehicleTime
+from netsim.vehicle.emulator import VehiclesConfig
 
 SWARM = "hold"
 SCALE_M = 100.0

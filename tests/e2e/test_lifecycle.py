@@ -13,7 +13,6 @@ from pathlib import Path
 import zenoh
 from harness import (
     PY,
-    ROOT,
     Procs,
     alive,
     children_of,
@@ -24,11 +23,12 @@ from harness import (
     wait_for,
 )
 
-from agent import topics
-from agent.controller import Method, Mission
-from agent.mission_codec import MissionSpec, TimeMode, encode_mission
-from agent.wire import decode_message
-from netsim.scenario import load_scenario
+from agent.codec.mission import MissionSpec, TimeMode, encode_mission
+from agent.codec.wire import decode_message
+from agent.core.controller import Method, Mission
+from agent.net import topics
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
 
 
 def test_agent_waits_for_the_router_then_works(procs: Procs, endpoint: str) -> None:
@@ -37,7 +37,7 @@ def test_agent_waits_for_the_router_then_works(procs: Procs, endpoint: str) -> N
     zargs = ["--connect", endpoint]
     procs.start(
         "vehicles",
-        [PY, "-m", "netsim.vehicles", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
+        [PY, "-m", "netsim.vehicle.emulator", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
          "--lockstep", "--swarm", s, *zargs],
     )  # fmt: skip
     agent = procs.start(
@@ -50,7 +50,7 @@ def test_agent_waits_for_the_router_then_works(procs: Procs, endpoint: str) -> N
     wait_for(lambda: "zenoh: connected" in procs.log("agent"), 30, "the agent to connect")
     assert procs.log("agent").count("retrying") == 1  # one line, not one per attempt
 
-    sc = load_scenario(ROOT / "scenarios" / "corridor.toml")
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
     mission = Mission(sc.trajectory, sc.mission_params(n=1), Method.PROPOSED, 0)
     payload = encode_mission(MissionSpec(mission, s, TimeMode.LOCKSTEP, 1.0, 100.0))
     heard: list[bytes] = []
@@ -112,7 +112,7 @@ def test_ctrl_c_of_swarm_up_leaves_no_orphan(procs: Procs, endpoint: str, tmp_pa
 
 def test_a_crashing_child_brings_the_run_down(procs: Procs, endpoint: str, tmp_path: Path) -> None:
     up, kids = _up_long(procs, endpoint, "crash", tmp_path)
-    relay = next(k for k in kids if "netsim.relay" in cmdline(k))
+    relay = next(k for k in kids if "netsim.radio.relay" in cmdline(k))
     os.kill(relay, signal.SIGKILL)
     assert up.wait(timeout=30) == 1
     assert [k for k in kids if alive(k)] == []

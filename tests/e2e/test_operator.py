@@ -15,12 +15,13 @@ from pathlib import Path
 import numpy as np
 from harness import ROOT, Procs, children_of, client, cmdline, free_udp_ports, swarm, wait_for
 
-from agent import topics
-from agent.mission_codec import decode_mission
-from groundstation.up import DEFAULT_RANGE_M
-from netsim.metrics import hop_counts
+from agent.codec.mission import decode_mission
+from agent.net import topics
+from groundstation.launch.up import DEFAULT_RANGE_M
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.metrics import hop_counts
 
-CORRIDOR = ROOT / "scenarios" / "corridor.toml"
+CORRIDOR = SCENARIO_DIR / "corridor.toml"
 
 
 def _gs(s: str, endpoint: str, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:

@@ -16,14 +16,15 @@ from harness import ROOT, swarm
 from mcap.reader import make_reader
 from mcap.records import Schema
 
-from groundstation.foxglove_layout import LAYOUT_PATH, layout_json
-from groundstation.report import read_recording, replay
-from groundstation.scene import FRAME, LINKS, ROBOTS, SCENE_TOPICS
-from netsim.metrics import pair_stats
-from netsim.scenario import load_scenario
-from netsim.sim import METRIC_COLUMNS, SimConfig, SimResult, run
+from groundstation.record.foxglove_layout import LAYOUT_PATH, layout_json
+from groundstation.record.report import read_recording, replay
+from groundstation.record.scene import FRAME, LINKS, ROBOTS, SCENE_TOPICS
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.metrics import pair_stats
+from netsim.sim.simulator import METRIC_COLUMNS, SimConfig, SimResult, run
 
-CORRIDOR = ROOT / "scenarios" / "corridor.toml"
+CORRIDOR = SCENARIO_DIR / "corridor.toml"
 N, SCALE_M = 10, 211.5
 #: what ``swarm gs report --json`` adds to the simulator's summary
 OUTPUT_KEYS = {"csv", "png", "md", "note"}
@@ -201,7 +202,8 @@ def test_scene_links_are_the_radio_graph(recorded: Recorded) -> None:
 
 
 def test_the_layout_is_current_and_names_recorded_topics(recorded: Recorded) -> None:
-    assert LAYOUT_PATH.read_text() == layout_json()  # python -m groundstation.foxglove_layout
+    # python -m groundstation.record.foxglove_layout
+    assert LAYOUT_PATH.read_text() == layout_json()
     nodes = _iter_dicts(json.loads(LAYOUT_PATH.read_text()))
     scene = {t for d in nodes if d.get("panelType") == "ThreeDee" for t in d["config"]["topics"]}
     paths = [d["value"] for d in nodes if isinstance(d.get("value"), str)]  # topic.field

@@ -1,16 +1,16 @@
-"""groundstation.derive: the feeding of the Monitor from samples, on the caller's clock."""
+"""groundstation.record.derive: the feeding of the Monitor from samples, on the caller's clock."""
 
 from __future__ import annotations
 
 from harness import fake_telemetry, small_mission
 
-from agent import topics
-from agent.mission_codec import encode_mission, with_plan
-from agent.plan import Plan, append
-from agent.region import Pose
-from agent.units import to_ned_m
-from groundstation.derive import Derivation
-from netsim.truth import encode_truth
+from agent.codec.mission import encode_mission, with_plan
+from agent.core.plan import Plan, append
+from agent.core.region import Pose
+from agent.core.units import to_ned_m
+from agent.net import topics
+from groundstation.record.derive import Derivation
+from netsim.radio.truth import encode_truth
 
 SWARM = "d"
 

@@ -18,12 +18,12 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from harness import PY, Procs, client, fake_telemetry, free_tcp_port, small_mission, wait_for
 from websockets.sync.client import connect
 
-from agent import topics
-from agent.mission_codec import encode_mission
-from agent.units import to_ned_m
-from groundstation.recorder import wait_ready
-from groundstation.scene import ROBOTS, SCENE_TOPICS
-from netsim.truth import encode_truth
+from agent.codec.mission import encode_mission
+from agent.core.units import to_ned_m
+from agent.net import topics
+from groundstation.record.recorder import wait_ready
+from groundstation.record.scene import ROBOTS, SCENE_TOPICS
+from netsim.radio.truth import encode_truth
 
 SWARM = "live"
 SCALE_M = 100.0
@@ -42,10 +42,10 @@ def test_live_server_advertises_and_serves_a_step(tmp_path: Path) -> None:
     procs = Procs(tmp_path)
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     try:
-        procs.start("router", [PY, "-m", "groundstation.router", "--listen", ep])
+        procs.start("router", [PY, "-m", "groundstation.launch.router", "--listen", ep])
         rec = procs.start(
             "recorder",
-            [PY, "-m", "groundstation.recorder", "record", str(tmp_path / "live.mcap"),
+            [PY, "-m", "groundstation.record.recorder", "record", str(tmp_path / "live.mcap"),
              "--swarm", SWARM, "--connect", ep, "--live", "0"],
         )  # fmt: skip
         url = wait_for(
@@ -102,7 +102,7 @@ def test_a_taken_port_is_one_line_and_exit_2(tmp_path: Path) -> None:
         taken.listen()
         port = taken.getsockname()[1]
         done = subprocess.run(
-            [PY, "-m", "groundstation.recorder", "record", str(tmp_path / "x.mcap"),
+            [PY, "-m", "groundstation.record.recorder", "record", str(tmp_path / "x.mcap"),
              "--connect", "tcp/127.0.0.1:1", "--live", str(port)],
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip

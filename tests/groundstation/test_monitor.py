@@ -1,14 +1,15 @@
-"""The Monitor's end of a mission is ``netsim.sim.run``'s: success also needs the mean coverage
+"""The Monitor's end of a mission is ``netsim.sim.simulator.run``'s: success also needs the mean
+coverage
 by cells (Sec. I: "the coverage of the region is high")."""
 
 from __future__ import annotations
 
-from agent.controller import Method, Mission
-from agent.mission_codec import MissionSpec, TimeMode
+from agent.codec.mission import MissionSpec, TimeMode
+from agent.core.controller import Method, Mission
 from groundstation.cli import SCENARIO_DIR
-from groundstation.monitor import Monitor
-from netsim.scenario import load_scenario
-from netsim.sim import SimConfig
+from groundstation.launch.monitor import Monitor
+from netsim.scenario.loader import load_scenario
+from netsim.sim.simulator import SimConfig
 
 
 def test_low_mean_coverage_fails_as_in_the_simulator() -> None:

@@ -1,4 +1,5 @@
-"""Tests of groundstation.plots: the snapshot choice, and both PNGs from a tiny real run."""
+"""Tests of groundstation.analysis.plots: the snapshot choice, and both PNGs from a tiny real
+run."""
 
 from __future__ import annotations
 
@@ -13,12 +14,12 @@ import matplotlib
 import numpy as np
 import pytest
 
-from agent.controller import Method
-from agent.params import Params
-from agent.region import Pose, Trajectory
-from groundstation import plots
-from groundstation.plots import fig3_figure, mission_figure, series_colour, snapshot_steps
-from netsim.sim import SimConfig, SimResult, run
+from agent.core.controller import Method
+from agent.core.params import Params
+from agent.core.region import Pose, Trajectory
+from groundstation.analysis import plots
+from groundstation.analysis.plots import fig3_figure, mission_figure, series_colour, snapshot_steps
+from netsim.sim.simulator import SimConfig, SimResult, run
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -21,12 +21,14 @@ from harness import Procs, free_tcp_port, wait_for
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
-from agent import topics, wire
-from agent.consensus import ConsensusState, FloodTable
-from agent.messages import RobotMessage
-from agent.zenoh_config import ZenohOptions, open_session
-from groundstation.recorder import WIRE_ENCODING, wait_ready
-from netsim.truth import encode_truth
+from agent.codec import wire
+from agent.core.consensus import ConsensusState, FloodTable
+from agent.core.messages import RobotMessage
+from agent.net import topics
+from agent.net.zenoh_config import ZenohOptions, open_session
+from groundstation.record.recorder import WIRE_ENCODING, wait_ready
+from netsim.radio.truth import encode_truth
+from netsim.scenario.shipped import SCENARIO_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
@@ -39,7 +41,7 @@ def swarm_net(tmp_path: Path) -> Iterator[tuple[Procs, str, zenoh.Session]]:
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     session = None
     try:
-        procs.start("router", [PY, "-m", "groundstation.router", "--listen", ep])
+        procs.start("router", [PY, "-m", "groundstation.launch.router", "--listen", ep])
         session = open_session(ZenohOptions("client", (ep,)), lambda _t: None, give_up_s=30.0)
         yield procs, ep, session
     finally:
@@ -54,7 +56,7 @@ def _start_recorder(procs: Procs, ep: str, session: zenoh.Session, path: Path) -
         [
             PY,
             "-m",
-            "groundstation.recorder",
+            "groundstation.record.recorder",
             "record",
             str(path),
             "--swarm",
@@ -231,7 +233,7 @@ def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
             "-m",
             "groundstation.cli",
             "up",
-            str(ROOT / "scenarios" / "corridor.toml"),
+            str(SCENARIO_DIR / "corridor.toml"),
             "-n",
             "3",
             "--kill-at",
@@ -295,7 +297,7 @@ def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
 def test_recover_any_cut_gives_a_prefix(tmp_path: Path) -> None:
     """Cut a recording anywhere: ``recover`` writes an indexed file holding a prefix of the
     messages (whole chunks), and of a complete file, everything."""
-    from groundstation.recorder import FLUSH_S, Recorder, recover
+    from groundstation.record.recorder import FLUSH_S, Recorder, recover
 
     path = tmp_path / "full.mcap"
     with path.open("wb") as f:

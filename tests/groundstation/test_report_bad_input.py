@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from agent import topics
+from agent.net import topics
 from groundstation.gs import main as gs_main
-from groundstation.recorder import Recorder
-from netsim.truth import encode_truth
+from groundstation.record.recorder import Recorder
+from netsim.radio.truth import encode_truth
 
 
 def _no_mission(path: Path) -> Path:

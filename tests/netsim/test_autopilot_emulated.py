@@ -1,4 +1,4 @@
-"""Tests of netsim.autopilot: the emulated autopilot's state machine, with no socket.
+"""Tests of netsim.vehicle.autopilot: the emulated autopilot's state machine, with no socket.
 
 Messages go in as pymavlink message objects, time as integers (ms); what comes out is
 checked field by field.
@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agent.autopilot import (
+from agent.mavlink.autopilot import (
     Flavour,
     Mode,
     custom_mode_for,
@@ -21,8 +21,8 @@ from agent.autopilot import (
     mode_of,
     set_mode_params,
 )
-from agent.mavlink_setup import mavlink
-from netsim.autopilot import (
+from agent.mavlink.setup import mavlink
+from netsim.vehicle.autopilot import (
     FORCE_MAGIC,
     GEODETIC_ORIGIN,
     Autopilot,
@@ -68,7 +68,8 @@ def engaged(**kwargs: object) -> Autopilot:
     return ap
 
 
-# --- the mode tables (agent.autopilot), as PX4 and ArduPilot define them --------------------
+# --- the mode tables (agent.mavlink.autopilot), as PX4 and ArduPilot define them
+# --------------------
 
 
 def test_mode_encodings_are_px4s_and_arducopters() -> None:

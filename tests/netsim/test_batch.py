@@ -1,4 +1,5 @@
-"""Agreement of the vectorised step (netsim.batch) with the per-robot one (agent.controller.step).
+"""Agreement of the vectorised step (netsim.sim.batch) with the per-robot one
+(agent.core.controller.step).
 
 The batched step repeats the per-robot arithmetic operation for operation, so the agreement
 asserted here is bit for bit (stronger than the 1e-9 the simulator needs): targets, n_i/d_i/e_i,
@@ -21,28 +22,28 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import agent.controller as controller
-import netsim.sim as sim
-from agent.cell import (
+import agent.core.controller as controller
+import netsim.sim.simulator as sim
+from agent.core.cell import (
     cell_of,
     clipped_moments,
     contains,
     polygon_halfplanes,
     voronoi_cell,
 )
-from agent.consensus import FloodTable
-from agent.controller import Method, RobotState, StepOutput
-from agent.messages import RobotMessage
-from agent.region import estimate_motion
-from netsim import batch
+from agent.core.consensus import FloodTable
+from agent.core.controller import Method, RobotState, StepOutput
+from agent.core.messages import RobotMessage
+from agent.core.region import estimate_motion
 from netsim import batch_geometry as bg
-from netsim.metrics import cell_coverage, pair_stats, true_coverage
-from netsim.scenario import Fault, load_scenario
-from netsim.sim import SimConfig, SimResult, run
+from netsim.scenario.loader import Fault, load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.metrics import cell_coverage, pair_stats, true_coverage
+from netsim.sim.simulator import SimConfig, SimResult, batch, run
 
 ROOT = Path(__file__).resolve().parents[2]
-CORRIDOR = load_scenario(ROOT / "scenarios" / "corridor.toml")
-TWO_ROOMS = load_scenario(ROOT / "scenarios" / "two_rooms.toml")
+CORRIDOR = load_scenario(SCENARIO_DIR / "corridor.toml")
+TWO_ROOMS = load_scenario(SCENARIO_DIR / "two_rooms.toml")
 
 PROPS = settings(
     max_examples=25,
@@ -118,7 +119,8 @@ class Captured:
 
 
 def capture(config: SimConfig, at_step: int) -> Captured:
-    """The inputs of every robot's ``agent.controller.step`` at ``at_step`` of ``run(config)``."""
+    """The inputs of every robot's ``agent.core.controller.step`` at ``at_step`` of
+    ``run(config)``."""
     calls: list[tuple] = []
     real = controller.step
 
@@ -220,7 +222,7 @@ def place(case: Captured, moves: dict[int, tuple[float, float]], pairs=()) -> Ca
 
 def test_empty_cell_behind_a_neighbour(mid_mission: Captured):
     """Robot 10 just outside an edge of its region with robot 11 between it and the edge:
-    the cell of 10 is empty, and it falls back to agent.deploy.toward_within_voronoi.
+    the cell of 10 is empty, and it falls back to agent.core.deploy.toward_within_voronoi.
     (The proposed method's estimate is the trajectory at the robot's progress; the
     baselines' estimates are the operator's or flooded poses, and have empty cells anyway
     when they lag, see the re-entry test.)"""
@@ -239,7 +241,7 @@ def test_empty_cell_behind_a_neighbour(mid_mission: Captured):
 
 
 def test_two_coincident_robots(mid_mission: Captured):
-    """Robots 3 and 4 at exactly the same point, hearing each other (agent.deploy's split
+    """Robots 3 and 4 at exactly the same point, hearing each other (agent.core.deploy's split
     half-plane), both as they are and as they announced themselves."""
     case = place(mid_mission, {4: mid_mission.positions[3], 3: mid_mission.positions[3]}, [(3, 4)])
     outs = assert_agree(case)

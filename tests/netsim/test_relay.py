@@ -1,29 +1,28 @@
-"""netsim.relay.Relay, the protocol logic without Zenoh: gating by TRUE position, the lockstep
+"""netsim.radio.relay.Relay, the protocol logic without Zenoh: gating by TRUE position, the lockstep
 barrier (deadline, dead robots, pacing), loss, partitions, counters."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from agent import topics
-from agent.controller import Method, Mission, initial_message, initial_state
-from agent.mission_codec import MissionSpec, TimeMode, encode_mission
-from agent.topics import Ack, encode_ack
-from agent.wire import decode_batch, decode_tick, encode_message
-from netsim.clock import decode_done
-from netsim.relay import Partition, Relay, RelayConfig
-from netsim.scenario import load_scenario
-from netsim.truth import encode_truth
+from agent.codec.mission import MissionSpec, TimeMode, encode_mission
+from agent.codec.wire import decode_batch, decode_tick, encode_message
+from agent.core.controller import Method, Mission, initial_message, initial_state
+from agent.net import topics
+from agent.net.topics import Ack, encode_ack
+from netsim.radio.clock import decode_done
+from netsim.radio.relay import Partition, Relay, RelayConfig
+from netsim.radio.truth import encode_truth
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
 
 SCALE_M = 100.0
 S = "t"
 
 
 def _spec(n: int = 4, time_mode: TimeMode = TimeMode.LOCKSTEP) -> MissionSpec:
-    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "corridor.toml")
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
     params = sc.mission_params(n=n).with_(r=0.5)
     return MissionSpec(Mission(sc.trajectory, params, Method.PROPOSED, 0), S, time_mode, 1.0, 100.0)
 

@@ -1,4 +1,5 @@
-"""Tests of netsim.scenario: the shipped scenarios, shape construction, and every validation."""
+"""Tests of netsim.scenario.loader: the shipped scenarios, shape construction, and every
+validation."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.params import Params, default_radius
-from agent.region import polygon_area
-from netsim.scenario import (
+from agent.core.params import Params, default_radius
+from agent.core.region import polygon_area
+from netsim.scenario.loader import (
     Fault,
     Scenario,
     ScenarioError,
@@ -21,10 +22,11 @@ from netsim.scenario import (
     rectangle_vertices,
     shape_problem,
 )
+from netsim.scenario.shipped import SCENARIO_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
-CORRIDOR = ROOT / "scenarios" / "corridor.toml"
-TWO_ROOMS = ROOT / "scenarios" / "two_rooms.toml"
+CORRIDOR = SCENARIO_DIR / "corridor.toml"
+TWO_ROOMS = SCENARIO_DIR / "two_rooms.toml"
 
 
 def ellipse_polygon_area(a: float, b: float, v: int) -> float:
@@ -555,7 +557,7 @@ def test_load_bad_files(tmp_path: Path) -> None:
 
 
 def test_boolean_params_are_booleans():
-    text = (Path(__file__).resolve().parents[2] / "scenarios" / "two_rooms.toml").read_text()
+    text = (SCENARIO_DIR / "two_rooms.toml").read_text()
     ok = parse_scenario(text.replace("[params]", "[params]\npose_consensus = false"))
     assert ok.mission_params().pose_consensus is False
     with pytest.raises(ScenarioError, match="must be true or false") as err:

@@ -1,4 +1,5 @@
-"""Tests of netsim.sim and netsim.metrics: determinism, fault injection, exact metrics, the
+"""Tests of netsim.sim.simulator and netsim.sim.metrics: determinism, fault injection, exact
+metrics, the
 float32 vehicle model, and the paper's Sec. V comparison end to end on the corridor scenario."""
 
 from __future__ import annotations
@@ -9,16 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.cell import cell_of, polygon_halfplanes
-from agent.controller import Method
-from agent.params import Params
-from agent.region import Pose, Trajectory
-from netsim.metrics import cell_coverage, pair_stats, true_coverage
-from netsim.scenario import Fault, load_scenario
-from netsim.sim import SimConfig, SimResult, run
+from agent.core.cell import cell_of, polygon_halfplanes
+from agent.core.controller import Method
+from agent.core.params import Params
+from agent.core.region import Pose, Trajectory
+from netsim.scenario.loader import Fault, load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.metrics import cell_coverage, pair_stats, true_coverage
+from netsim.sim.simulator import SimConfig, SimResult, run
 
 ROOT = Path(__file__).resolve().parents[2]
-CORRIDOR = ROOT / "scenarios" / "corridor.toml"
+CORRIDOR = SCENARIO_DIR / "corridor.toml"
 
 
 def square(side: float) -> np.ndarray:
@@ -289,7 +291,7 @@ def test_proposed_is_faster_than_ff14_with_equal_or_better_coverage(proposed):
 
 
 def test_hop_counts_over_the_r_disk_graph() -> None:
-    from netsim.metrics import hop_counts
+    from netsim.sim.metrics import hop_counts
 
     chain_and_loner = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [9.0, 9.0]])
     hops = hop_counts(chain_and_loner, 1.0)

@@ -1,4 +1,4 @@
-"""Tests of netsim.vehicles (the kinematic MAVLink vehicle emulator) and netsim.truth.
+"""Tests of netsim.vehicle.emulator (the kinematic MAVLink vehicle emulator) and netsim.radio.truth.
 
 Real UDP on 127.0.0.1 with ephemeral ports; emulators run on threads (or, once, as a process
 of their own, stopped with SIGTERM); every wait is on a condition with a timeout.
@@ -26,12 +26,12 @@ import numpy as np
 import pytest
 from harness import emulator_thread, wait_for
 
-from agent.mavlink_codec import POSITION_ONLY_TYPE_MASK, DatagramCodec
-from agent.mavlink_link import VehicleLink
-from agent.mavlink_setup import import_mavutil, mavlink
-from netsim.autopilot import AutopilotOptions
-from netsim.truth import TRUTH_VERSION, decode_truth, encode_truth
-from netsim.vehicles import (
+from agent.mavlink.codec import POSITION_ONLY_TYPE_MASK, DatagramCodec
+from agent.mavlink.link import VehicleLink
+from agent.mavlink.setup import import_mavutil, mavlink
+from netsim.radio.truth import TRUTH_VERSION, decode_truth, encode_truth
+from netsim.vehicle.autopilot import AutopilotOptions
+from netsim.vehicle.emulator import (
     PortInUseError,
     TimeMode,
     VehicleEmulator,
@@ -150,7 +150,7 @@ def test_config_rejects_duplicate_and_out_of_range_ports() -> None:
 
 
 def test_cli_positions_are_indexed_by_vehicle(tmp_path: Path) -> None:
-    from netsim.vehicles import _Parser, add_arguments
+    from netsim.vehicle.emulator import _Parser, add_arguments
 
     parser = _Parser()
     add_arguments(parser)
@@ -442,7 +442,7 @@ def test_vehicles_process_serves_publishes_and_stops_on_sigterm(zenoh_router: st
     with zenoh.open(client) as session:
         session.declare_subscriber("swarm/t1/truth", lambda s: truth.put(bytes(s.payload)))
         session.declare_subscriber("swarm/t1/vehicles/stats", lambda s: stats.put(bytes(s.payload)))
-        code = "import sys; from netsim.vehicles import main; sys.exit(main(sys.argv[1:]))"
+        code = "import sys; from netsim.vehicle.emulator import main; sys.exit(main(sys.argv[1:]))"
         proc = subprocess.Popen(
             [sys.executable, "-c", code, "--positions", "[[1.0, 2.0], [3.0, 4.0]]",
              "--base-port", "0", "--period-s", "0.1", "--swarm", "t1",
@@ -488,7 +488,7 @@ def test_vehicles_process_reports_a_taken_port_with_exit_2() -> None:
     holder.bind(("127.0.0.1", 0))
     port = holder.getsockname()[1]
     try:
-        code = "import sys; from netsim.vehicles import main; sys.exit(main(sys.argv[1:]))"
+        code = "import sys; from netsim.vehicle.emulator import main; sys.exit(main(sys.argv[1:]))"
         done = subprocess.run(
             [sys.executable, "-c", code, "--count", "1", "--ports", str(port), "--no-zenoh"],
             cwd=ROOT, capture_output=True, text=True, timeout=10,

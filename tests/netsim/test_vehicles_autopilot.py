@@ -1,5 +1,5 @@
-"""The emulated autopilot over real UDP: the agent's arming sequence (agent.mavlink_link +
-agent.autopilot) against it, its failsafe, and MAVSDK (not our code) flying it as PX4.
+"""The emulated autopilot over real UDP: the agent's arming sequence (agent.mavlink.link +
+agent.mavlink.autopilot) against it, its failsafe, and MAVSDK (not our code) flying it as PX4.
 
 Emulators run on threads with ephemeral ports; every wait polls a condition with a timeout.
 """
@@ -13,11 +13,11 @@ from collections.abc import Iterator
 import pytest
 from harness import emulator_thread, wait_for
 
-from agent.autopilot import Flavour, Mode, Phase
-from agent.mavlink_link import VehicleLink
-from agent.mavlink_setup import import_mavutil, mavlink
-from netsim.autopilot import AutopilotOptions
-from netsim.vehicles import TimeMode, VehicleEmulator, VehiclesConfig
+from agent.mavlink.autopilot import Flavour, Mode, Phase
+from agent.mavlink.link import VehicleLink
+from agent.mavlink.setup import import_mavutil, mavlink
+from netsim.vehicle.autopilot import AutopilotOptions
+from netsim.vehicle.emulator import TimeMode, VehicleEmulator, VehiclesConfig
 
 T_MS = 100
 
@@ -34,7 +34,7 @@ def realtime(
 
 
 def drive(link: VehicleLink, until: object, timeout_s: float = 10.0) -> None:
-    """Run the link's loop duties (what agent.runtime does each round) until ``until()``."""
+    """Run the link's loop duties (what agent.runtime.loop does each round) until ``until()``."""
 
     def step() -> object:
         now = time.monotonic()
@@ -284,7 +284,7 @@ def test_without_a_position_estimate_no_positions_and_arming_is_temporarily_reje
 
 
 def test_autopilot_flags_and_their_bad_values() -> None:
-    from netsim.vehicles import UsageError, _Parser, add_arguments, config_from_args
+    from netsim.vehicle.emulator import UsageError, _Parser, add_arguments, config_from_args
 
     parser = _Parser()
     add_arguments(parser)

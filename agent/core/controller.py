@@ -1,0 +1,300 @@
+"""Alg. 2: one step of one robot, ``(state, position, inbox) -> (state, message, target)``.
+
+The same function runs in the in-process simulator and in the robot's own process; it reads no
+clock and touches no socket.  Three methods share it, so that they differ only where the paper
+says they do (Sec. V, Fig. 3):
+
+* ``proposed``: Alg. 2.  Each robot advances its own region estimate with its own velocity,
+  regulated by overspeed feedback and agreed on by average consensus.  The pose itself is
+  "computed by each robot i, at each step k, and consensuated with the others" (Sec. IV-E):
+  before eq. (2) a robot averages its progress with its neighbours' (Metropolis weights),
+  which is first-order dynamic average consensus with v as the input.  Without it the
+  robots' progress integrals drift apart for good (1.3 r at n = 300 on the corridor); the
+  progress has no exogenous reference, so robots that vanish cannot bias it.
+  ``Params.pose_consensus = False`` runs Alg. 2 l.6 literally.
+* ``ff14``: the feedforward method of [14].  An operator gives the true region pose, step by
+  step, to one leader robot; it floods through the swarm, so robot i knows it h_i steps late
+  and extrapolates it (Def. 3).  The region moves at a constant speed the operator chose.
+* ``lloyd``: plain distributed Lloyd; the true region pose is broadcast to every robot each step
+  and there is no feedforward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from enum import StrEnum
+
+from agent.core.cell import polygon_halfplanes
+from agent.core.consensus import (
+    ConsensusState,
+    FloodTable,
+    merge_flood,
+    metropolis_average,
+    metropolis_weight,
+    pi_consensus,
+)
+from agent.core.deploy import DeployResult, deploy_step
+from agent.core.messages import RobotMessage
+from agent.core.params import Params
+from agent.core.region import Trajectory, as_points, estimate_motion, extrapolate
+from agent.core.speed import drag_force, next_velocity, overspeed
+
+Point = tuple[float, float]
+
+
+class Method(StrEnum):
+    """How a robot learns where the region is (module docstring)."""
+
+    PROPOSED = "proposed"
+    FF14 = "ff14"
+    LLOYD = "lloyd"
+
+
+@dataclass(frozen=True)
+class Mission:
+    """What every robot of a mission shares: waypoints, parameters, method."""
+
+    trajectory: Trajectory
+    params: Params
+    method: Method = Method.PROPOSED
+    leader: int = 0  #: ff14: the robot the operator gives the region pose to
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """Robot i's memory between steps (Alg. 2 "Data")."""
+
+    robot: int
+    step: int  #: the step k this state is for
+    progress: float  #: its region estimate Q^i_k, as progress sigma
+    progress_prev: float  #: Q^i_{k-1} (after pose consensus), for the feedforward (Alg. 1 l.4)
+    velocity: ConsensusState  #: v, consensus form
+    overspeed: ConsensusState  #: o, consensus form
+    flood: FloodTable  #: most recent n_j, d_j, e_j of every robot
+    region_stamp: int = 0  #: ff14: step of the most recent true pose it knows
+    region_progress: float = 0.0  #: ff14: that pose
+    region_progress_prev: float = 0.0  #: ff14: the pose one step before it
+
+
+@dataclass(frozen=True, slots=True)
+class StepReport:
+    """What happened inside the step: for telemetry and metrics, not needed to run."""
+
+    deploy: DeployResult
+    overspeed_local: float  #: o from this robot's own flood table (Def. 4)
+    v_lim: float  #: eq. (4) on the robot's current leg
+
+
+@dataclass(frozen=True, slots=True)
+class StepOutput:
+    state: RobotState  #: the state for step k+1
+    message: RobotMessage  #: to broadcast now
+    target: Point  #: to send to the vehicle: p_{i,k+1}
+    report: StepReport
+
+
+def initial_state(robot: int, mission: Mission) -> RobotState:
+    """State at step 0: the swarm is deployed on Q_0, velocity zero, knowing nobody."""
+    if not 0 <= robot < mission.params.n:
+        raise ValueError(f"robot id {robot} outside 0..{mission.params.n - 1}")
+    return RobotState(
+        robot=robot,
+        step=0,
+        progress=0.0,
+        progress_prev=0.0,
+        velocity=ConsensusState(),
+        overspeed=ConsensusState(),
+        flood=FloodTable.empty(mission.params.n),
+    )
+
+
+def initial_message(state: RobotState, position: Point) -> RobotMessage:
+    """The announcement a robot makes before step 0, so neighbours know where it is."""
+    return RobotMessage(
+        sender=state.robot,
+        step=state.step - 1,
+        position=position,
+        degree=0,
+        progress=state.progress,
+        overspeed=state.overspeed,
+        velocity=state.velocity,
+        flood=state.flood,
+        region_stamp=state.region_stamp,
+        region_progress=state.region_progress,
+        region_progress_prev=state.region_progress_prev,
+    )
+
+
+def latest_by_sender(inbox: Iterable[RobotMessage], robot: int) -> list[RobotMessage]:
+    """The newest message of each other robot, ordered by sender (so floats sum the same way
+    whatever order the radio delivered them in)."""
+    newest: dict[int, RobotMessage] = {}
+    for m in inbox:
+        if m.sender == robot:
+            continue
+        seen = newest.get(m.sender)
+        if seen is None or m.step > seen.step:
+            newest[m.sender] = m
+    return [newest[s] for s in sorted(newest)]
+
+
+def step(
+    state: RobotState,
+    position: Point,
+    inbox: Iterable[RobotMessage],
+    mission: Mission,
+    broadcast: float | None = None,
+    hold: bool = False,
+) -> StepOutput:
+    """Alg. 2 for robot ``state.robot`` at step k = ``state.step``.
+
+    ``position`` is the robot's own measured position p_{i,k}; ``inbox`` the messages heard
+    since the last step.  ``broadcast`` is the true region pose (as progress) that an operator
+    sends this step: to every robot for ``lloyd``, to the leader for ``ff14``; unused by
+    ``proposed``, whose whole point is that nobody has to.  ``hold`` is the operator's pause
+    (``swarm gs pause``): eq. (4)'s speed limit becomes 0, so the region stops advancing while
+    the robots keep deploying on it (proposed method; the baselines follow ``broadcast``).
+    """
+    p = mission.params
+    traj = mission.trajectory
+    heard = latest_by_sender(inbox, state.robot)
+    k = state.step
+
+    # Region estimate Q^i_k and feedforward A^_{k+1} (Alg. 1 l.3-6)
+    stamp, stamp_progress, stamp_prev = (
+        state.region_stamp,
+        state.region_progress,
+        state.region_progress_prev,
+    )
+    if mission.method is Method.PROPOSED:
+        geo = traj.geometry(state.progress)  # h_i = 0 (Alg. 2 l.1)
+        region_pts, region_hps = geo.points, geo.halfplanes
+        motion = (
+            estimate_motion(traj.geometry(state.progress_prev).points, geo.points)
+            if state.progress != state.progress_prev
+            else None
+        )
+    elif mission.method is Method.LLOYD:
+        geo = traj.geometry(state.progress if broadcast is None else broadcast)
+        region_pts, region_hps = geo.points, geo.halfplanes
+        motion = None
+    else:  # ff14: most recent pose known to itself, its neighbours, or given by the operator
+        if broadcast is not None and state.robot == mission.leader:
+            prev = stamp_progress if stamp == k - 1 else broadcast
+            stamp, stamp_progress, stamp_prev = k, broadcast, prev
+        for m in heard:
+            if m.region_stamp > stamp:
+                stamp, stamp_progress, stamp_prev = (
+                    m.region_stamp,
+                    m.region_progress,
+                    m.region_progress_prev,
+                )
+        known = traj.geometry(stamp_progress)
+        motion = (
+            estimate_motion(traj.geometry(stamp_prev).points, known.points)  # l.4
+            if stamp_progress != stamp_prev
+            else None
+        )
+        if motion is not None and k > stamp:
+            region_pts = as_points(extrapolate(known.vertices, motion, k - stamp))  # l.6, Def. 3
+            region_hps = polygon_halfplanes(region_pts)
+        else:
+            region_pts, region_hps = known.points, known.halfplanes
+
+    deploy = deploy_step(
+        state.robot,
+        position,
+        [(m.sender, m.position) for m in heard],
+        region_pts,
+        region_hps,
+        motion,
+        p.r,
+        p.cell_margin * p.r,
+    )
+
+    # Alg. 2 l.2: flooding of n, d, e
+    flood = merge_flood(
+        state.flood,
+        state.robot,
+        (deploy.n_i, deploy.d_i, deploy.e_i),
+        [m.flood for m in heard],
+        p.flood_max_age,
+    )
+    o_local = overspeed(flood.n_min(), flood.e_max(), p)  # Alg. 2 l.4, Def. 4
+    v_lim = 0.0 if hold else traj.limit_velocity(state.progress, p.eta, p.r)  # eq. (4)
+
+    if mission.method is Method.PROPOSED:
+        degree = len(heard)
+        weights = [metropolis_weight(degree, m.degree) for m in heard]
+        # Alg. 2 l.3: average consensus of o (reference: this robot's Def. 4 overspeed)
+        o_state = pi_consensus(
+            state.overspeed,
+            o_local,
+            [(m.overspeed, w) for m, w in zip(heard, weights, strict=True)],
+            p.consensus_kp,
+            p.consensus_ki,
+        )
+        drag = drag_force(o_state.x, state.overspeed.x, p)  # eq. (5)
+        v_local = next_velocity(state.velocity.x, drag, v_lim, p)  # eq. (6)
+        # ... and of v (reference: this robot's eq. (6) update of its consensus velocity)
+        v_state = pi_consensus(
+            state.velocity,
+            v_local,
+            [(m.velocity, w) for m, w in zip(heard, weights, strict=True)],
+            p.consensus_kp,
+            p.consensus_ki,
+        )
+        v = min(max(v_state.x, 0.0), v_lim)  # eq. (6) saturation, after averaging
+        v_state = ConsensusState(v, v_state.z)
+        arrived = state.progress >= traj.final
+        # Alg. 2 l.6, eq. (2), from the pose averaged with the neighbours' (module docstring)
+        sigma = state.progress
+        if p.pose_consensus and not arrived:
+            sigma = metropolis_average(
+                sigma, [(m.progress, w) for m, w in zip(heard, weights, strict=True)]
+            )
+        next_progress = traj.advance(sigma, v)
+        if arrived:
+            # The final pose is absorbing: nothing moves any more, so v means nothing here,
+            # and eq. (4)'s v_lim = 0 would drag the neighbours' consensus v to 0 and leave
+            # them creeping up to the end.  An arrived robot holds its pose and its v.
+            v_state = state.velocity
+        # the feedforward (Alg. 1 l.4) extrapolates the region's motion, sigma -> sigma + v,
+        # not the consensus correction: neighbours corrected by different amounts would
+        # otherwise extrapolate different motions and drive into each other
+        motion_from = sigma
+    else:
+        o_state = ConsensusState(o_local, 0.0)
+        v_state = state.velocity
+        # what the robot believes the true pose is: the operator's word, or the flooded one
+        known_progress = stamp_progress if mission.method is Method.FF14 else state.progress
+        next_progress = broadcast if broadcast is not None else known_progress
+        motion_from = state.progress
+
+    new_state = RobotState(
+        robot=state.robot,
+        step=k + 1,
+        progress=next_progress,
+        progress_prev=motion_from,
+        velocity=v_state,
+        overspeed=o_state,
+        flood=flood,
+        region_stamp=stamp,
+        region_progress=stamp_progress,
+        region_progress_prev=stamp_prev,
+    )
+    message = RobotMessage(
+        sender=state.robot,
+        step=k,
+        position=deploy.target,
+        degree=len(heard),
+        progress=next_progress,
+        overspeed=o_state,
+        velocity=v_state,
+        flood=flood,
+        region_stamp=stamp,
+        region_progress=stamp_progress,
+        region_progress_prev=stamp_prev,
+    )
+    return StepOutput(new_state, message, deploy.target, StepReport(deploy, o_local, v_lim))

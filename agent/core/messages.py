@@ -1,0 +1,43 @@
+"""What a robot broadcasts each step (Alg. 2), as a plain frozen value.
+
+Encoding to bytes belongs to the wire edge (the Zenoh link), not here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from agent.core.consensus import ConsensusState, FloodTable
+
+Point = tuple[float, float]
+
+#: region_stamp of a robot that has no region pose to flood (method [14] only)
+NO_STAMP = -1
+
+
+@dataclass(frozen=True, slots=True)
+class RobotMessage:
+    """Robot ``sender``'s broadcast at the end of its step ``step``. Normalised units."""
+
+    sender: int
+    step: int
+    position: Point  #: where the sender will be at step+1 (its target, Assumption 5)
+    degree: int  #: how many neighbours the sender heard (Metropolis weights)
+    progress: float  #: the sender's region estimate for step+1, as progress sigma
+    overspeed: ConsensusState
+    velocity: ConsensusState
+    flood: FloodTable
+    #: method [14]: the most recent region pose the sender knows, flooded from the leader:
+    #: its step, and the progress at that step and the step before
+    region_stamp: int = NO_STAMP
+    region_progress: float = 0.0
+    region_progress_prev: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.sender < 0 or self.degree < 0:
+            raise ValueError("sender and degree must be non-negative")
+        if not (math.isfinite(self.position[0]) and math.isfinite(self.position[1])):
+            raise ValueError("position must be finite")
+        if not math.isfinite(self.progress):
+            raise ValueError("progress must be finite")

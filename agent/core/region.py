@@ -1,0 +1,264 @@
+"""The dynamic region: waypoint poses, interpolation between them, pose distance, motion estimate.
+
+All lengths are in normalised paper units (the largest region area is about 1).
+
+How a pose is interpolated (Def. 5, eq. 2).  A waypoint is a *pose* of the region: a centre
+``c``, an orientation ``theta`` and a convex body-frame shape ``S`` (V vertices, CCW, the same V
+for every waypoint, vertex i of one waypoint corresponding to vertex i of the next).  The
+region's position along the trajectory is one number, the *progress* ``sigma = w + s``: leg
+``w`` (from waypoint w to w+1) and fraction ``s`` in [0, 1) of it.  Its vertices are
+
+    X_i(sigma) = R((1-s) theta_w + s theta_{w+1}) ((1-s) S_w,i + s S_{w+1},i)
+                 + (1-s) c_w + s c_{w+1}
+
+so a leg can translate, rotate (by any angle, also beyond 180 degrees), scale and change shape
+at once; a leg that only translates, or only scales, is affine, as the paper's theory wants.
+``Q_k = Q_{k-1} + v_k (Q_{w+1} - Q_w)`` (eq. 2) is then ``sigma_k = sigma_{k-1} + v_k``.
+
+Leg length (the denominator of eq. 4).  Def. 6 defines ||Q' - Q|| as the largest displacement of
+a point; over a convex polygon under an affine map it is attained at a vertex.  For a leg that
+rotates, the straight vertex displacement underestimates how far a point travels per step (a
+full turn would have length 0), so the leg length is the largest *speed* of a vertex along the
+interpolation, ``max_{i,s} |dX_i/ds|``: equal to Def. 6 for every leg without rotation, and the
+bound that makes ``v_lim`` keep every point's per-step displacement at most ``eta r`` otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: samples of s per leg when taking the maximum vertex speed of a rotating leg
+_LEG_SPEED_SAMPLES = 257
+
+
+def _rotation(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def polygon_area(vertices: np.ndarray) -> float:
+    """Signed area of a polygon (positive when CCW), shoelace formula."""
+    x, y = vertices[:, 0], vertices[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def pose_distance(vertices_a: np.ndarray, vertices_b: np.ndarray) -> float:
+    """Def. 6: largest displacement of a point from pose a to pose b (vertex correspondence).
+
+    Exact for affine motions of a convex polygon, where the maximum sits at a vertex.
+    """
+    return float(np.max(np.hypot(*(vertices_b - vertices_a).T)))
+
+
+@dataclass(frozen=True)
+class Pose:
+    """One waypoint: centre, orientation [rad] and body-frame shape (V x 2, CCW, convex)."""
+
+    center: tuple[float, float]
+    angle: float
+    shape: np.ndarray = field(repr=False)
+
+    def vertices(self) -> np.ndarray:
+        """World-frame vertices (V x 2)."""
+        return self.shape @ _rotation(self.angle).T + np.asarray(self.center)
+
+
+@dataclass(frozen=True, slots=True)
+class RegionGeometry:
+    """The region at one progress value, in the forms the per-step code needs."""
+
+    vertices: np.ndarray  #: (V, 2), CCW
+    points: list[tuple[float, float]]  #: the same, as float pairs
+    halfplanes: list[tuple[float, float, float]]  #: edges as half-planes (agent.core.cell)
+
+
+#: how many progress values a trajectory remembers the geometry of (two per robot suffice:
+#: each robot asks for its current estimate and, next step, for the same one again)
+_GEOMETRY_CACHE_SIZE = 4096
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Waypoints Q_0 .. Q_f and the progress arithmetic of Def. 5 / eq. 2 on them."""
+
+    waypoints: tuple[Pose, ...]
+    leg_lengths: tuple[float, ...] = field(init=False, repr=False)
+    _geometry: dict[float, RegionGeometry] = field(
+        init=False, repr=False, compare=False, default_factory=dict
+    )
+
+    def __post_init__(self) -> None:
+        if len(self.waypoints) < 1:
+            raise ValueError("a trajectory needs at least one waypoint")
+        nv = {len(p.shape) for p in self.waypoints}
+        if len(nv) != 1:
+            raise ValueError(f"waypoints must have the same number of vertices, got {sorted(nv)}")
+        lengths = tuple(self._leg_length(w) for w in range(len(self.waypoints) - 1))
+        object.__setattr__(self, "leg_lengths", lengths)
+
+    @property
+    def final(self) -> float:
+        """Progress of the last waypoint (f)."""
+        return float(len(self.waypoints) - 1)
+
+    def leg(self, sigma: float) -> int:
+        """Index w of the leg that progress sigma lies on (the last leg at the end)."""
+        return min(math.floor(sigma), max(len(self.waypoints) - 2, 0))
+
+    def vertices_at(self, sigma: float) -> np.ndarray:
+        """World vertices of the region at progress sigma (clamped to [0, f])."""
+        sigma = min(max(sigma, 0.0), self.final)
+        if len(self.waypoints) == 1:
+            return self.waypoints[0].vertices()
+        w = self.leg(sigma)
+        s = sigma - w
+        a, b = self.waypoints[w], self.waypoints[w + 1]
+        angle = (1.0 - s) * a.angle + s * b.angle
+        shape = (1.0 - s) * a.shape + s * b.shape
+        cx = (1.0 - s) * a.center[0] + s * b.center[0]
+        cy = (1.0 - s) * a.center[1] + s * b.center[1]
+        c, sn = math.cos(angle), math.sin(angle)
+        out = np.empty_like(shape)
+        out[:, 0] = c * shape[:, 0] - sn * shape[:, 1] + cx
+        out[:, 1] = sn * shape[:, 0] + c * shape[:, 1] + cy
+        return out
+
+    def geometry(self, sigma: float) -> RegionGeometry:
+        """The region at progress sigma as vertices, float pairs and half-planes (memoised:
+        a pure function of sigma, asked for by every robot every step)."""
+        cached = self._geometry.get(sigma)
+        if cached is None:
+            from agent.core.cell import polygon_halfplanes  # the kernel imports nothing of ours
+
+            vertices = self.vertices_at(sigma)
+            points = as_points(vertices)
+            cached = RegionGeometry(vertices, points, polygon_halfplanes(points))
+            if len(self._geometry) >= _GEOMETRY_CACHE_SIZE:
+                self._geometry.clear()
+            self._geometry[sigma] = cached
+        return cached
+
+    def _leg_length(self, w: int) -> float:
+        a, b = self.waypoints[w], self.waypoints[w + 1]
+        dtheta = b.angle - a.angle
+        dc = np.subtract(b.center, a.center)
+        dshape = b.shape - a.shape
+        if dtheta == 0.0:
+            return pose_distance(a.vertices(), b.vertices())  # Def. 6, exact
+        # |dX/ds| = |dtheta J S(s) + dS + R(-theta(s)) dc|, R orthogonal
+        best = 0.0
+        for s in np.linspace(0.0, 1.0, _LEG_SPEED_SAMPLES):
+            shape = (1.0 - s) * a.shape + s * b.shape
+            theta = (1.0 - s) * a.angle + s * b.angle
+            rot_dc = _rotation(-theta) @ dc
+            vel = dtheta * np.column_stack((-shape[:, 1], shape[:, 0])) + dshape + rot_dc
+            best = max(best, float(np.max(np.hypot(vel[:, 0], vel[:, 1]))))
+        return best
+
+    def leg_length(self, sigma: float) -> float:
+        """||Q_{w+1} - Q_w|| of the leg sigma lies on (module docstring); 0 past the end."""
+        if sigma >= self.final or not self.leg_lengths:
+            return 0.0
+        return self.leg_lengths[self.leg(sigma)]
+
+    def limit_velocity(self, sigma: float, eta: float, r: float) -> float:
+        """eq. (4): v_lim = eta r / ||Q_{w+1} - Q_w||; 0 once the last waypoint is reached."""
+        length = self.leg_length(sigma)
+        if length <= 0.0:
+            return 0.0
+        return min(1.0, eta * r / length)
+
+    def advance(self, sigma: float, v: float) -> float:
+        """eq. (2): Q_{k+1} = Q_k + v (Q_{w+1} - Q_w), as progress.
+
+        v is a fraction of the current leg.  What passes the end of a leg carries into the
+        next one as the same distance (fraction times leg length), so crossing a waypoint
+        neither jumps nor stalls the region.  Progress stops at the last waypoint.
+        """
+        if v <= 0.0 or sigma >= self.final:
+            return min(sigma, self.final)
+        w = self.leg(sigma)
+        nxt = sigma + v
+        while nxt > w + 1 and w + 1 < self.final:
+            leftover = (nxt - (w + 1)) * self.leg_lengths[w]
+            w += 1
+            nxt = w + (leftover / self.leg_lengths[w] if self.leg_lengths[w] > 0 else 1.0)
+        return min(nxt, self.final)
+
+    def max_area(self) -> float:
+        """A of the paper: the largest area among the waypoints."""
+        return max(polygon_area(p.vertices()) for p in self.waypoints)
+
+
+@dataclass(frozen=True, slots=True)
+class RigidMotion:
+    """A rotation by ``angle`` about ``pivot`` followed by a translation ``shift``."""
+
+    angle: float = 0.0
+    pivot: tuple[float, float] = (0.0, 0.0)
+    shift: tuple[float, float] = (0.0, 0.0)
+
+    def apply(self, p: tuple[float, float]) -> tuple[float, float]:
+        """The moved point A(p)."""
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        dx, dy = p[0] - self.pivot[0], p[1] - self.pivot[1]
+        return (
+            c * dx - s * dy + self.pivot[0] + self.shift[0],
+            s * dx + c * dy + self.pivot[1] + self.shift[1],
+        )
+
+    def apply_all(self, points: np.ndarray) -> np.ndarray:
+        """The moved points (N x 2)."""
+        moved = (points - np.asarray(self.pivot)) @ _rotation(self.angle).T
+        return moved + np.asarray(self.pivot) + np.asarray(self.shift)
+
+
+IDENTITY = RigidMotion()
+
+
+def estimate_motion(
+    before: Sequence[tuple[float, float]], after: Sequence[tuple[float, float]]
+) -> RigidMotion:
+    """Translation + rotation that best maps vertices ``before`` onto ``after``.
+
+    Least squares over corresponding vertices (2-D Procrustes, no scaling): the pivot and the
+    shift come from the vertex means, the angle from atan2(sum a x b, sum a . b) of the centred
+    vertices.  Size and shape changes are ignored, as in the paper's Sec. V: they are left to
+    the feedback of the CVT step as unmodelled disturbances.
+    """
+    # plain floats: for a 16-gon this is several times faster than numpy.  Sums are explicit
+    # left-to-right loops, not sum(): Python 3.12's sum() of floats is compensated, and the
+    # result must not depend on the interpreter (netsim/sim/batch.py mirrors this order).
+    m = len(before)
+    ax = ay = bx = by = 0.0
+    for (x0, y0), (x1, y1) in zip(before, after, strict=True):
+        ax += x0
+        ay += y0
+        bx += x1
+        by += y1
+    ax, ay, bx, by = ax / m, ay / m, bx / m, by / m
+    cross = 0.0
+    dot = 0.0
+    for (x0, y0), (x1, y1) in zip(before, after, strict=True):
+        u, v, s, t = x0 - ax, y0 - ay, x1 - bx, y1 - by
+        cross += u * t - v * s
+        dot += u * s + v * t
+    angle = math.atan2(cross, dot) if (cross or dot) else 0.0
+    return RigidMotion(angle, (ax, ay), (bx - ax, by - ay))
+
+
+def extrapolate(vertices: np.ndarray, motion: RigidMotion, steps: int) -> np.ndarray:
+    """Def. 3: Q^_k = (A^_{k-h})^h (Q_{k-h}), the region moved ``steps`` times by ``motion``."""
+    out = vertices
+    for _ in range(steps):
+        out = motion.apply_all(out)
+    return out
+
+
+def as_points(vertices: np.ndarray | Sequence[Sequence[float]]) -> list[tuple[float, float]]:
+    """Vertices as a list of float pairs (what the geometry kernel takes)."""
+    return [(float(x), float(y)) for x, y in np.asarray(vertices).tolist()]

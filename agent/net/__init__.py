@@ -1,0 +1,1 @@
+"""The Zenoh edge: key expressions, the session config, callbacks-to-queue, the inbox."""

@@ -1,0 +1,1 @@
+"""One robot's process: the step loop, its pacing (lockstep / realtime), orders, counters."""

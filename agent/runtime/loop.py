@@ -1,0 +1,634 @@
+"""One robot's process: the core step (``agent.core.controller.step``, unchanged) between its
+Zenoh links (mission, neighbours, clock, commands, telemetry) and its MAVLink vehicle.
+
+Two independent choices, each made once, as an object, not as ``if``s through the loop:
+
+* where neighbours' messages come from, an :class:`agent.net.inbox.InboxSource`: the relay's rx
+  batches (simulation) or every robot's tx heard directly (real radios);
+* when to step, an :class:`agent.runtime.pacing.Pacer` chosen by the mission's time mode: on
+lockstep
+  clock ticks, or every wall-clock period T.
+
+Zenoh callbacks only enqueue (:mod:`agent.net.events`); decoding, stepping and publishing happen in
+:meth:`AgentRuntime.run`'s loop.  Every target goes through :mod:`agent.core.safety` (geofence, step
+limit) before it reaches the vehicle; in realtime, a silent vehicle or Zenoh link makes the
+robot hold its position (lockstep needs no hold: without clock ticks nothing is sent).  Every
+payload that does not decode is dropped and counted; the counters go out with the telemetry.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
+
+import zenoh
+
+from agent.codec.mission import (
+    MissionError,
+    MissionSpec,
+    TimeMode,
+    decode_mission,
+    same_but_plan,
+    with_plan,
+)
+from agent.codec.wire import (
+    WireError,
+    decode_tick,
+    encode_message,
+)
+from agent.core.controller import (
+    Method,
+    RobotState,
+    StepOutput,
+    initial_message,
+    initial_state,
+    step,
+)
+from agent.core.messages import RobotMessage
+from agent.core.plan import Plan
+from agent.core.safety import (
+    DEFAULT_MARGIN_R,
+    DEFAULT_MAX_STEP_R,
+    Fence,
+    Hold,
+    hold_reason,
+    mission_fence,
+    safe_target,
+)
+from agent.core.units import from_ned_m, to_ned_m
+from agent.net import topics
+from agent.net.events import Event, WakeQueue, reply_callback, sample_callback
+from agent.net.inbox import INBOX_SOURCES, Heard, InboxMode
+from agent.net.topics import AgentAck, ControlError, decode_command, encode_agent_ack
+from agent.net.zenoh_config import ZenohOptions, open_session
+from agent.runtime.counters import Counters
+from agent.runtime.orders import Orders, decode_standing
+from agent.runtime.pacing import LockstepPacer, RealtimePacer, StepPlan
+
+Log = Callable[[str], None]
+Point = tuple[float, float]
+#: how often the robot publishes its status (phase and counters) on ``.../agent/<i>/status``
+STATUS_PERIOD_S = 1.0
+#: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
+VEHICLE_SERVICE_S = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class AgentConfig:
+    """Everything one robot process is started with."""
+
+    robot: int
+    swarm: str
+    vehicle_url: str
+    system_id: int
+    learn_system_id: bool = False  #: join the system of the first autopilot heard instead
+    inbox: InboxMode = InboxMode.RELAYED
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    step_timeout_s: float = 5.0  #: lockstep: longest wait for the rx batch and the position
+    mission_timeout_s: float = 0.0  #: give up without a mission after this; 0: wait for ever
+    initial_repeat_s: float = 0.5  #: lockstep: re-announce the step -1 message until tick 0
+    hold_periods: float = 2.0  #: realtime: a neighbour's message counts this many periods
+    signing_key: str | None = None  #: MAVLink 2 signing key file (agent.mavlink.signing)
+    signing_state: str | None = None  #: its timestamp file
+    geofence_margin_m: float | None = None  #: around the region's box; None: the mission's r
+    max_step_m: float | None = None  #: setpoint distance limit; None: 2 r of the mission
+    zenoh_timeout_s: float = 5.0  #: realtime: hold after this long without any Zenoh input
+    vehicle_timeout_s: float = 3.0  #: realtime: hold after this long without the vehicle
+    arm: bool = False  #: arm and switch to offboard / GUIDED itself (agent.mavlink.autopilot)
+
+
+class VehicleIO(Protocol):
+    """What the runtime needs of ``agent.mavlink.link.VehicleLink``."""
+
+    last_heard_monotonic: float | None  #: when the vehicle's last HEARTBEAT or position came
+
+    def poll(self) -> None: ...
+    def fileno(self) -> int: ...
+    def position(self) -> tuple[float, float, int] | None: ...
+    def down_m(self) -> float | None: ...
+    def send_target(
+        self, north_m: float, east_m: float, down_m: float, time_boot_ms: int
+    ) -> None: ...
+    def heartbeat_if_due(self, now_s: float) -> None: ...
+    def service(self, now_s: float) -> None: ...
+    def start_control(self, arm: bool, keepalive: bool) -> None: ...
+    def hold_here(self, time_boot_ms: int) -> tuple[float, float, int] | None: ...
+    def ready(self) -> bool: ...
+    def autopilot_status(self) -> dict[str, object]: ...
+    def close(self) -> None: ...
+
+
+# ----------------------------------------------------------------------------------------
+# the robot
+
+
+def cell_json(out: StepOutput) -> dict[str, Any]:
+    cell = out.report.deploy.cell
+    return {
+        "center": list(cell.center),
+        "radius": cell.radius,
+        "vertices": [list(v) for v in cell.vertices],
+        "area": cell.area,
+        "centroid": None if cell.centroid is None else list(cell.centroid),
+    }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+class AgentRuntime:
+    """The robot process's loop.  ``link_factory(spec)`` opens the vehicle link."""
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        link: VehicleIO,
+        log: Log,
+        session: zenoh.Session | None = None,
+    ) -> None:
+        self.config = config
+        self.link = link
+        self.log = log
+        self.session = session
+        self.counters = Counters()
+        self.queue = WakeQueue()
+        self.inbox_source = INBOX_SOURCES[config.inbox]()
+        self.spec: MissionSpec | None = None
+        self.mission_bytes: bytes | None = None
+        self.state: RobotState | None = None
+        self.pacer: LockstepPacer | RealtimePacer | None = None
+        self.stop_reason: str | None = None
+        # the operator's pause / abort / plan (agent.runtime.orders)
+        self.orders: Orders | None = None
+        self._early_commands: list[topics.Command] = []  #: taken once the mission is there
+        self._latencies_ms: list[float] = []
+        self._next_initial_s = 0.0
+        self._keep: list[Any] = []  # declared Zenoh entities, alive as long as the loop
+        self.fence: Fence | None = None  #: normalised, from the mission (agent.core.safety)
+        self.max_step = math.inf  #: normalised
+        self.hold: Hold | None = None
+        self._zenoh_heard_s: float | None = None
+        self._own_tx_key = topics.tx(config.swarm, config.robot)  #: our broadcasts' echo
+        self._last_setpoint: Point | None = None
+
+    # -- setup
+
+    def _declare(self, session: zenoh.Session) -> None:
+        c = self.config
+        s = c.swarm
+        q = self.queue
+        self._keep.append(
+            session.declare_subscriber(topics.mission(s), sample_callback(q, "mission"))
+        )
+        self._keep.append(session.declare_subscriber(topics.cmd_all(s), sample_callback(q, "cmd")))
+        self._keep.append(  # teleoperated waypoints: a revision for this robot alone
+            session.declare_subscriber(
+                topics.agent_mission(s, c.robot), sample_callback(q, "teleop")
+            )
+        )
+        self.ack_pub = session.declare_publisher(
+            topics.agent_ack(s, c.robot), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._keep.append(session.declare_subscriber(topics.clock(s), sample_callback(q, "clock")))
+        self._keep.append(
+            session.declare_subscriber(
+                self.inbox_source.key(s, c.robot), sample_callback(q, "heard")
+            )
+        )
+        self.status_pub = session.declare_publisher(topics.status(s, c.robot))
+        # the token last: once it is visible, this robot hears everything addressed to it
+        self._keep.append(session.liveliness().declare_token(topics.alive(s, "agent", c.robot)))
+        self._query_mission(session)
+
+    def _query_mission(self, session: zenoh.Session) -> None:
+        session.get(
+            topics.mission(self.config.swarm), reply_callback(self.queue, "mission"), timeout=5.0
+        )
+
+    def _publishers(self, session: zenoh.Session, spec: MissionSpec) -> None:
+        c = self.config
+        lockstep = spec.time_mode is TimeMode.LOCKSTEP
+        # lockstep: nothing may be lost (determinism); realtime: stale state is worthless
+        cc = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+        self.tx_pub = session.declare_publisher(
+            topics.tx(c.swarm, c.robot), congestion_control=cc, express=not lockstep
+        )
+        self.telemetry_pub = session.declare_publisher(
+            topics.telemetry(c.swarm, c.robot), congestion_control=cc
+        )
+
+    # -- events
+
+    def _on_mission(self, event: Event) -> None:
+        try:
+            spec = decode_mission(event.payload)
+        except MissionError as exc:
+            self.counters.mission_malformed += 1
+            self.log(f"dropped a malformed mission: {exc}")
+            return
+        if self.spec is not None and self.orders is not None and same_but_plan(spec, self.spec):
+            self._on_plan(Plan(spec.revision, spec.mission.trajectory), event.kind)
+            return
+        if self.spec is not None:
+            if event.payload != self.mission_bytes:
+                self.counters.mission_rejected += 1
+                self.log("ignored a different mission while one is running")
+            return
+        if spec.swarm != self.config.swarm or not 0 <= self.config.robot < spec.n:
+            self.counters.mission_rejected += 1
+            self.log(f"ignored a mission for swarm {spec.swarm!r} with n = {spec.n}")
+            return
+        if self.config.inbox is InboxMode.DIRECT and spec.time_mode is TimeMode.LOCKSTEP:
+            self.counters.mission_rejected += 1
+            self.log("ignored a lockstep mission: direct mode runs in realtime only")
+            return
+        self.spec = spec
+        self.mission_bytes = event.payload
+        self._safety_limits(spec)
+        self.state = initial_state(self.config.robot, spec.mission)
+        plan = Plan(spec.revision, spec.mission.trajectory)
+        # a flooded plan is passed on as long as a flooded n, d, e entry lives: more hops
+        # than the swarm's diameter (agent.core.params.auto_flood_max_age)
+        self.orders = Orders(self.config.robot, plan, spec.mission.params.flood_max_age)
+        if event.kind == "teleop":  # joined on a teleoperated revision: pass it on
+            self.orders.flood_from(0)
+        if spec.time_mode is TimeMode.LOCKSTEP:
+            self.pacer = LockstepPacer(
+                spec, self.config.step_timeout_s, self.config.inbox is InboxMode.RELAYED
+            )
+        else:
+            self.pacer = RealtimePacer(spec, self.config.hold_periods)
+            if spec.mission.method is not Method.PROPOSED:
+                self.log("realtime baseline: no operator broadcast, the robot uses its own pose")
+        # realtime: the setpoint stream keeps going between steps; lockstep: one per step
+        self.link.start_control(self.config.arm, spec.time_mode is TimeMode.REALTIME)
+        assert self.session is not None
+        self._publishers(self.session, spec)
+        self.log(
+            f"mission: n = {spec.n}, {spec.time_mode.value}, T = {spec.period_s} s, "
+            f"{spec.mission.method.value}"
+        )
+        # commands that came ahead of the mission, and those in force when it was asked for
+        self._early_commands += self._standing_commands(event.attachment)
+        for command in self._early_commands:
+            self._on_command(command, time.monotonic())
+        self._early_commands.clear()
+
+    def _standing_commands(self, attachment: bytes | None) -> list[topics.Command]:
+        try:
+            return decode_standing(self.config.swarm, attachment)
+        except ControlError:
+            self.counters.cmd_malformed += 1
+            return []
+
+    def _on_plan(self, plan: Plan, source: str) -> None:
+        """A waypoint revision from the ground station ("mission": to all, "teleop": to this
+        robot alone) or flooded by a neighbour ("heard from J"): merged by agent.core.plan's
+        rule."""
+        assert self.orders is not None and self.state is not None and self.spec is not None
+        sigma = self.state.progress
+        adopted, ack = self.orders.on_plan(plan, sigma, source in ("mission", "teleop"))
+        if adopted:
+            self.spec = with_plan(self.spec, plan.revision, plan.trajectory)
+            self._safety_limits(self.spec)  # the geofence covers the new waypoints too
+            if source != "mission":  # teleoperated or flooded: pass it on through the radio
+                self.orders.flood_from(self.state.step)
+            self.log(f"waypoints: revision {plan.revision} ({source}), "
+                     f"{len(plan.trajectory.waypoints)} waypoints, at step {self.state.step}, "
+                     f"progress {sigma!r}")  # fmt: skip
+        if ack is not None:
+            self._ack(ack)
+
+    def _ack(self, ack: AgentAck) -> None:
+        self.ack_pub.put(encode_agent_ack(ack))
+
+    def _on_command(self, command: topics.Command, now_s: float) -> None:
+        """The operator's start / pause / resume / abort (groundstation.operator.commands):
+        acknowledged."""
+        if self.orders is None:  # Zenoh may hand it over before the mission sent ahead of it
+            self._early_commands.append(command)
+            return
+        if command.name == "start" and isinstance(self.pacer, RealtimePacer):
+            self.pacer.command_start(command.at_unix_s, now_s)
+        ack = self.orders.on_command(command)
+        if command.name == "abort" and ack is not None and ack.ok:
+            self._hold_position()
+        if ack is not None and command.id is not None:
+            self._ack(ack)
+
+    def _hold_position(self) -> None:
+        """Abort: the vehicle's target becomes where it is now."""
+        pos = self.link.position()
+        if pos is not None:
+            self.link.hold_here(pos[2])
+        self.log("aborted: holding position")
+
+    def _on_event(self, event: Event, now_s: float) -> None:
+        kind = event.kind
+        if event.key != self._own_tx_key:  # not our own echo
+            self._zenoh_heard_s = now_s
+        if kind in ("mission", "teleop"):
+            self._on_mission(event)
+        elif kind == "cmd":
+            try:
+                command = decode_command(event.key, event.payload)
+            except ControlError:
+                self.counters.cmd_malformed += 1
+                return
+            if command.name == "stop":
+                self.stop_reason = command.reason or "stop command"
+                return
+            self._on_command(command, now_s)
+        elif kind == "clock":
+            try:
+                tick = decode_tick(event.payload)
+            except WireError:
+                self.counters.clock_malformed += 1
+                return
+            if self.pacer is not None and self.pacer.started():
+                self.pacer.on_tick(tick, now_s, self.counters)
+        elif kind == "heard":
+            heard = self.inbox_source.decode(event, self.config.robot, self.counters)
+            if heard is None or self.spec is None or self.pacer is None:
+                return
+            for message, plan in zip(heard.messages, heard.plans, strict=False):
+                if plan is not None:
+                    self._on_plan(plan, f"heard from {message.sender}")
+            n = self.spec.n
+            kept = tuple(m for m in heard.messages if m.sender < n)
+            self.counters.rx_foreign += len(heard.messages) - len(kept)
+            if len(kept) != len(heard.messages):
+                heard = Heard(heard.step, kept)
+            got_ns = event.received_ns  # when Zenoh handed it over, not when the loop got to it
+            self._latencies_ms.extend((got_ns - t) / 1e6 for t in heard.sent_ns)
+            self.pacer.on_heard(heard, now_s, self.counters)
+
+    # -- stepping
+
+    def _publish_message(self, message: RobotMessage) -> None:
+        plan = None if self.orders is None else self.orders.flooded_plan(message.step)
+        self.tx_pub.put(
+            encode_message(message, plan), attachment=time.time_ns().to_bytes(8, "little")
+        )
+
+    def _maybe_announce(self, now_s: float) -> None:
+        """Lockstep step -1: (re)publish the initial message until the first tick."""
+        assert self.spec is not None and self.state is not None and self.pacer is not None
+        if not self.pacer.started():
+            if not self.link.ready() or not self.pacer.start(now_s, self.link):
+                return
+            if isinstance(self.pacer, RealtimePacer):
+                self._publish_message(initial_message(self.state, self._position()))
+                return
+        if (
+            isinstance(self.pacer, LockstepPacer)
+            and self.pacer.last_step < 0
+            and self.pacer.tick is None
+            and now_s >= self._next_initial_s
+        ):
+            self._publish_message(initial_message(self.state, self._position()))
+            self._next_initial_s = now_s + self.config.initial_repeat_s
+
+    def _position(self) -> Point:
+        assert self.spec is not None
+        pos = self.link.position()
+        assert pos is not None
+        return from_ned_m(pos[0], pos[1], self.spec.scale_m)
+
+    def _step(self, plan: StepPlan, now_s: float) -> None:
+        spec, state, pacer = self.spec, self.state, self.pacer
+        assert spec is not None and state is not None and pacer is not None
+        c = self.counters
+        if plan.step != state.step:  # the swarm went on without us: catch up
+            c.skipped_steps += max(0, plan.step - state.step)
+            state = replace(state, step=plan.step)
+        mission = spec.mission
+        position = from_ned_m(plan.position_ned[0], plan.position_ned[1], spec.scale_m)
+        broadcast = None
+        if mission.method is Method.LLOYD or (
+            mission.method is Method.FF14 and self.config.robot == mission.leader
+        ):
+            broadcast = plan.broadcast
+        hold = self.orders is not None and self.orders.paused
+        out = step(state, position, plan.inbox, mission, broadcast, hold)
+        setpoint = self._safe_setpoint(out.target, position)
+        north_m, east_m = to_ned_m(setpoint, spec.scale_m)
+        down = self.link.down_m()
+        self.link.send_target(north_m, east_m, down if down is not None else 0.0,
+                              plan.target_time_boot_ms)  # fmt: skip
+        self._publish_message(out.message)
+        pacer.taken(plan, c)
+        done_s = time.monotonic()
+        c.steps += 1
+        if not pacer.deadline_met(plan, done_s):
+            c.deadline_missed += 1
+        self.telemetry_pub.put(self._telemetry(plan, position, state, out, done_s - now_s))
+        self.state = out.state
+
+    def _telemetry(
+        self, plan: StepPlan, position: Point, state: RobotState, out: StepOutput, took_s: float
+    ) -> bytes:
+        d = out.report.deploy
+        latencies, self._latencies_ms = self._latencies_ms, []
+        return json.dumps(
+            {
+                "version": 1,
+                "robot": self.config.robot,
+                "step": plan.step,
+                "position": list(position),
+                "position_ned_m": [plan.position_ned[0], plan.position_ned[1]],
+                "time_boot_ms": plan.position_ned[2],
+                "target": list(out.target),
+                "setpoint": None if self._last_setpoint is None else list(self._last_setpoint),
+                "hold": None if self.hold is None else self.hold.value,
+                "progress": state.progress,
+                "progress_next": out.state.progress,
+                "v": out.state.velocity.x,
+                "o": out.state.overspeed.x,
+                "o_local": out.report.overspeed_local,
+                "v_lim": out.report.v_lim,
+                "n_i": _finite_or_none(d.n_i),
+                "d_i": d.d_i,
+                "e_i": d.e_i,
+                "cell": cell_json(out),
+                "neighbours": out.message.degree,
+                "flood_known": out.state.flood.count(),
+                "step_s": took_s,
+                "rx_latency_ms": [round(x, 3) for x in latencies],
+                "counters": self.counters.as_dict(),
+                "link": _link_stats(self.link),
+                "autopilot": self.link.autopilot_status(),
+            },
+            separators=(",", ":"),
+        ).encode()
+
+    # -- the loop
+
+    def run(self) -> int:
+        """Run until a stop command (0), a mission timeout (1) or an interrupt (raised)."""
+        c = self.config
+        if self.session is None:
+            self.session = open_session(c.zenoh, self.log)
+        self._declare(self.session)
+        self.log(f"up: vehicle {c.vehicle_url} (system {c.system_id}), inbox {c.inbox.value}")
+        started = time.monotonic()
+        next_query = started + 2.0
+        next_status = started
+        try:
+            while self.stop_reason is None:
+                now = time.monotonic()
+                if now >= next_status:
+                    self._publish_status()
+                    next_status = now + STATUS_PERIOD_S
+                self.link.poll()
+                self.link.heartbeat_if_due(now)
+                self.link.service(now)
+                for event in self.queue.drain():
+                    self._on_event(event, now)
+                if self.stop_reason is not None:
+                    break
+                self._watch_links(now)
+                if self.spec is None:
+                    if c.mission_timeout_s and now - started > c.mission_timeout_s:
+                        self.log(f"no mission within {c.mission_timeout_s} s")
+                        return 1
+                    if now >= next_query:  # nobody served it yet: ask again
+                        self._query_mission(self.session)
+                        next_query = now + 2.0
+                    self.queue.wait(0.5, [self.link.fileno()])
+                    continue
+                assert self.pacer is not None and self.state is not None
+                if self.orders is not None and self.orders.aborted:  # holds until stopped
+                    self.queue.wait(0.5, [self.link.fileno()])
+                    continue
+                self._maybe_announce(now)
+                if self.pacer.started():
+                    plan = self.pacer.due(now, self.state, self.link)
+                    if plan is not None:
+                        self._step(plan, now)
+                        continue
+                wait = self.pacer.wait_s(now) if self.pacer.started() else 0.1
+                if isinstance(self.pacer, LockstepPacer) and self.pacer.last_step < 0:
+                    wait = min(wait, max(0.0, self._next_initial_s - now))
+                # lockstep waits for the vehicle's report; realtime reads it at step time only
+                wake_on = [self.link.fileno()] if self.pacer.wake_on_vehicle else []
+                if isinstance(self.pacer, RealtimePacer):  # the setpoint stream between steps
+                    wait = min(wait, VEHICLE_SERVICE_S)
+                self.queue.wait(min(wait, 1.0), wake_on)
+            self.log(f"stopped: {self.stop_reason}")
+            self._publish_status("stopped")
+            return 0
+        finally:
+            self.close()
+
+    def _phase(self) -> str:
+        if self.spec is None:
+            return "waiting_mission"
+        if self.pacer is None or self.link.position() is None:
+            return "waiting_vehicle"
+        if not self.pacer.started() and not self.link.ready():
+            refused = self.link.autopilot_status().get("refusal")
+            return "refused" if refused else "arming"  # why: the status's "autopilot"
+        if not self.pacer.started():
+            return "ready"  # realtime: waiting for cmd/start
+        if self.orders is not None and (self.orders.aborted or self.orders.paused):
+            return "aborted" if self.orders.aborted else "paused"
+        return "running"
+
+    def _publish_status(self, phase: str | None = None) -> None:
+        """Counters also when no step runs (waiting for the mission, or stopped)."""
+        self.status_pub.put(
+            json.dumps(
+                {
+                    "version": 1,
+                    "robot": self.config.robot,
+                    "phase": phase or self._phase(),
+                    "hold": None if self.hold is None else self.hold.value,
+                    "step": None if self.state is None else self.state.step,
+                    "revision": None if self.spec is None else self.spec.revision,
+                    "cmd_id": None if self.orders is None else self.orders.last_cmd_id,
+                    "counters": self.counters.as_dict(),
+                    "link": _link_stats(self.link),
+                    "autopilot": self.link.autopilot_status(),
+                },
+                separators=(",", ":"),
+            ).encode()
+        )
+
+    # -- safety (agent.core.safety)
+
+    def _safety_limits(self, spec: MissionSpec) -> None:
+        """The mission's geofence and max step, normalised (defaults in units of its r)."""
+        c, r, scale = self.config, spec.mission.params.r, spec.scale_m
+        margin = DEFAULT_MARGIN_R * r
+        if c.geofence_margin_m is not None:
+            margin = c.geofence_margin_m / scale
+        self.fence = mission_fence(spec.mission.trajectory, margin)
+        self.max_step = DEFAULT_MAX_STEP_R * r if c.max_step_m is None else c.max_step_m / scale
+        self.log(
+            f"safety: geofence {margin * scale:.1f} m around the region's box, "
+            f"max step {self.max_step * scale:.1f} m"
+        )
+
+    def _safe_setpoint(self, target: Point, position: Point) -> Point:
+        """What to send for the core's ``target``: the position while holding, otherwise the
+        target within the geofence and the step limit (counted when they bind)."""
+        if self.hold is not None:
+            point = position
+        else:
+            assert self.fence is not None
+            safe = safe_target(target, position, self.fence, self.max_step)
+            self.counters.fence_clamped += safe.fenced
+            self.counters.step_clamped += safe.stepped
+            point = safe.point
+        self._last_setpoint = point
+        return point
+
+    def _watch_links(self, now_s: float) -> None:
+        """Realtime: enter or leave the hold (one log line each).  Entering it sends the current
+        position as the setpoint at once; from then on each step sends the position
+        (:meth:`_safe_setpoint`) and the link's keepalive repeats it between steps, so the
+        stream stays above PX4's 2 Hz.  Lockstep sends nothing without a tick, so it never
+        needs to hold."""
+        pacer = self.pacer
+        if not isinstance(pacer, RealtimePacer) or not pacer.started():
+            return
+        c = self.config
+        reason = hold_reason(now_s, self.link.last_heard_monotonic, self._zenoh_heard_s,
+                             c.vehicle_timeout_s, c.zenoh_timeout_s)  # fmt: skip
+        if reason != self.hold:
+            if reason is None:
+                self.log(f"hold ended ({self.hold}): flying the mission again")
+            else:
+                self.log(f"holding position: {reason} (no input for more than "
+                         f"{c.vehicle_timeout_s if reason is Hold.VEHICLE else c.zenoh_timeout_s}"
+                         " s)")  # fmt: skip
+                if self.hold is None:
+                    self.counters.holds += 1
+                    self._send_hold_setpoint(now_s, pacer)
+            self.hold = reason
+
+    def _send_hold_setpoint(self, now_s: float, pacer: RealtimePacer) -> None:
+        pos = self.link.hold_here(pacer.time_boot_ms(now_s))
+        if pos is not None:
+            assert self.spec is not None
+            self._last_setpoint = from_ned_m(pos[0], pos[1], self.spec.scale_m)
+
+    def close(self) -> None:
+        for entity in reversed(self._keep):
+            with contextlib.suppress(Exception):  # closing: nothing useful to do with it
+                entity.undeclare()
+        self._keep.clear()
+        self.queue.close()
+
+
+def _link_stats(link: VehicleIO) -> dict[str, int]:
+    stats = getattr(link, "stats", None)
+    as_dict = getattr(stats, "as_dict", None)
+    return as_dict() if callable(as_dict) else {}

@@ -1,0 +1,1 @@
+"""Experiments (Fig. 3), plots and mission summaries."""

@@ -1,0 +1,1 @@
+"""Launching a swarm on one host (``swarm up``): processes, router, monitor."""

@@ -1,0 +1,384 @@
+"""The ground station's view of a running swarm: per-step metrics from truth and telemetry.
+
+It computes exactly what ``netsim.sim.simulator.run`` computes for each step (same functions of
+``netsim.sim.metrics`` on the same numbers: the vehicles' true positions and the cells, n/d/e,
+progress, v and o each robot reports), so ``swarm up`` prints the same summary as
+``swarm sim``, and a lockstep run gives the same numbers.
+
+Lockstep: row k is computed once every robot expected at step k has sent its telemetry for
+step k and the truth of its vehicle at stamp k has arrived (or ``row_deadline_s`` passed
+since the first of them: the missing are left out).  Realtime: a row every period T from the
+latest truth and telemetry of the robots that are alive.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from agent.codec.mission import MissionSpec, TimeMode
+from agent.core.cell import Cell, polygon_halfplanes
+from agent.core.controller import Method
+from agent.core.region import as_points, polygon_area, pose_distance
+from agent.core.units import from_ned_m
+from agent.net import topics
+from agent.net.topics import ControlError, decode_json_object
+from netsim.radio.truth import decode_truth
+from netsim.sim.metrics import cell_coverage, pair_stats, true_coverage
+from netsim.sim.simulator import SimConfig, SimResult, constant_speed_schedule
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """The part of an agent's telemetry the metrics need (plus its counters)."""
+
+    robot: int
+    step: int
+    progress: float
+    v: float
+    o: float
+    e_i: float
+    d_i: float
+    cell: Cell
+    counters: dict[str, int]
+    rx_latency_ms: tuple[float, ...]
+    step_s: float
+    raw: dict[str, Any] = field(repr=False, compare=False)
+    received_s: float = 0.0  #: monotonic time the monitor got it
+
+
+def _num(d: dict[str, Any], key: str) -> float:
+    value = d[key]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ControlError(f"telemetry: {key} must be a finite number")
+    return float(value)
+
+
+def _pt(value: Any) -> Point:
+    if not (isinstance(value, list) and len(value) == 2):
+        raise ControlError("telemetry: a point must be [x, y]")
+    x, y = value
+    if not all(isinstance(c, int | float) and not isinstance(c, bool) for c in (x, y)):
+        raise ControlError("telemetry: point coordinates must be numbers")
+    return (float(x), float(y))
+
+
+def decode_telemetry(key: str, payload: bytes) -> Telemetry:
+    """An agent's telemetry sample (raises ControlError)."""
+    d = decode_json_object(payload, "telemetry")
+    try:
+        if d.get("version") != 1:
+            raise ControlError("telemetry: unsupported version")
+        robot = d["robot"]
+        step = d["step"]
+        if not (isinstance(robot, int) and isinstance(step, int)) or robot != topics.agent_of(key):
+            raise ControlError("telemetry: robot must match the key")
+        c = d["cell"]
+        cell = Cell(
+            _pt(c["center"]),
+            float(c["radius"]),
+            tuple(_pt(v) for v in c["vertices"]),
+            float(c["area"]),
+            None if c["centroid"] is None else _pt(c["centroid"]),
+        )
+        counters = d["counters"]
+        if not isinstance(counters, dict):
+            raise ControlError("telemetry: counters must be an object")
+        latencies = tuple(float(x) for x in d.get("rx_latency_ms", []))
+        return Telemetry(
+            robot=robot,
+            step=step,
+            progress=_num(d, "progress"),
+            v=_num(d, "v"),
+            o=_num(d, "o"),
+            e_i=_num(d, "e_i"),
+            d_i=_num(d, "d_i"),
+            cell=cell,
+            counters=counters,
+            rx_latency_ms=latencies,
+            step_s=_num(d, "step_s"),
+            raw=d,
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ControlError):
+            raise
+        raise ControlError(f"telemetry: {exc!r}") from exc
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    """One computed step: who was in it and where."""
+
+    step: int
+    live: tuple[int, ...]
+    true_sigma: float
+    at_cvt: bool
+    cells: tuple[Cell, ...] = ()  #: the cells the robots in ``live`` computed, in that order
+
+
+class Monitor:
+    """Feed it truth, telemetry and liveliness; it appends rows to ``result``."""
+
+    def __init__(
+        self,
+        spec: MissionSpec,
+        sim_config: SimConfig,
+        row_deadline_s: float = 10.0,
+    ) -> None:
+        self.spec = spec
+        self.config = sim_config
+        self.row_deadline_s = row_deadline_s
+        self.result = SimResult(sim_config)
+        self.n = spec.n
+        self.lockstep = spec.time_mode is TimeMode.LOCKSTEP
+        self.alive: set[int] = set()
+        self.dead: set[int] = set()
+        self.truth_at: dict[int, dict[int, Point]] = defaultdict(dict)  #: lockstep
+        self.truth_latest: dict[int, tuple[int, Point]] = {}
+        self.telemetry_at: dict[int, dict[int, Telemetry]] = defaultdict(dict)  #: lockstep
+        self.telemetry_latest: dict[int, Telemetry] = {}
+        self.first_seen_s: dict[int, float] = {}
+        self.next_step = 0
+        self.cvt_reached_at: int | None = None
+        self.prev_region: np.ndarray | None = None
+        self.malformed: dict[str, int] = defaultdict(int)
+        self.left_out: dict[int, int] = defaultdict(int)
+        self.latencies_ms: list[float] = []
+        self.step_durations_s: list[float] = []
+        self.schedule = (
+            constant_speed_schedule(
+                spec.mission.trajectory,
+                sim_config.constant_eta,
+                spec.mission.params.r,
+                sim_config.max_steps + 1,
+            )
+            if spec.mission.method is not Method.PROPOSED
+            else None
+        )
+        self.last_row_s = time.monotonic()
+        self.row_times_s: list[float] = []  #: monotonic time each row was computed
+
+    def set_mission(self, spec: MissionSpec) -> None:
+        """A new waypoint revision (groundstation.operator.mission_server): the end is decided on
+        it."""
+        self.spec = spec
+        self.config = replace(self.config, trajectory=spec.mission.trajectory)
+
+    # -- events
+
+    def on_alive(self, key: str, deleted: bool) -> None:
+        parsed = topics.alive_of(key)
+        if parsed is None or parsed[0] != "agent":
+            return
+        if deleted:
+            self.alive.discard(parsed[1])
+            self.dead.add(parsed[1])
+        else:
+            self.alive.add(parsed[1])
+
+    def mark_dead(self, robots: list[int]) -> None:
+        self.dead.update(robots)
+        self.alive.difference_update(robots)
+
+    def on_truth(self, payload: bytes) -> None:
+        try:
+            stamp, items = decode_truth(payload)
+        except ValueError:
+            self.malformed["truth"] += 1
+            return
+        scale = self.spec.scale_m
+        for index, north_m, east_m in items:
+            if not 0 <= index < self.n:
+                continue
+            p = from_ned_m(north_m, east_m, scale)
+            if self.lockstep and stamp >= self.next_step:
+                self.truth_at[stamp][index] = p
+            seen = self.truth_latest.get(index)
+            if seen is None or stamp >= seen[0]:
+                self.truth_latest[index] = (stamp, p)
+
+    def on_telemetry(self, key: str, payload: bytes, now_s: float) -> None:
+        try:
+            t = decode_telemetry(key, payload)
+        except ControlError:
+            self.malformed["telemetry"] += 1
+            return
+        if not 0 <= t.robot < self.n:
+            self.malformed["telemetry"] += 1
+            return
+        t = replace(t, received_s=now_s)
+        self.latencies_ms.extend(t.rx_latency_ms)
+        self.step_durations_s.append(t.step_s)
+        self.telemetry_latest[t.robot] = t
+        if self.lockstep and t.step >= self.next_step:
+            self.telemetry_at[t.step][t.robot] = t
+            self.first_seen_s.setdefault(t.step, now_s)
+
+    # -- rows
+
+    def expected(self) -> set[int]:
+        return set(range(self.n)) - self.dead
+
+    def poll(self, now_s: float) -> list[Row]:
+        """The rows that became computable."""
+        rows = []
+        if self.lockstep:
+            while True:
+                k = self.next_step
+                tele = self.telemetry_at.get(k, {})
+                truth = self.truth_at.get(k, {})
+                members = [i for i in sorted(tele) if i in truth and i not in self.dead]
+                waiting = self.expected() - set(members)
+                late = k in self.first_seen_s and now_s - self.first_seen_s[k] > self.row_deadline_s
+                if not members or (waiting and not late):
+                    break
+                for i in waiting:
+                    self.left_out[i] += 1
+                rows.append(self._row(k, members, {i: truth[i] for i in members}, tele))
+                self.telemetry_at.pop(k, None)
+                self.truth_at.pop(k, None)
+                self.first_seen_s.pop(k, None)
+                self.next_step = k + 1
+                if self.done():
+                    break
+        elif now_s >= self.last_row_s + self.spec.period_s:
+            self.last_row_s = now_s
+            members = [
+                i
+                for i in sorted(self.alive - self.dead)
+                if i in self.telemetry_latest and i in self.truth_latest
+            ]
+            if members and not self.result.metrics["step"]:  # the first row: everyone in
+                first = min(t.received_s for t in self.telemetry_latest.values())
+                if self.expected() - set(members) and now_s - first < self.row_deadline_s:
+                    members = []
+            if members:
+                k = self.next_step
+                truth = {i: self.truth_latest[i][1] for i in members}
+                rows.append(self._row(k, members, truth, self.telemetry_latest))
+                self.next_step = k + 1
+        return rows
+
+    def _row(
+        self, k: int, live: list[int], truth: dict[int, Point], tele: dict[int, Telemetry]
+    ) -> Row:
+        """One step of ``netsim.sim.simulator.run``'s metrics, on the reported numbers."""
+        cfg = self.config
+        p = cfg.params
+        traj = cfg.trajectory
+        live_pos = np.array([truth[i] for i in live])
+        stats = pair_stats(live_pos, p.r, cfg.safety * p.r)
+        sig = [tele[i].progress for i in live]
+        if self.schedule is not None:
+            true_sigma = self.schedule[min(k, len(self.schedule) - 1)]
+        else:
+            true_sigma = float(np.mean(sig))
+        region = traj.vertices_at(true_sigma)
+        cov = true_coverage(live_pos, stats.neighbours, region, p.r)
+        at_end = true_sigma >= traj.final and (
+            self.schedule is not None or all(s >= traj.final for s in sig)
+        )
+        at_cvt = bool(at_end and cov.residual < cfg.cvt_tolerance)
+        if at_cvt and self.cvt_reached_at is None:
+            self.cvt_reached_at = k
+        region_halfplanes = polygon_halfplanes(as_points(region))
+        m = self.result.metrics
+        m["step"].append(k)
+        m["alive"].append(len(live))
+        m["progress"].append(true_sigma)
+        m["progress_spread"].append(max(sig) - min(sig))
+        m["coverage_disk"].append(cov.ratio)
+        m["coverage_cell"].append(
+            cell_coverage([tele[i].cell for i in live], region_halfplanes, polygon_area(region))
+        )
+        m["n_min"].append(stats.n_min / p.r)
+        m["e_max"].append(max(tele[i].e_i for i in live) / p.r)
+        m["d_max"].append(max(tele[i].d_i for i in live) / p.r)
+        m["region_d"].append(
+            0.0 if self.prev_region is None else pose_distance(self.prev_region, region) / p.r
+        )
+        m["connected"].append(stats.connected)
+        m["collisions"].append(stats.collisions)
+        m["residual"].append(cov.residual)
+        if self.schedule is None:
+            m["v"].append(float(np.mean([tele[i].v for i in live])))
+        else:
+            m["v"].append(
+                self.schedule[k + 1] - self.schedule[k] if k + 1 < len(self.schedule) else 0.0
+            )
+        m["o"].append(float(np.mean([tele[i].o for i in live])))
+        full = np.full((self.n, 2), np.nan)
+        full[live] = live_pos
+        self.result.positions.append(full)
+        self.prev_region = region
+        self.row_times_s.append(time.monotonic())
+        if not self.result.failure and (not stats.connected or stats.collisions):
+            self.result.failure = (
+                f"disconnected at step {k}" if not stats.connected else f"collision at step {k}"
+            )
+        self.last_row_s = time.monotonic() if self.lockstep else self.last_row_s
+        return Row(k, tuple(live), true_sigma, at_cvt, tuple(tele[i].cell for i in live))
+
+    def done(self) -> bool:
+        """The mission has ended: CVT over the final region, or the step budget spent."""
+        if self.cvt_reached_at is not None:
+            return True
+        return self.next_step > self.config.max_steps
+
+    def finish(self, removed: list[int], removed_at: int | None, failure: str = "") -> SimResult:
+        """The result, as ``netsim.sim.simulator.run`` would have returned it."""
+        r = self.result
+        r.removed = sorted(removed)
+        r.removed_at = removed_at
+        steps_run = len(r.metrics["step"])
+        r.steps = self.cvt_reached_at if self.cvt_reached_at is not None else max(steps_run - 1, 0)
+        if failure and not r.failure:
+            r.failure = failure
+        coverage = r.metrics["coverage_cell"]
+        minimum = self.config.min_coverage_mean
+        if self.cvt_reached_at is not None and not r.failure and np.mean(coverage) < minimum:
+            r.failure = f"mean coverage {100 * np.mean(coverage):.1f}% below {100 * minimum:.0f}%"
+        r.success = self.cvt_reached_at is not None and not r.failure
+        if self.cvt_reached_at is None and not r.failure:
+            r.failure = f"no CVT over the final region within {self.config.max_steps} steps"
+        return r
+
+    def report(self) -> dict[str, Any]:
+        """Counters beyond the summary: what was dropped, who was left out, agent counters."""
+        lat = np.asarray(self.latencies_ms) if self.latencies_ms else None
+        dur = np.asarray(self.step_durations_s) if self.step_durations_s else None
+        rows = self.row_times_s
+        return {
+            "rows": len(rows),
+            "rows_per_s": (len(rows) - 1) / (rows[-1] - rows[0]) if len(rows) > 1 else 0.0,
+            "monitor_malformed": dict(self.malformed),
+            "left_out": {str(i): c for i, c in sorted(self.left_out.items())},
+            "agent_counters": {
+                str(i): t.counters for i, t in sorted(self.telemetry_latest.items())
+            },
+            "agent_link": {
+                str(i): t.raw.get("link", {}) for i, t in sorted(self.telemetry_latest.items())
+            },
+            "rx_latency_ms": None
+            if lat is None
+            else {
+                "count": int(lat.size),
+                "median": float(np.median(lat)),
+                "p99": float(np.percentile(lat, 99)),
+            },
+            "step_s": None
+            if dur is None
+            else {"median": float(np.median(dur)), "p99": float(np.percentile(dur, 99))},
+        }
+
+
+def telemetry_json(t: Telemetry) -> str:
+    return json.dumps(t.raw)

@@ -1,0 +1,686 @@
+"""``swarm up SCENARIO -n N``: the whole swarm as real processes, from one command.
+
+It computes the initial CVT deployment exactly as ``netsim.sim.simulator.run`` does (same seed, same
+start; positions through ``agent.core.units.vehicle_roundtrip``), then starts, each as its own OS
+process in its own process group: the embedded Zenoh router, the vehicle emulator, the relay
+(with the lockstep clock) and N agents.  It serves the mission on ``swarm/<s>/mission``,
+watches truth and telemetry (:mod:`groundstation.launch.monitor`), injects the scenario's fault (or
+``--kill-at``) by SIGKILLing agents, decides the end as the simulator does, sends
+``swarm/<s>/cmd/stop``, stops everything and prints the same summary as ``swarm sim``.
+
+Exit code: 0 mission success, 1 mission failure (or a child that crashed, or a stalled run),
+2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child; a child that dies on its own
+brings the rest down; children also get SIGTERM from the kernel if this process dies
+(PR_SET_PDEATHSIG), so none is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+import numpy as np
+import zenoh
+
+from agent.codec.mission import MissionSpec, TimeMode
+from agent.core.controller import Method, Mission
+from agent.core.units import to_ned_m, vehicle_roundtrip
+from agent.net import topics
+from agent.net.events import WakeQueue, sample_callback
+from agent.net.topics import Ack, Command, encode_ack, encode_command
+from agent.net.zenoh_config import ZenohOptions, open_session
+from groundstation.analysis.summary import format_summary
+from groundstation.launch.monitor import Monitor
+from groundstation.operator.mission_server import MissionServer
+from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
+
+#: metres of the communication radius r (the mission's scale makes normalised r this long)
+DEFAULT_RANGE_M = 100.0
+
+
+class UsageError(ValueError):
+    """Bad flags: one line, exit code 2."""
+
+
+# ----------------------------------------------------------------------------------------
+# children
+
+
+def _pdeathsig() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: die with the parent
+    except OSError:
+        pass
+
+
+@dataclass
+class Child:
+    role: str
+    index: int | None
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    killed: bool = False  #: we SIGKILLed it on purpose (fault injection)
+
+    @property
+    def name(self) -> str:
+        return self.role if self.index is None else f"{self.role} {self.index}"
+
+
+@dataclass
+class Supervisor:
+    """Starts children in their own process groups and makes sure none outlives us."""
+
+    log_dir: Path
+    log: Any
+    children: list[Child] = field(default_factory=list)
+
+    def start(self, role: str, index: int | None, argv: list[str], nice: int = 0) -> Child:
+        name = role if index is None else f"{role}-{index}"
+        log_path = self.log_dir / f"{name}.log"
+        out: IO[bytes] = log_path.open("wb")
+        try:
+            popen = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,  # its own process group: Ctrl-C reaches only us
+                preexec_fn=_pdeathsig if not nice else lambda: (_pdeathsig(), os.nice(nice)),
+            )
+        finally:
+            out.close()
+        child = Child(role, index, popen, log_path)
+        self.children.append(child)
+        return child
+
+    def crashed(self) -> list[Child]:
+        """Children that exited without being told to."""
+        return [c for c in self.children if not c.killed and c.popen.poll() is not None]
+
+    def kill(self, child: Child, sig: int = signal.SIGKILL) -> None:
+        child.killed = True
+        self._signal(child, sig)
+
+    @staticmethod
+    def _signal(child: Child, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(child.popen.pid, sig)
+
+    def wait(self, children: Sequence[Child], timeout_s: float) -> list[Child]:
+        """Wait until these have exited; returns those still running after the timeout."""
+        deadline = time.monotonic() + timeout_s
+        for c in children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+        return [c for c in children if c.popen.poll() is None]
+
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        """SIGTERM every group (router last), then SIGKILL what is left; reap everything."""
+        order = [c for c in self.children if c.role != "router"] + [
+            c for c in self.children if c.role == "router"
+        ]
+        for group in (order[:-1] if len(order) > 1 else order, order[-1:]):
+            running = [c for c in group if c.popen.poll() is None]
+            for c in running:
+                c.killed = True
+                self._signal(c, signal.SIGTERM)
+            for c in self.wait(running, grace_s):
+                self._signal(c, signal.SIGKILL)
+        for c in self.children:  # also kill any grandchildren left in the groups
+            self._signal(c, signal.SIGKILL)
+            try:
+                c.popen.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self.log(f"{c.name} (pid {c.popen.pid}) would not die")
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_ports(count: int) -> list[int]:
+    socks = []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+# ----------------------------------------------------------------------------------------
+# configuration
+
+
+@dataclass(frozen=True)
+class UpConfig:
+    sim: SimConfig
+    spec: MissionSpec
+    start_positions: np.ndarray  #: (n, 2) normalised, after the vehicle round trip
+    kill_at: int | None
+    kill_fraction: float
+    use_scenario_fault: bool
+    endpoint: str
+    log_dir: Path
+    out: Path | None
+    positions_out: Path | None
+    report_out: Path | None
+    json_output: bool
+    scenario_name: str
+    relay_args: tuple[str, ...] = ()
+    vehicle_args: tuple[str, ...] = ()
+    step_timeout_s: float = 5.0
+    stall_s: float = 60.0
+    start_timeout_s: float = 180.0
+    direct: bool = False
+    #: niceness of the agent processes: the simulated world (router, relay, vehicles) must
+    #: not be starved by the simulated robots when they all share this machine's cores
+    agent_nice: int = 0
+    record: Path | None = None  #: ``--record``: an MCAP file (groundstation.record.recorder)
+    live: int | None = None  #: ``--live``: the recorder's Foxglove WebSocket port
+    wait_start: bool = False  #: ``--wait-start``: the mission goes out at ``swarm gs start``
+
+
+def _leader(positions: np.ndarray, region: np.ndarray) -> int:
+    centre = region.mean(axis=0)
+    return int(np.argmin(np.hypot(*(positions - centre).T)))
+
+
+def build_config(args: argparse.Namespace) -> UpConfig:
+    from groundstation.cli import scenario_path
+    from netsim.scenario.loader import load_scenario
+
+    scenario = load_scenario(scenario_path(args.scenario))
+    n = args.n or scenario.n
+    overrides = (
+        {"eta": args.eta} if (args.eta is not None and args.method is Method.PROPOSED) else {}
+    )
+    params = scenario.mission_params(n=n, **overrides)
+    time_mode = TimeMode.REALTIME if args.realtime else TimeMode.LOCKSTEP
+    if time_mode is TimeMode.REALTIME and args.method is not Method.PROPOSED:
+        raise UsageError("--realtime runs the proposed method only (baselines need the clock)")
+    if args.direct and time_mode is TimeMode.LOCKSTEP:
+        raise UsageError("--direct needs --realtime (no relay, no clock)")
+    period_s = args.period_s if args.period_s is not None else (
+        0.1 if time_mode is TimeMode.REALTIME else 1.0
+    )  # fmt: skip
+    if not (period_s > 0 and abs(period_s * 1000 - round(period_s * 1000)) < 1e-6):
+        raise UsageError(f"--period-s must be a positive whole number of ms, got {period_s}")
+    scale_m = args.scale_m if args.scale_m is not None else DEFAULT_RANGE_M / params.r
+    if not (scale_m > 0 and math.isfinite(scale_m)):
+        raise UsageError(f"--scale-m must be positive, got {scale_m}")
+    seed = scenario.seed if args.seed is None else args.seed
+    constant_eta = args.eta if args.eta is not None else 0.1
+    sim = SimConfig(
+        trajectory=scenario.trajectory,
+        params=params,
+        method=args.method,
+        seed=seed,
+        constant_eta=constant_eta,
+        fault=scenario.fault,
+        max_steps=args.max_steps or scenario.max_steps,
+        cvt_tolerance=scenario.cvt_tolerance,
+        vehicle_scale_m=scale_m,
+    )
+    deployed, _ = initial_deployment(sim)
+    start = np.array([vehicle_roundtrip(tuple(q), scale_m) for q in deployed])
+    q0 = scenario.trajectory.vertices_at(0.0)
+    mission = Mission(scenario.trajectory, params, args.method, leader=_leader(start, q0))
+    swarm = args.swarm or f"up{os.getpid()}"
+    spec = MissionSpec(
+        mission,
+        swarm,
+        time_mode,
+        period_s,
+        scale_m,
+        constant_eta if args.method is not Method.PROPOSED else None,
+    )
+    if args.kill_at is not None and args.kill_at < 0:
+        raise UsageError("--kill-at must be >= 0")
+    if not 0.0 < args.kill_fraction < 1.0:
+        raise UsageError("--kill-fraction must be in (0, 1)")
+    if args.record is not None and not args.record.parent.is_dir():
+        raise UsageError(f"--record: no such folder {args.record.parent}")
+    if args.live is not None and args.record is None:
+        raise UsageError("--live serves the recorder's channels: it needs --record FILE")
+    endpoint = args.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
+    log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    relay_args: list[str] = [] if args.unpaced else ["--paced"]
+    if args.loss:
+        relay_args += ["--loss", str(args.loss)]
+    if args.latency_steps:
+        relay_args += ["--latency-steps", str(args.latency_steps)]
+    if args.latency_ms:
+        relay_args += ["--latency-ms", str(args.latency_ms)]
+    vehicle_args: list[str] = []
+    if time_mode is TimeMode.REALTIME:
+        speed = args.max_speed_mps or 2.0 * params.r * scale_m / period_s
+        vehicle_args += [
+            "--max-speed-mps",
+            repr(speed),
+            "--max-accel-mps2",
+            repr(args.max_accel_mps2 or 20.0 * speed / period_s),
+            "--rate-hz",
+            repr(max(20.0, 2.0 / period_s)),
+        ]
+    return UpConfig(
+        sim=sim,
+        spec=spec,
+        start_positions=start,
+        kill_at=args.kill_at,
+        kill_fraction=args.kill_fraction,
+        use_scenario_fault=not args.no_fault and args.kill_at is None,
+        endpoint=endpoint,
+        log_dir=log_dir,
+        out=args.out,
+        positions_out=args.positions_out,
+        report_out=args.report,
+        json_output=args.json,
+        scenario_name=scenario.name,
+        relay_args=tuple(relay_args),
+        vehicle_args=tuple(vehicle_args),
+        step_timeout_s=args.step_timeout_s,
+        stall_s=args.stall_s,
+        direct=args.direct,
+        agent_nice=args.agent_nice,
+        record=args.record,
+        live=args.live,
+        wait_start=args.wait_start,
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# the run
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _on_signal(signum: int, frame: FrameType | None) -> None:
+    raise _Interrupted
+
+
+@dataclass
+class Outcome:
+    result: SimResult | None
+    failure: str = ""
+    crashed: list[str] = field(default_factory=list)
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def run(config: UpConfig, log: Any) -> Outcome:
+    spec = config.spec
+    n = spec.n
+    py = sys.executable
+    ep = config.endpoint
+    zargs = ["--connect", ep]
+    sup = Supervisor(config.log_dir, log)
+    session = None
+    keep: list[Any] = []
+    q = WakeQueue()
+    outcome = Outcome(None)
+    killed: list[int] = []
+    removed_at: int | None = None
+    relay_stats: dict[str, Any] = {}
+    try:
+        sup.start("router", None, [py, "-m", "groundstation.launch.router", "--listen", ep])
+        session = open_session(
+            ZenohOptions("client", (ep,)), lambda text: log(f"up: {text}"), give_up_s=30.0
+        )
+        s = spec.swarm
+        recorder = _start_recorder(config, sup, session, s, zargs, log)
+
+        # the authoritative mission: its queryable, the operator's requests (swarm gs ...)
+        server = MissionServer(
+            session, s, lambda text: log(f"up: {text}"), spec, wake=q, held=config.wait_start
+        )
+        keep += [
+            server,
+            session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
+            session.declare_subscriber(topics.telemetry_all(s), sample_callback(q, "telemetry")),
+            session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
+            session.declare_subscriber(topics.status_all(s), sample_callback(q, "status")),
+            session.liveliness().declare_subscriber(
+                f"swarm/{s}/alive/**", sample_callback(q, "alive"), history=True
+            ),
+        ]
+        positions_m = [list(to_ned_m(tuple(p), spec.scale_m)) for p in config.start_positions]
+        positions_file = config.log_dir / "positions.json"
+        positions_file.write_text(json.dumps(positions_m))
+        ports = free_udp_ports(n)
+        mode_flag = "--lockstep" if spec.time_mode is TimeMode.LOCKSTEP else "--realtime"
+        sup.start(
+            "vehicles",
+            None,
+            [py, "-m", "netsim.vehicle.emulator", "--positions", str(positions_file),
+             "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
+             "--swarm", s, *config.vehicle_args, *zargs],
+        )  # fmt: skip
+        if not config.direct:
+            sup.start(
+                "netsim",
+                None,
+                [py, "-m", "netsim.radio.relay", "--swarm", s, "--step-deadline-s",
+                 repr(config.step_timeout_s), *config.relay_args, *zargs],
+            )  # fmt: skip
+        for i in range(n):
+            sup.start(
+                "agent",
+                i,
+                [py, "-m", "agent.main", "--id", str(i), "--swarm", s,
+                 "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
+                 "--step-timeout-s", repr(config.step_timeout_s), "--arm",
+                 *(["--direct"] if config.direct else []), *zargs],
+                nice=config.agent_nice,
+            )  # fmt: skip
+        agents = {c.index: c for c in sup.children if c.role == "agent"}
+        ack_pub = session.declare_publisher(
+            topics.ground_ack(s), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        server.announce()  # the mission to every robot (held: at the operator's start)
+        log(
+            f"up: {n} agents, {spec.time_mode.value}, swarm {s}, router {ep}, logs {config.log_dir}"
+        )
+        monitor = Monitor(spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0)
+        server.on_change = monitor.set_mission
+        started = time.monotonic()
+        last_progress = started
+        statuses: dict[str, Any] = {}
+
+        def take_events(now: float) -> None:
+            nonlocal relay_stats
+            for event in q.drain():
+                server.on_event(event)
+                if event.kind == "truth":
+                    monitor.on_truth(event.payload)
+                elif event.kind == "telemetry":
+                    monitor.on_telemetry(event.key, event.payload, now)
+                elif event.kind == "alive":
+                    monitor.on_alive(event.key, event.deleted)
+                elif event.kind == "stats":
+                    with contextlib.suppress(ValueError):
+                        relay_stats = json.loads(event.payload)
+                elif event.kind == "status":
+                    robot = topics.agent_of(event.key)
+                    with contextlib.suppress(ValueError):
+                        statuses[str(robot)] = json.loads(event.payload)
+
+        realtime = spec.time_mode is TimeMode.REALTIME
+        next_start_s = 0.0
+        start_at: float | None = None
+
+        def send_start() -> float:
+            """Realtime: once every agent is ready (mission and position), cmd/start with a
+            common step-0 time, repeated while some agent has not started; returns when to
+            look again."""
+            nonlocal start_at
+            now = time.monotonic()
+            phases = [statuses.get(str(i), {}).get("phase") for i in range(n)]
+            if None not in phases and all(p in ("running", "stopped") for p in phases):
+                return math.inf
+            ready = None not in phases and all(p != "waiting_mission" for p in phases)
+            ready = ready and all(p not in ("waiting_vehicle", "arming") for p in phases)
+            if not ready and now - started < config.start_timeout_s / 2:
+                return now + 0.1
+            if start_at is None:
+                start_at = time.time() + 0.3
+                log(f"up: all {n} agents ready; step 0 in 0.3 s")
+            session.put(
+                topics.cmd(s, "start"),
+                encode_command(Command("start", "all ready", at_unix_s=start_at)),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            return now + 1.0
+
+        while not monitor.done():
+            crashed = sup.crashed()
+            if crashed:
+                outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
+                                   for c in crashed]  # fmt: skip
+                outcome.failure = "crashed: " + "; ".join(outcome.crashed)
+                break
+            take_events(time.monotonic())
+            server.poll()
+            if server.ended():
+                outcome.failure = "aborted by the operator"
+                break
+            if server.held:  # --wait-start: the start deadline runs from the operator's start
+                started = last_progress = time.monotonic()
+            if realtime and time.monotonic() >= next_start_s:
+                next_start_s = send_start()
+            rows = monitor.poll(time.monotonic())
+            if rows:
+                last_progress = time.monotonic()
+            for row in rows:
+                gone: list[int] = []
+                if removed_at is None and _fault_due(config, row.step, row.true_sigma):
+                    gone = killed = _victims(config, list(row.live), spec.mission.leader)
+                    removed_at = row.step
+                    for i in killed:
+                        sup.kill(agents[i])
+                    monitor.mark_dead(killed)
+                    log(f"up: step {row.step}: SIGKILLed agents {killed}")
+                if not row.at_cvt:  # paced lockstep: the relay may forward this step now
+                    ack_pub.put(encode_ack(Ack(row.step, tuple(gone))))
+            if not monitor.result.metrics["step"]:
+                if time.monotonic() - started > config.start_timeout_s:
+                    outcome.failure = f"no step within {config.start_timeout_s} s of the start"
+                    break
+            elif time.monotonic() - last_progress > config.stall_s:
+                outcome.failure = f"stalled: no step for {config.stall_s} s"
+                break
+            q.wait(0.2)
+        session.put(
+            topics.cmd(s, "stop"),
+            encode_command(Command("stop", "mission ended")),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        # the agents and the relay stop on the command; their last counters come in meanwhile
+        stopping = [c for c in sup.children if c.role in ("agent", "netsim") and not c.killed]
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and any(c.popen.poll() is None for c in stopping):
+            q.wait(0.05)
+            take_events(time.monotonic())
+        time.sleep(0.05)
+        take_events(time.monotonic())
+        if recorder is not None:  # SIGINT: it finishes the file (index, footer) and exits
+            sup.kill(recorder, signal.SIGINT)
+            if sup.wait([recorder], 20.0):
+                log("up: the recorder did not finish its file within 20 s")
+        outcome.result = monitor.finish(killed, removed_at, outcome.failure)
+        outcome.report = {
+            "agent_status": statuses,
+            **monitor.report(),
+            "killed": killed,
+            "removed_at": removed_at,
+            "crashed": outcome.crashed,
+            "relay": relay_stats,
+            "log_dir": str(config.log_dir),
+            "wall_s": time.monotonic() - started,
+            "exit_codes": {c.name: c.popen.poll() for c in sup.children},
+        }
+        return outcome
+    finally:
+        _ignore_signals()  # a second Ctrl-C must not interrupt the cleanup
+        for entity in keep:
+            with contextlib.suppress(zenoh.ZError):
+                entity.close() if isinstance(entity, MissionServer) else entity.undeclare()
+        if session is not None:
+            session.close()
+        sup.stop_all()
+        q.close()
+
+
+def _start_recorder(
+    config: UpConfig, sup: Supervisor, session: zenoh.Session, s: str, zargs: list[str], log: Any
+) -> Child | None:
+    """``--record``: the recorder as a child, subscribed before anything else starts."""
+    if config.record is None:
+        return None
+    from groundstation.record.recorder import wait_ready
+
+    argv = [sys.executable, "-m", "groundstation.record.recorder", "record", str(config.record)]
+    meta = [f"--meta={k}={v}" for k, v in _run_meta(config).items()]  # for swarm gs report
+    live = [] if config.live is None else ["--live", str(config.live)]
+    child = sup.start("recorder", None, [*argv, "--swarm", s, *meta, *live, *zargs])
+    if not wait_ready(session, s, 30.0, lambda: child.popen.poll() is None):
+        log(f"up: the recorder is not subscribed (see {child.log_path})")
+    return child
+
+
+def _run_meta(config: UpConfig) -> dict[str, str]:
+    """The run's settings a recording needs beyond the mission
+    (groundstation.record.derive.RunInfo)."""
+    sim = config.sim
+    meta = {
+        "scenario": config.scenario_name,
+        "seed": str(sim.seed),
+        "max_steps": str(sim.max_steps),
+        "cvt_tolerance": repr(sim.cvt_tolerance),
+    }
+    if config.use_scenario_fault and sim.fault is not None:
+        meta["fault_fraction"] = repr(sim.fault.fraction)
+        meta["fault_at_progress"] = repr(sim.fault.at_progress)
+    return meta
+
+
+def _ignore_signals() -> None:
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        pass
+
+
+def _fault_due(config: UpConfig, step: int, true_sigma: float) -> bool:
+    if config.kill_at is not None:
+        return step >= config.kill_at
+    fault = config.sim.fault
+    return config.use_scenario_fault and fault is not None and true_sigma >= fault.at_progress
+
+
+def _victims(config: UpConfig, live: list[int], leader: int) -> list[int]:
+    """The robots to remove, drawn as ``netsim.sim.simulator.run`` draws them."""
+    fraction = config.kill_fraction if config.kill_at is not None else config.sim.fault.fraction  # type: ignore[union-attr]
+    rng = np.random.default_rng([config.sim.seed, 1])
+    candidates = [i for i in live if not (config.sim.method is Method.FF14 and i == leader)]
+    count = min(len(candidates) - 1, round(fraction * len(live)))
+    return sorted(rng.choice(candidates, size=max(count, 0), replace=False).tolist())
+
+
+# ----------------------------------------------------------------------------------------
+# command line
+
+
+def add_arguments(up: argparse.ArgumentParser) -> None:
+    from groundstation.cli import _eta, _positive_int
+
+    up.add_argument("scenario", help="scenario file, or a shipped scenario's name")
+    up.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    mode = up.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="clock-driven steps (default)")
+    mode.add_argument("--realtime", action="store_true", help="wall-clock period T")
+    up.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    up.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
+    up.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
+    up.add_argument("--max-steps", type=_positive_int)
+    up.add_argument("--period-s", type=float, help="T [s] (lockstep 1.0, realtime 0.1)")
+    up.add_argument(
+        "--scale-m", type=float, help=f"metres per unit (default r = {DEFAULT_RANGE_M:g} m)"
+    )
+    up.add_argument("--kill-at", type=int, metavar="STEP", help="SIGKILL agents at this step")
+    up.add_argument("--kill-fraction", type=float, default=0.1)
+    up.add_argument("--no-fault", action="store_true", help="ignore the scenario's [fault]")
+    up.add_argument("--loss", type=float, default=0.0, help="relay: loss probability")
+    up.add_argument("--latency-steps", type=int, default=0)
+    up.add_argument("--latency-ms", type=float, default=0.0)
+    up.add_argument("--direct", action="store_true", help="realtime: agents hear tx directly")
+    up.add_argument(
+        "--unpaced",
+        action="store_true",
+        help="lockstep: do not make the relay wait for this ground station (faster; kills "
+        "then land a few steps late)",
+    )
+    up.add_argument(
+        "--agent-nice",
+        type=int,
+        default=0,
+        help="niceness of agent processes (e.g. 5: router, relay and vehicles go first)",
+    )
+    up.add_argument("--max-speed-mps", type=float)
+    up.add_argument("--max-accel-mps2", type=float)
+    up.add_argument("--step-timeout-s", type=float, default=5.0)
+    up.add_argument("--stall-s", type=float, default=60.0)
+    up.add_argument("--swarm", help="swarm id (default up<pid>)")
+    up.add_argument("--endpoint", help="router endpoint (default tcp/127.0.0.1:<free port>)")
+    up.add_argument("--log-dir", type=Path, help="children's logs (default a temp folder)")
+    up.add_argument("--out", type=Path, help="folder for the per-step CSV")
+    up.add_argument("--positions-out", type=Path, help="per-step true positions (.npy)")
+    up.add_argument("--report", type=Path, help="counters and run details (JSON)")
+    up.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    up.add_argument("--record", type=Path, metavar="FILE", help="record every topic (MCAP)")
+    up.add_argument(
+        "--live", type=int, metavar="PORT", help="with --record: Foxglove WebSocket live view"
+    )
+    up.add_argument(
+        "--wait-start",
+        action="store_true",
+        help="hold the mission until `swarm gs start` (edit it with swarm gs meanwhile)",
+    )
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+
+    config = build_config(args)
+
+    def log(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        outcome = run(config, log)
+    except _Interrupted:
+        log("up: interrupted; every child stopped")
+        return 130
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    result = outcome.result
+    assert result is not None
+    summary = result.summary()
+    if config.out is not None:
+        config.out.mkdir(parents=True, exist_ok=True)
+        csv_path = config.out / f"{config.scenario_name}-up-n{config.spec.n}.csv"
+        summary["csv"] = str(write_metrics_csv(result.metrics, csv_path))
+    if config.positions_out is not None:
+        np.save(config.positions_out, np.array(result.positions))
+    if config.report_out is not None:
+        config.report_out.write_text(json.dumps(outcome.report, indent=1, default=str))
+    if outcome.crashed:
+        for line in outcome.crashed:
+            log(f"up: {line}")
+    print(json.dumps(summary) if config.json_output else format_summary(summary))
+    return 0 if result.success else 1

@@ -1,0 +1,1 @@
+"""The operator's side: mission server, CLI commands, live status."""

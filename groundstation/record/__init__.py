@@ -1,0 +1,1 @@
+"""Recording to MCAP, Foxglove scenes and live view, reports from a recording."""

@@ -1,0 +1,1 @@
+"""The simulated radio: the range-gated relay and the lockstep clock."""

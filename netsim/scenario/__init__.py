@@ -1,0 +1,1 @@
+"""Scenarios: the loader and validator, and the shipped scenario files (``data/``)."""

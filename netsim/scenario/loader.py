@@ -1,0 +1,462 @@
+"""Scenario files: a TOML description of one mission (swarm, waypoints, fault, parameters).
+
+The format is documented key by key in ``scenarios/README.md``.  Everything is in normalised
+paper units (the largest region area is about 1).  :func:`load_scenario` reads a file,
+:func:`parse_scenario` a string; both validate everything and raise :class:`ScenarioError`,
+whose ``str()`` is one line ``FILE: FIELD: reason`` naming the offending key.
+
+Shapes are built in the body frame, counter-clockwise, with vertex 0 at (or nearest) body angle
+0, so that vertex i sits near angle 2 pi i / V for every built-in kind and a morph between two
+kinds (a square into a circle, say) pairs vertices that face the same way.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+from shapely.geometry import LinearRing, Polygon
+
+from agent.core.params import Params
+from agent.core.region import Pose, Trajectory, polygon_area
+
+#: values of s sampled per leg when checking that every interpolated shape is convex
+LEG_SAMPLES = 64
+#: |sin| of the turn at a vertex below which two consecutive edges count as collinear
+_COLLINEAR_TOL = 1e-9
+
+DEFAULT_MAX_STEPS = 3000
+DEFAULT_CVT_TOLERANCE = 0.05
+
+#: Params fields a [params] table may override (n and r come from [swarm])
+PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params) if f.name not in ("n", "r"))
+_BOOL_PARAMS = frozenset({"pose_consensus"})
+_INT_PARAMS = frozenset(f.name for f in fields(Params) if f.type in (int, "int"))
+
+_SHAPE_KEYS = {
+    "ellipse": ("kind", "a", "b", "vertices"),
+    "rectangle": ("kind", "width", "height", "vertices"),
+    "polygon": ("kind", "points"),
+}
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario.  ``str()`` is the one line ``FILE: FIELD: reason``.
+
+    ``field`` is the dotted path of the offending key (``waypoint[2].shape.a``, a leg is
+    ``waypoint[1]->waypoint[2]``), or ``""`` for a problem with the file as a whole.
+    """
+
+    def __init__(self, path: str, field: str, reason: str) -> None:
+        self.path = path
+        self.field = field
+        self.reason = reason
+        line = f"{path}: {field}: {reason}" if field else f"{path}: {reason}"
+        super().__init__(line)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A massive failure: ``fraction`` of the live robots removed at once, when the true region's
+    progress first passes ``at_progress``."""
+
+    fraction: float
+    at_progress: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated mission."""
+
+    name: str
+    description: str
+    trajectory: Trajectory
+    n: int
+    seed: int
+    radius: float | None  #: None: the paper's 3 sqrt(A / (n pi))
+    fault: Fault | None
+    params: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    max_steps: int = DEFAULT_MAX_STEPS
+    cvt_tolerance: float = DEFAULT_CVT_TOLERANCE
+    source: str = "<string>"
+
+    def __reduce__(self) -> tuple[object, tuple[dict[str, object]]]:
+        # MappingProxyType does not pickle (process pools ship scenarios to workers)
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values["params"] = dict(self.params)
+        return (_scenario_from_fields, (values,))
+
+    def area(self) -> float:
+        """A of the paper: the largest waypoint area."""
+        return self.trajectory.max_area()
+
+    def mission_params(self, n: int | None = None, **overrides: float) -> Params:
+        """Params for ``n`` robots (default: the scenario's), with the file's [params] and then
+        ``overrides`` applied; r is ``swarm.radius`` if the file sets it, else the paper's
+        ``3 sqrt(A / (n pi))`` for that n (an ``r`` override wins over both)."""
+        merged: dict[str, float] = {**self.params, **overrides}
+        if self.radius is not None:
+            merged.setdefault("r", self.radius)
+        return Params.for_swarm(self.n if n is None else n, self.area(), **merged)
+
+
+def _scenario_from_fields(values: dict[str, object]) -> Scenario:
+    params = MappingProxyType(dict(values.pop("params")))  # type: ignore[call-overload]
+    return Scenario(params=params, **values)  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------------------
+# loading
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (a read failure is a ScenarioError too)."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(source, "", f"cannot read: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, "", f"not valid UTF-8: {exc.reason}") from exc
+    return parse_scenario(text, source)
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    """Parse and validate scenario TOML ``text``; ``source`` names it in error messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "", f"not valid TOML: {_one_line(str(exc))}") from exc
+    return _Parser(source).scenario(data)
+
+
+# ----------------------------------------------------------------------------------------
+# helpers
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _key(name: str) -> str:
+    """A key as it would be written in TOML (quoted if it is not a bare key)."""
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
+
+
+def _join(prefix: str, name: str) -> str:
+    return f"{prefix}.{_key(name)}" if prefix else _key(name)
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        shown = value if len(value) <= 40 else value[:37] + "..."
+        return f"the string {json.dumps(shown)}"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, int | float):
+        return repr(value)
+    return f"a {type(value).__name__}"  # dates and times
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def shape_problem(points: np.ndarray) -> str | None:
+    """Why ``points`` (V x 2) is not a simple, counter-clockwise, convex polygon, or None.
+
+    Consecutive collinear vertices are allowed (a rectangle's sides carry several); an edge
+    that folds back on the previous one is not.
+    """
+    pts = np.asarray(points, dtype=float)
+    v = len(pts)
+    if v < 3:
+        return f"has only {v} vertices (needs at least 3)"
+    edges = np.roll(pts, -1, axis=0) - pts  # edge i: vertex i -> i+1
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    scale = float(np.max(np.abs(pts - pts.mean(axis=0)))) or 1.0
+    for i in range(v):
+        if lengths[i] <= 1e-12 * scale:
+            return f"has vertex {(i + 1) % v} on top of vertex {i}"
+    if not LinearRing(pts).is_simple or not Polygon(pts).is_valid:
+        return "is self-intersecting"
+    if polygon_area(pts) <= 0.0:
+        return "is clockwise (list the vertices counter-clockwise)"
+    prev = np.roll(edges, 1, axis=0)  # edge into vertex i
+    cross = prev[:, 0] * edges[:, 1] - prev[:, 1] * edges[:, 0]
+    dot = np.sum(prev * edges, axis=1)
+    sine = cross / (np.roll(lengths, 1) * lengths)
+    for i in range(v):
+        if sine[i] < -_COLLINEAR_TOL:
+            return f"is not convex (turns clockwise at vertex {i})"
+        if sine[i] <= _COLLINEAR_TOL and dot[i] < 0.0:
+            return f"is not convex (folds back at vertex {i})"
+    return None
+
+
+def ellipse_vertices(a: float, b: float, vertices: int) -> np.ndarray:
+    """Polygon inscribed in the ellipse: vertex i = (a cos(2 pi i/V), b sin(2 pi i/V))."""
+    t = 2.0 * math.pi * np.arange(vertices) / vertices
+    return np.column_stack((a * np.cos(t), b * np.sin(t)))
+
+
+def rectangle_vertices(width: float, height: float, vertices: int) -> np.ndarray:
+    """Rectangle with each side split into V/4 equal intervals (corners included), vertex 0 at
+    the midpoint of the right side (width/2, 0), counter-clockwise.  V is a multiple of 8."""
+    q = vertices // 4  # intervals per side
+    half = q // 2
+    w2, h2 = width / 2.0, height / 2.0
+    pts: list[tuple[float, float]] = []
+    pts += [(w2, h2 * j / half) for j in range(half)]  # right side, upper half
+    pts += [(width * (0.5 - j / q), h2) for j in range(q)]  # top, right to left
+    pts += [(-w2, height * (0.5 - j / q)) for j in range(q)]  # left, top to bottom
+    pts += [(width * (j / q - 0.5), -h2) for j in range(q)]  # bottom, left to right
+    pts += [(w2, h2 * (j / half - 1.0)) for j in range(half)]  # right side, lower half
+    return np.array(pts, dtype=float)
+
+
+# ----------------------------------------------------------------------------------------
+# the validating parser
+
+
+class _Parser:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, field_: str, reason: str) -> ScenarioError:
+        return ScenarioError(self.source, field_, reason)
+
+    # -- generic value checks
+
+    def table(
+        self,
+        value: Any,
+        where: str,
+        known: tuple[str, ...],
+        required: tuple[str, ...] = (),
+    ) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.fail(where, f"must be a table, got {_describe(value)}")
+        unknown = [k for k in value if k not in known]
+        if unknown:
+            more = f" (also unknown: {', '.join(map(_key, unknown[1:]))})" if unknown[1:] else ""
+            raise self.fail(
+                _join(where, unknown[0]), f"unknown key{more}; allowed: {', '.join(known)}"
+            )
+        for k in required:
+            if k not in value:
+                raise self.fail(_join(where, k), "missing required key")
+        return value
+
+    def number(self, value: Any, where: str, *, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(where, f"must be a number, got {_describe(value)}")
+        if not math.isfinite(value):
+            raise self.fail(where, f"must be a finite number, got {_describe(value)}")
+        if positive and not value > 0:
+            raise self.fail(where, f"must be a positive number, got {_describe(value)}")
+        return float(value)
+
+    def integer(self, value: Any, where: str, *, minimum: int | None = None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(where, f"must be an integer, got {_describe(value)}")
+        if minimum is not None and value < minimum:
+            raise self.fail(where, f"must be an integer >= {minimum}, got {value}")
+        return value
+
+    def string(self, value: Any, where: str, *, nonempty: bool = False) -> str:
+        if not isinstance(value, str):
+            raise self.fail(where, f"must be a string, got {_describe(value)}")
+        if nonempty and not value.strip():
+            raise self.fail(where, "must not be empty")
+        return value
+
+    def point(self, value: Any, where: str) -> tuple[float, float]:
+        if not isinstance(value, list) or len(value) != 2:
+            got = (
+                f"{len(value)} item{'' if len(value) == 1 else 's'}"
+                if isinstance(value, list)
+                else _describe(value)
+            )
+            raise self.fail(where, f"must be an array of 2 numbers [x, y], got {got}")
+        return (self.number(value[0], f"{where}[0]"), self.number(value[1], f"{where}[1]"))
+
+    # -- sections
+
+    def scenario(self, data: dict[str, Any]) -> Scenario:
+        self.table(
+            data,
+            "",
+            ("name", "description", "swarm", "fault", "params", "run", "waypoint"),
+            ("name", "swarm", "waypoint"),
+        )
+        name = self.string(data["name"], "name", nonempty=True)
+        description = self.string(data.get("description", ""), "description")
+
+        swarm = self.table(data["swarm"], "swarm", ("n", "seed", "radius"), ("n", "seed"))
+        n = self.integer(swarm["n"], "swarm.n", minimum=1)
+        seed = self.integer(swarm["seed"], "swarm.seed", minimum=0)
+        radius = None
+        if "radius" in swarm:
+            radius = self.number(swarm["radius"], "swarm.radius", positive=True)
+
+        trajectory = self.trajectory(data["waypoint"])
+
+        fault = None
+        if "fault" in data:
+            fault = self.fault(data["fault"], trajectory.final)
+
+        params = self.params(data.get("params", {}), n, trajectory, radius)
+
+        run = self.table(data.get("run", {}), "run", ("max_steps", "cvt_tolerance"))
+        max_steps = self.integer(
+            run.get("max_steps", DEFAULT_MAX_STEPS), "run.max_steps", minimum=1
+        )
+        cvt_tolerance = self.number(
+            run.get("cvt_tolerance", DEFAULT_CVT_TOLERANCE), "run.cvt_tolerance", positive=True
+        )
+        return Scenario(
+            name=name,
+            description=description,
+            trajectory=trajectory,
+            n=n,
+            seed=seed,
+            radius=radius,
+            fault=fault,
+            params=MappingProxyType(params),
+            max_steps=max_steps,
+            cvt_tolerance=cvt_tolerance,
+            source=self.source,
+        )
+
+    def trajectory(self, value: Any) -> Trajectory:
+        if isinstance(value, dict):
+            raise self.fail("waypoint", "must be an array of tables ([[waypoint]]), got a table")
+        if not isinstance(value, list):
+            raise self.fail("waypoint", f"must be an array of tables, got {_describe(value)}")
+        if not value:
+            raise self.fail("waypoint", "needs at least one waypoint")
+        poses: list[Pose] = []
+        for w, item in enumerate(value):
+            where = f"waypoint[{w}]"
+            wp = self.table(item, where, ("center", "angle_deg", "shape"), ("center", "shape"))
+            center = self.point(wp["center"], f"{where}.center")
+            angle = self.number(wp.get("angle_deg", 0.0), f"{where}.angle_deg")
+            shape = self.shape(wp["shape"], f"{where}.shape")
+            if poses and len(shape) != len(poses[0].shape):
+                raise self.fail(
+                    f"{where}.shape",
+                    f"has {len(shape)} vertices but waypoint[0] has {len(poses[0].shape)}; "
+                    "every waypoint needs the same count so that vertices correspond",
+                )
+            poses.append(Pose(center, math.radians(angle), shape))
+        trajectory = Trajectory(tuple(poses))
+        for w in range(len(poses) - 1):
+            leg = f"waypoint[{w}]->waypoint[{w + 1}]"
+            if trajectory.leg_lengths[w] <= 1e-12:
+                raise self.fail(
+                    leg, "the two waypoints are the same pose (a zero-length leg never ends)"
+                )
+            for k in range(LEG_SAMPLES):
+                s = (k + 1) / (LEG_SAMPLES + 1)  # interior samples; the ends are checked above
+                problem = shape_problem(trajectory.vertices_at(w + s))
+                if problem is not None:
+                    raise self.fail(
+                        leg,
+                        f"the interpolated region at s = {s:.3f} {problem}; "
+                        "add a waypoint in between or change the vertex correspondence",
+                    )
+        return trajectory
+
+    def shape(self, value: Any, where: str) -> np.ndarray:
+        if not isinstance(value, dict):
+            raise self.fail(where, f"must be a table, got {_describe(value)}")
+        if "kind" not in value:
+            raise self.fail(f"{where}.kind", "missing required key")
+        kind = self.string(value["kind"], f"{where}.kind")
+        if kind not in _SHAPE_KEYS:
+            raise self.fail(
+                f"{where}.kind",
+                f"unknown shape kind {json.dumps(kind)} (expected ellipse, rectangle or polygon)",
+            )
+        keys = _SHAPE_KEYS[kind]
+        self.table(value, where, keys, keys)
+        if kind == "ellipse":
+            a = self.number(value["a"], f"{where}.a", positive=True)
+            b = self.number(value["b"], f"{where}.b", positive=True)
+            nv = self.integer(value["vertices"], f"{where}.vertices", minimum=3)
+            pts = ellipse_vertices(a, b, nv)
+        elif kind == "rectangle":
+            width = self.number(value["width"], f"{where}.width", positive=True)
+            height = self.number(value["height"], f"{where}.height", positive=True)
+            nv = self.integer(value["vertices"], f"{where}.vertices")
+            if nv < 8 or nv % 8:
+                raise self.fail(f"{where}.vertices", f"must be a multiple of 8 (>= 8), got {nv}")
+            pts = rectangle_vertices(width, height, nv)
+        else:
+            raw = value["points"]
+            if not isinstance(raw, list):
+                raise self.fail(f"{where}.points", f"must be an array, got {_describe(raw)}")
+            if len(raw) < 3:
+                raise self.fail(f"{where}.points", f"needs at least 3 points, got {len(raw)}")
+            pts = np.array([self.point(p, f"{where}.points[{i}]") for i, p in enumerate(raw)])
+        problem = shape_problem(pts)
+        if problem is not None:
+            target = f"{where}.points" if kind == "polygon" else where
+            raise self.fail(target, f"polygon {problem}")
+        return pts
+
+    def fault(self, value: Any, final: float) -> Fault:
+        t = self.table(value, "fault", ("fraction", "at_progress"), ("fraction", "at_progress"))
+        fraction = self.number(t["fraction"], "fault.fraction")
+        if not 0.0 < fraction < 1.0:
+            raise self.fail("fault.fraction", f"must be in (0, 1), got {_describe(t['fraction'])}")
+        at = self.number(t["at_progress"], "fault.at_progress")
+        if not 0.0 <= at <= final:
+            raise self.fail(
+                "fault.at_progress",
+                f"must be in [0, {_fmt(final)}] (0 .. number of waypoints - 1), "
+                f"got {_describe(t['at_progress'])}",
+            )
+        return Fault(fraction, at)
+
+    def params(
+        self, value: Any, n: int, trajectory: Trajectory, radius: float | None
+    ) -> dict[str, float]:
+        if isinstance(value, dict):
+            for k in ("n", "r"):
+                if k in value:
+                    instead = "swarm.n" if k == "n" else "swarm.radius"
+                    raise self.fail(f"params.{k}", f"not allowed here; set {instead} instead")
+        t = self.table(value, "params", PARAM_NAMES)
+        out: dict[str, float] = {}
+        for k, v in t.items():
+            if k in _INT_PARAMS:
+                out[k] = self.integer(v, f"params.{k}", minimum=0)
+            elif k in _BOOL_PARAMS:
+                if not isinstance(v, bool):
+                    raise self.fail(f"params.{k}", f"must be true or false, got {_describe(v)}")
+                out[k] = v
+            else:
+                out[k] = self.number(v, f"params.{k}")
+        extra: dict[str, float] = {} if radius is None else {"r": radius}
+        try:
+            Params.for_swarm(n, trajectory.max_area(), **out, **extra)
+        except ValueError as exc:
+            msg = _one_line(str(exc))
+            words = re.findall(r"\w+", msg)  # name the first of the file's keys it mentions
+            named = next((w for w in words if w in out), None)
+            raise self.fail(f"params.{named}" if named else "params", msg) from exc
+        return out

@@ -1,0 +1,1 @@
+"""The simulated vehicles: a kinematic MAVLink emulator that plays the autopilot."""
