@@ -357,6 +357,10 @@ class Relay:
         s = self.step
         # step -1: everyone of the mission; then: whoever took part and is still alive
         awaited = set(range(self.spec.n)) if s < 0 else self.participants & self.alive
+        if not awaited:
+            # nobody left to step: forwarding would complete the next step at once, and poll's
+            # loop would never return (the relay would not even see its own stop command)
+            return False, []
         have = self.txs.get(s, {})
         waiting = sorted(
             i

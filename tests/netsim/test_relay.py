@@ -186,3 +186,18 @@ def test_realtime_forwards_on_arrival_after_the_latency(latency_ms: float) -> No
 
 def _encoded(spec: MissionSpec, i: int) -> bytes:
     return encode_message(initial_message(initial_state(i, spec.mission), (0.0, 0.0)))
+
+
+def test_poll_returns_when_every_participant_has_died() -> None:
+    # the livelock of a loaded CI run: with nobody alive, every step was "complete" at once and
+    # poll never returned, so the relay never handled its own stop command
+    relay, spec = _relay()
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    tick = next(p.payload for p in relay.poll(1.0) if p.key.endswith("/clock"))
+    assert decode_tick(tick).step == 0
+    for i in range(4):
+        relay.on_alive(topics.alive(S, "agent", i), True)
+    assert relay.poll(2.0) == [] and relay.poll(100.0) == []  # returns, forwards nothing
+    assert relay.step == 0
