@@ -35,11 +35,12 @@ from agent.core.consensus import FloodTable
 from agent.core.controller import Method, RobotState, StepOutput
 from agent.core.messages import RobotMessage
 from agent.core.region import estimate_motion
-from netsim import batch_geometry as bg
 from netsim.scenario.loader import Fault, load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim import batch
+from netsim.sim import batch_geometry as bg
 from netsim.sim.metrics import cell_coverage, pair_stats, true_coverage
-from netsim.sim.simulator import SimConfig, SimResult, batch, run
+from netsim.sim.simulator import SimConfig, SimResult, run
 
 ROOT = Path(__file__).resolve().parents[2]
 CORRIDOR = load_scenario(SCENARIO_DIR / "corridor.toml")
