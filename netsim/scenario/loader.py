@@ -1,6 +1,6 @@
 """Scenario files: a TOML description of one mission (swarm, waypoints, fault, parameters).
 
-The format is documented key by key in ``scenarios/README.md``.  Everything is in normalised
+The format is documented key by key in ``docs/scenarios.md``.  Everything is in normalised
 paper units (the largest region area is about 1).  :func:`load_scenario` reads a file,
 :func:`parse_scenario` a string; both validate everything and raise :class:`ScenarioError`,
 whose ``str()`` is one line ``FILE: FIELD: reason`` naming the offending key.
