@@ -215,7 +215,7 @@ def _waypoints(value: Any) -> Trajectory:
         raise _fail("waypoints", "must be a non-empty array")
     if len(value) > MAX_WAYPOINTS:
         raise _fail("waypoints", f"more than {MAX_WAYPOINTS}")
-    poses = []
+    poses: list[Pose] = []
     for w, item in enumerate(value):
         where = f"waypoints[{w}]"
         t = _table(item, where, ("center", "angle_rad", "shape"))

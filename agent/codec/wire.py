@@ -65,7 +65,7 @@ _TICK = struct.Struct("<qB")
 _F64 = struct.Struct("<d")
 _PLAN = struct.Struct("<II")
 
-_AGE_DTYPES = {2: np.dtype("<u2"), 4: np.dtype("<u4")}
+_AGE_DTYPES: dict[int, np.dtype[np.unsignedinteger]] = {2: np.dtype("<u2"), 4: np.dtype("<u4")}
 _AGE_UNKNOWN = {2: 0xFFFF, 4: 0xFFFF_FFFF}
 _INT32_MAX = 2**31 - 1
 _UINT32_MAX = 2**32 - 1
@@ -106,7 +106,7 @@ def peek_kind(payload: bytes) -> int:
     return _check_header(payload, None, FLAG_PLAN)
 
 
-def _check_header(payload: bytes, kind: int | None, allowed_flags: int = 0) -> int:
+def _check_header(payload: bytes | memoryview, kind: int | None, allowed_flags: int = 0) -> int:
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise WireError(f"payload must be bytes, got {type(payload).__name__}")
     if len(payload) > MAX_PAYLOAD:

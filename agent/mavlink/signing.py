@@ -217,6 +217,8 @@ class Signing:
         s.link_id = self.link_id
         s.timestamp = start
         self._mav = mav
+        if self.store is None:
+            return
         try:
             self._persist(start + PERSIST_HEADROOM)
         except OSError as exc:

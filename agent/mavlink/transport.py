@@ -171,7 +171,8 @@ class UdpTransport:
                 info = socket.getaddrinfo(
                     endpoint.host, endpoint.port, socket.AF_INET, socket.SOCK_DGRAM
                 )
-                self._peer = info[0][4][:2]
+                host, port = info[0][4][:2]  # AF_INET: (host, port)
+                self._peer = (str(host), int(port))
             self._sock.setblocking(False)
         except OSError:
             self._sock.close()
@@ -244,7 +245,7 @@ class _StreamTransport:
         """What has arrived: None when nothing has, b"" when the other side closed."""
         raise NotImplementedError
 
-    def _write(self, data: bytes) -> int:
+    def _write(self, data: bytes | bytearray) -> int:
         """Write what the kernel takes of ``data`` now; returns how many bytes."""
         raise NotImplementedError
 
@@ -395,7 +396,7 @@ class TcpTransport(_StreamTransport):
         except (BlockingIOError, InterruptedError):
             return None
 
-    def _write(self, data: bytes) -> int:
+    def _write(self, data: bytes | bytearray) -> int:
         assert self._sock is not None
         return self._sock.send(data)
 
@@ -442,7 +443,7 @@ class SerialTransport(_StreamTransport):
             raise OSError(errno.EIO, str(exc)) from None
         return data or None
 
-    def _write(self, data: bytes) -> int:
+    def _write(self, data: bytes | bytearray) -> int:
         import serial
 
         try:
