@@ -16,8 +16,8 @@ from agent.codec.wire import WireError, decode_batch, decode_message_plan
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
 from agent.net import topics
+from agent.net.counters import Counters
 from agent.net.events import Event
-from agent.runtime.counters import Counters
 
 
 class InboxMode(StrEnum):

@@ -62,11 +62,11 @@ from agent.core.safety import (
 )
 from agent.core.units import from_ned_m, to_ned_m
 from agent.net import topics
+from agent.net.counters import Counters
 from agent.net.events import Event, WakeQueue, reply_callback, sample_callback
 from agent.net.inbox import INBOX_SOURCES, Heard, InboxMode
 from agent.net.topics import AgentAck, ControlError, decode_command, encode_agent_ack
 from agent.net.zenoh_config import ZenohOptions, open_session
-from agent.runtime.counters import Counters
 from agent.runtime.orders import Orders, decode_standing
 from agent.runtime.pacing import LockstepPacer, RealtimePacer, StepPlan
 

@@ -16,8 +16,8 @@ from agent.codec.mission import MissionSpec
 from agent.codec.wire import Tick
 from agent.core.controller import RobotState
 from agent.core.messages import RobotMessage
+from agent.net.counters import Counters
 from agent.net.inbox import Heard
-from agent.runtime.counters import Counters
 
 _UINT32 = 2**32
 

@@ -1,4 +1,6 @@
-"""What one robot process dropped or missed, by reason (sent with every telemetry sample)."""
+"""What one robot process dropped or missed, by reason (sent with every telemetry sample).
+
+In agent.net because the inbox counts what it drops; the runtime loop and pacers count the rest."""
 
 from __future__ import annotations
 
