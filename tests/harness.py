@@ -201,6 +201,26 @@ def small_mission(swarm: str, n: int, realtime: bool = False, scale_m: float = 1
     return MissionSpec(mission, swarm, mode, 0.1 if realtime else 1.0, scale_m)
 
 
+def robot_message(n: int = 4, sender: int = 1) -> Any:
+    """A RobotMessage of a swarm of ``n`` with one flood entry known (and one value inf)."""
+    from agent.core.consensus import ConsensusState, FloodTable
+    from agent.core.messages import RobotMessage
+
+    flood = FloodTable.empty(n)
+    flood.ages[1] = 3
+    flood.values[1] = (0.1, 0.2, float("inf"))
+    return RobotMessage(
+        sender=sender,
+        step=7,
+        position=(0.25, -0.5),
+        degree=2,
+        progress=1.5,
+        overspeed=ConsensusState(0.1, 0.2),
+        velocity=ConsensusState(0.3, 0.4),
+        flood=flood,
+    )
+
+
 def fake_telemetry(robot: int, step: int, position: tuple[float, float], r: float) -> bytes:
     """An agent's telemetry payload with what the ground station's metrics read: at
     ``position``, a square cell of half side r/2, nothing moving."""

@@ -3,7 +3,7 @@
 A :class:`MissionSpec` is the core's :class:`~agent.core.controller.Mission` (waypoints, parameters,
 method, leader) plus what the runtime needs around it: the swarm id, the time mode, the step
 period T [s], the metres of one normalised unit (``scale_m``) and, for the baselines, the
-operator's constant region speed.  It travels on ``swarm/<s>/mission`` (and is served by a
+operator's constant region speed.  It travels on ``.../mission`` (and is served by a
 queryable there for late joiners).
 
 JSON carries floats exactly (Python writes ``repr``, the shortest string that reads back to

@@ -19,7 +19,6 @@ payload that does not decode is dropped and counted; the counters go out with th
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import time
 from collections.abc import Callable
@@ -28,6 +27,7 @@ from typing import Any, Protocol
 
 import zenoh
 
+from agent.codec.control import ControlError
 from agent.codec.mission import (
     MissionError,
     MissionSpec,
@@ -36,6 +36,7 @@ from agent.codec.mission import (
     same_but_plan,
     with_plan,
 )
+from agent.codec.telemetry import encode_status, encode_telemetry
 from agent.codec.wire import (
     WireError,
     decode_tick,
@@ -64,7 +65,7 @@ from agent.core.units import from_ned_m, to_ned_m
 from agent.net import topics
 from agent.net.events import Event, WakeQueue, reply_callback, sample_callback
 from agent.net.inbox import INBOX_SOURCES, Heard, InboxMode
-from agent.net.topics import AgentAck, ControlError, decode_command, encode_agent_ack
+from agent.net.topics import AgentAck, decode_command, encode_agent_ack
 from agent.net.zenoh_config import ZenohOptions, open_session
 from agent.runtime.counters import Counters
 from agent.runtime.orders import Orders, decode_standing
@@ -125,21 +126,6 @@ class VehicleIO(Protocol):
 
 # ----------------------------------------------------------------------------------------
 # the robot
-
-
-def cell_json(out: StepOutput) -> dict[str, Any]:
-    cell = out.report.deploy.cell
-    return {
-        "center": list(cell.center),
-        "radius": cell.radius,
-        "vertices": [list(v) for v in cell.vertices],
-        "area": cell.area,
-        "centroid": None if cell.centroid is None else list(cell.centroid),
-    }
-
-
-def _finite_or_none(x: float) -> float | None:
-    return x if math.isfinite(x) else None
 
 
 class AgentRuntime:
@@ -436,37 +422,33 @@ class AgentRuntime:
     ) -> bytes:
         d = out.report.deploy
         latencies, self._latencies_ms = self._latencies_ms, []
-        return json.dumps(
-            {
-                "version": 1,
-                "robot": self.config.robot,
-                "step": plan.step,
-                "position": list(position),
-                "position_ned_m": [plan.position_ned[0], plan.position_ned[1]],
-                "time_boot_ms": plan.position_ned[2],
-                "target": list(out.target),
-                "setpoint": None if self._last_setpoint is None else list(self._last_setpoint),
-                "hold": None if self.hold is None else self.hold.value,
-                "progress": state.progress,
-                "progress_next": out.state.progress,
-                "v": out.state.velocity.x,
-                "o": out.state.overspeed.x,
-                "o_local": out.report.overspeed_local,
-                "v_lim": out.report.v_lim,
-                "n_i": _finite_or_none(d.n_i),
-                "d_i": d.d_i,
-                "e_i": d.e_i,
-                "cell": cell_json(out),
-                "neighbours": out.message.degree,
-                "flood_known": out.state.flood.count(),
-                "step_s": took_s,
-                "rx_latency_ms": [round(x, 3) for x in latencies],
-                "counters": self.counters.as_dict(),
-                "link": _link_stats(self.link),
-                "autopilot": self.link.autopilot_status(),
-            },
-            separators=(",", ":"),
-        ).encode()
+        return encode_telemetry(
+            robot=self.config.robot,
+            step=plan.step,
+            position=position,
+            position_ned_m=plan.position_ned[:2],
+            time_boot_ms=plan.position_ned[2],
+            target=out.target,
+            setpoint=self._last_setpoint,
+            hold=None if self.hold is None else self.hold.value,
+            progress=state.progress,
+            progress_next=out.state.progress,
+            v=out.state.velocity.x,
+            o=out.state.overspeed.x,
+            o_local=out.report.overspeed_local,
+            v_lim=out.report.v_lim,
+            n_i=d.n_i,
+            d_i=d.d_i,
+            e_i=d.e_i,
+            cell=d.cell,
+            neighbours=out.message.degree,
+            flood_known=out.state.flood.count(),
+            step_s=took_s,
+            rx_latency_ms=[round(x, 3) for x in latencies],
+            counters=self.counters.as_dict(),
+            link=_link_stats(self.link),
+            autopilot=self.link.autopilot_status(),
+        )
 
     # -- the loop
 
@@ -544,21 +526,17 @@ class AgentRuntime:
     def _publish_status(self, phase: str | None = None) -> None:
         """Counters also when no step runs (waiting for the mission, or stopped)."""
         self.status_pub.put(
-            json.dumps(
-                {
-                    "version": 1,
-                    "robot": self.config.robot,
-                    "phase": phase or self._phase(),
-                    "hold": None if self.hold is None else self.hold.value,
-                    "step": None if self.state is None else self.state.step,
-                    "revision": None if self.spec is None else self.spec.revision,
-                    "cmd_id": None if self.orders is None else self.orders.last_cmd_id,
-                    "counters": self.counters.as_dict(),
-                    "link": _link_stats(self.link),
-                    "autopilot": self.link.autopilot_status(),
-                },
-                separators=(",", ":"),
-            ).encode()
+            encode_status(
+                robot=self.config.robot,
+                phase=phase or self._phase(),
+                hold=None if self.hold is None else self.hold.value,
+                step=None if self.state is None else self.state.step,
+                revision=None if self.spec is None else self.spec.revision,
+                cmd_id=None if self.orders is None else self.orders.last_cmd_id,
+                counters=self.counters.as_dict(),
+                link=_link_stats(self.link),
+                autopilot=self.link.autopilot_status(),
+            )
         )
 
     # -- safety (agent.core.safety)

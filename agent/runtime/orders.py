@@ -12,9 +12,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
+from agent.codec.control import ControlError
 from agent.core.plan import Plan, merge
 from agent.net import topics
-from agent.net.topics import AgentAck, Command, ControlError, decode_command
+from agent.net.topics import AgentAck, Command, decode_command
 
 
 @dataclass

@@ -14,103 +14,26 @@ latest truth and telemetry of the robots that are alive.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections import defaultdict
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from agent.codec.control import ControlError
 from agent.codec.mission import MissionSpec, TimeMode
+from agent.codec.telemetry import Telemetry
+from agent.codec.truth import decode_truth
 from agent.core.cell import Cell, polygon_halfplanes
 from agent.core.controller import Method
 from agent.core.region import as_points, polygon_area, pose_distance
 from agent.core.units import from_ned_m
 from agent.net import topics
-from agent.net.topics import ControlError, decode_json_object
-from netsim.radio.truth import decode_truth
 from netsim.sim.metrics import cell_coverage, pair_stats, true_coverage
 from netsim.sim.simulator import SimConfig, SimResult, constant_speed_schedule
 
 Point = tuple[float, float]
-
-
-@dataclass(frozen=True, slots=True)
-class Telemetry:
-    """The part of an agent's telemetry the metrics need (plus its counters)."""
-
-    robot: int
-    step: int
-    progress: float
-    v: float
-    o: float
-    e_i: float
-    d_i: float
-    cell: Cell
-    counters: dict[str, int]
-    rx_latency_ms: tuple[float, ...]
-    step_s: float
-    raw: dict[str, Any] = field(repr=False, compare=False)
-    received_s: float = 0.0  #: monotonic time the monitor got it
-
-
-def _num(d: dict[str, Any], key: str) -> float:
-    value = d[key]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ControlError(f"telemetry: {key} must be a finite number")
-    return float(value)
-
-
-def _pt(value: Any) -> Point:
-    if not (isinstance(value, list) and len(value) == 2):
-        raise ControlError("telemetry: a point must be [x, y]")
-    x, y = value
-    if not all(isinstance(c, int | float) and not isinstance(c, bool) for c in (x, y)):
-        raise ControlError("telemetry: point coordinates must be numbers")
-    return (float(x), float(y))
-
-
-def decode_telemetry(key: str, payload: bytes) -> Telemetry:
-    """An agent's telemetry sample (raises ControlError)."""
-    d = decode_json_object(payload, "telemetry")
-    try:
-        if d.get("version") != 1:
-            raise ControlError("telemetry: unsupported version")
-        robot = d["robot"]
-        step = d["step"]
-        if not (isinstance(robot, int) and isinstance(step, int)) or robot != topics.agent_of(key):
-            raise ControlError("telemetry: robot must match the key")
-        c = d["cell"]
-        cell = Cell(
-            _pt(c["center"]),
-            float(c["radius"]),
-            tuple(_pt(v) for v in c["vertices"]),
-            float(c["area"]),
-            None if c["centroid"] is None else _pt(c["centroid"]),
-        )
-        counters = d["counters"]
-        if not isinstance(counters, dict):
-            raise ControlError("telemetry: counters must be an object")
-        latencies = tuple(float(x) for x in d.get("rx_latency_ms", []))
-        return Telemetry(
-            robot=robot,
-            step=step,
-            progress=_num(d, "progress"),
-            v=_num(d, "v"),
-            o=_num(d, "o"),
-            e_i=_num(d, "e_i"),
-            d_i=_num(d, "d_i"),
-            cell=cell,
-            counters=counters,
-            rx_latency_ms=latencies,
-            step_s=_num(d, "step_s"),
-            raw=d,
-        )
-    except (KeyError, TypeError, ValueError) as exc:
-        if isinstance(exc, ControlError):
-            raise
-        raise ControlError(f"telemetry: {exc!r}") from exc
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,7 +130,7 @@ class Monitor:
 
     def on_telemetry(self, key: str, payload: bytes, now_s: float) -> None:
         try:
-            t = decode_telemetry(key, payload)
+            t = topics.TELEMETRY.decode(key, payload)
         except ControlError:
             self.malformed["telemetry"] += 1
             return

@@ -3,10 +3,10 @@
 It computes the initial CVT deployment exactly as ``netsim.sim.simulator.run`` does (same seed, same
 start; positions through ``agent.core.units.vehicle_roundtrip``), then starts, each as its own OS
 process in its own process group: the embedded Zenoh router, the vehicle emulator, the relay
-(with the lockstep clock) and N agents.  It serves the mission on ``swarm/<s>/mission``,
+(with the lockstep clock) and N agents.  It serves the mission on ``.../mission``,
 watches truth and telemetry (:mod:`groundstation.launch.monitor`), injects the scenario's fault (or
 ``--kill-at``) by SIGKILLing agents, decides the end as the simulator does, sends
-``swarm/<s>/cmd/stop``, stops everything and prints the same summary as ``swarm sim``.
+``.../cmd/stop``, stops everything and prints the same summary as ``swarm sim``.
 
 Exit code: 0 mission success, 1 mission failure (or a child that crashed, or a stalled run),
 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child; a child that dies on its own
@@ -364,7 +364,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
             session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
             session.declare_subscriber(topics.status_all(s), sample_callback(q, "status")),
             session.liveliness().declare_subscriber(
-                f"swarm/{s}/alive/**", sample_callback(q, "alive"), history=True
+                topics.alive_any(s), sample_callback(q, "alive"), history=True
             ),
         ]
         positions_m = [list(to_ned_m(tuple(p), spec.scale_m)) for p in config.start_positions]

@@ -3,9 +3,9 @@ abort|status|serve``).
 
 Each invocation is short-lived: it asks the swarm's mission server
 (:mod:`groundstation.operator.mission_server`, inside ``swarm up`` or ``swarm gs serve``) on
-``swarm/<s>/gs/op`` and gets a definite answer or a clear error, then waits (``--timeout``)
+``.../gs/op`` and gets a definite answer or a clear error, then waits (``--timeout``)
 until every live agent has acknowledged the command or the new revision on
-``swarm/<s>/agent/<i>/ack``.  Exit codes: 0 done and acknowledged by every live agent;
+``.../agent/<i>/ack``.  Exit codes: 0 done and acknowledged by every live agent;
 1 no server, or some live agent did not acknowledge (listed); 2 bad input or a refused
 request (one line naming what and why).
 """
@@ -25,6 +25,7 @@ from typing import Any
 
 import zenoh
 
+from agent.codec.control import ControlError, decode_json_object
 from agent.codec.mission import (
     SWARM_ID,
     MissionError,
@@ -37,7 +38,7 @@ from agent.codec.mission import (
 from agent.core.controller import Method, Mission
 from agent.net import topics
 from agent.net.events import Event, WakeQueue, sample_callback
-from agent.net.topics import AgentAck, ControlError, decode_agent_ack
+from agent.net.topics import AgentAck, decode_agent_ack
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 
 OPS = ("mission", "waypoint", "start", "pause", "resume", "abort", "status", "serve")
@@ -178,7 +179,7 @@ class Link:
             if ok is None:
                 continue
             try:
-                answer = topics.decode_json_object(ok.payload.to_bytes(), "answer")
+                answer = decode_json_object(ok.payload.to_bytes(), "answer")
             except ControlError as exc:
                 raise NoServer(f"the mission server's answer is not valid: {exc}") from exc
             if not answer.get("ok"):

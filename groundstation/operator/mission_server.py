@@ -4,19 +4,19 @@ One :class:`MissionServer` per swarm holds the mission and its waypoint revision
 (:mod:`agent.core.plan`).  ``swarm up`` runs one inside its own process; ``swarm gs serve`` runs
 one alone (a field deployment without ``swarm up``).  It
 
-* serves the mission queryable ``swarm/<s>/mission``: late joiners and restarted agents get
+* serves the mission queryable ``.../mission``: late joiners and restarted agents get
   the current mission and revision from it;
-* answers the operator's requests on the queryable ``swarm/<s>/gs/op`` (one JSON object in,
+* answers the operator's requests on the queryable ``.../gs/op`` (one JSON object in,
   one JSON object out: ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``), so a
   short-lived CLI invocation (:mod:`groundstation.operator.commands`) gets a definite answer or a
   clear
   error; only the server edits the mission, so two operators cannot fork it;
-* sends every change with congestion control BLOCK: a new revision on ``swarm/<s>/mission``
-  (autonomous: every robot gets the whole list) or on ``swarm/<s>/agent/<i>/mission`` of a
+* sends every change with congestion control BLOCK: a new revision on ``.../mission``
+  (autonomous: every robot gets the whole list) or on ``.../agent/<i>/mission`` of a
   few robots only (teleoperated: it floods through the robots' own broadcasts), and the
-  commands ``start``/``pause``/``resume``/``abort`` on ``swarm/<s>/cmd/<name>`` with an id.
+  commands ``start``/``pause``/``resume``/``abort`` on ``.../cmd/<name>`` with an id.
 
-The agents acknowledge on ``swarm/<s>/agent/<i>/ack``; the CLI, not the server, waits for
+The agents acknowledge on ``.../agent/<i>/ack``; the CLI, not the server, waits for
 those, so the server never blocks.  Zenoh callbacks only enqueue; :meth:`poll` handles the
 requests in the owner's loop.
 """
@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from agent.codec.control import ControlError, decode_json_object
 from agent.codec.mission import (
     MissionError,
     MissionSpec,
@@ -49,7 +50,7 @@ from agent.core.plan import EditError, Plan, append, clear_after, current_waypoi
 from agent.core.region import Pose
 from agent.net import topics
 from agent.net.events import Event, WakeQueue
-from agent.net.topics import Command, ControlError, decode_json_object, encode_command
+from agent.net.topics import Command, encode_command
 
 Log = Callable[[str], None]
 BLOCK = zenoh.CongestionControl.BLOCK

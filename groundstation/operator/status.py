@@ -20,14 +20,14 @@ from typing import Any
 
 import numpy as np
 
+from agent.codec.control import ControlError, decode_json_object
 from agent.codec.mission import MissionError, mission_from_dict
+from agent.codec.telemetry import Telemetry
 from agent.core.cell import polygon_halfplanes
 from agent.core.plan import current_waypoint
 from agent.core.region import as_points, polygon_area
 from agent.net import topics
 from agent.net.events import Event
-from agent.net.topics import ControlError, decode_json_object
-from groundstation.launch.monitor import Telemetry, decode_telemetry
 from groundstation.operator.commands import Link, NoServer, UsageError
 from netsim.sim.metrics import cell_coverage
 
@@ -52,7 +52,7 @@ class Watch:
     def _on_event(self, event: Event) -> None:
         try:
             if event.kind == "telemetry":
-                t = decode_telemetry(event.key, event.payload)
+                t = topics.TELEMETRY.decode(event.key, event.payload)
                 self.telemetry[t.robot] = t
             elif event.kind == "status":
                 robot = topics.agent_of(event.key)

@@ -1,7 +1,8 @@
 """The per-step metrics of a swarm from its recorded (or live) samples, one way for both.
 
-:class:`Derivation` takes the swarm's samples by topic (the MCAP topic: the Zenoh key without
-``swarm/<s>``), in the order they arrived, each with its receive time, and feeds a
+:class:`Derivation` takes the swarm's samples by topic (the MCAP topic: ``/`` and the Zenoh
+key relative to the swarm, :func:`agent.net.topics.relative`), in the order they arrived,
+each with its receive time, and feeds a
 :class:`groundstation.launch.monitor.Monitor` exactly as ``swarm up`` does: the mission starts it,
 truth and telemetry fill its steps, the ground station's acknowledgements remove the robots it
 killed after their step, and a robot's liveliness end counts only :data:`DEAD_GRACE_S` after
@@ -15,12 +16,13 @@ never read here.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, TypeVar
 
+from agent.codec.control import ControlError
 from agent.codec.mission import MissionError, MissionSpec, decode_mission, same_but_plan
-from agent.net.topics import ControlError, decode_ack
+from agent.net import topics
+from agent.net.topics import decode_ack
 
 if TYPE_CHECKING:
     from groundstation.launch.monitor import Monitor, Row
@@ -32,8 +34,8 @@ DEAD_GRACE_S = 1.0
 #: a lockstep step is computed without the robots still missing this long after its first data
 ROW_DEADLINE_S = 11.0
 
-_TELEMETRY = re.compile(r"/agent/\d+/telemetry")
-_AGENT_MISSION = re.compile(r"/agent/\d+/mission")  #: a teleoperated revision (mission_server)
+_TELEMETRY = topics.TELEMETRY.mcap_pattern()
+_AGENT_MISSION = topics.AGENT_MISSION.mcap_pattern()  #: a teleoperated revision (mission_server)
 
 
 @dataclass(frozen=True)
@@ -127,7 +129,7 @@ class Derivation:
             elif topic == "/truth":
                 self.monitor.on_truth(payload)
             elif _TELEMETRY.fullmatch(topic):
-                key = f"swarm/{self.monitor.spec.swarm}{topic}"
+                key = topics.key(self.monitor.spec.swarm, topic[1:])
                 self.monitor.on_telemetry(key, payload, now_s)
             elif topic == "/ground/ack":  # removed after row ack.step, as swarm up does
                 ack = decode_ack(payload)
@@ -141,7 +143,7 @@ class Derivation:
             self.malformed[topic] = self.malformed.get(topic, 0) + 1
 
     def on_alive(self, key: str, alive: bool, now_s: float) -> None:
-        """A liveliness change of ``swarm/<s>/alive/<role>/<i>``."""
+        """A liveliness change of a token :data:`agent.net.topics.ALIVE`."""
         if self.monitor is None:
             self.early_alive[key] = (alive, now_s)
             return

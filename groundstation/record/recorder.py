@@ -1,20 +1,19 @@
 """``swarm gs record FILE.mcap``: every topic of a swarm into one MCAP file; ``swarm gs recover``.
 
 Why the ``mcap`` library and not foxglove-sdk's writer: the binary payloads
-(``agent/codec/wire.py``,
-``netsim/radio/truth.py``) must be kept byte for byte under our own schema names (encoding
-``cvt-swarm-wire/1``, ``cvt-swarm-truth/1``), so a report can re-decode exactly what travelled;
-``mcap`` writes any schema, and gives explicit control of chunking and flushing.  Next to each
-binary channel a JSON mirror (``.../decoded``) carries the decoded fields for a viewer.
+(``agent/codec/wire.py``, ``agent/codec/truth.py``) must be kept byte for byte under our own
+schema names (encoding ``cvt-swarm-wire/1``, ``cvt-swarm-truth/1``), so a report can re-decode
+exactly what travelled; ``mcap`` writes any schema, and gives explicit control of chunking and
+flushing.  Next to each binary channel a JSON mirror (``.../decoded``) carries the decoded
+fields for a viewer.
 
-Channels (MCAP topic = the Zenoh key without ``swarm/<s>``; the swarm id is file metadata):
+Channels (MCAP topic = the Zenoh key relative to the swarm, :func:`agent.net.topics.relative`;
+the swarm id is file metadata):
 
-* one channel per key, one schema per key family: ``/agent/<i>/tx`` (wire message),
-  ``/agent/<i>/rx`` (wire batch), ``/clock`` (wire tick), ``/truth`` (truth codec), all raw;
-  ``/agent/<i>/telemetry``, ``/agent/<i>/status``, ``/mission``, ``/relay/done``,
-  ``/relay/stats``, ``/vehicles/stats``, ``/ground/ack``, ``/cmd/<name>`` as JSON with a
-  JSON Schema.  Per key, not per family, because the receiver of an rx batch is only in its
-  key.
+* one channel per key, with the schema of its topic in :data:`agent.net.topics.TOPICS`
+  (docs/topics.md): ``/agent/<i>/tx``, ``/agent/<i>/rx``, ``/clock``, ``/truth`` raw, the
+  JSON reports with a JSON Schema, any other key as ``cvt_swarm.Other`` (JSON) or raw.  Per
+  key, not per topic, because the receiver of an rx batch is only in its key.
 * decoded mirrors (JSON): ``/agent/<i>/tx/decoded``, ``/agent/<i>/rx/decoded`` (step,
   receiver, senders: the relay's delivery graph), ``/truth/decoded``, ``/clock/decoded``.
 * ``/alive``: liveliness changes; ``/derived/metrics``: one row per step (coverage, n_min,
@@ -40,7 +39,6 @@ import argparse
 import contextlib
 import json
 import math
-import re
 import signal
 import sys
 import threading
@@ -58,7 +56,14 @@ from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from agent.codec import wire
+from agent.codec.control import (
+    INTEGER,
+    INTEGERS,
+    NUMBER,
+    POINT,
+    STRING,
+    schema_object,
+)
 from agent.codec.mission import SWARM_ID
 from agent.core.consensus import UNKNOWN_AGE
 from agent.net import topics
@@ -66,13 +71,10 @@ from agent.net.events import WakeQueue, sample_callback
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.live import LiveError, LiveView
-from netsim.radio.truth import decode_truth
 
 FLUSH_S = 0.5  #: close and write the chunk in progress at least this often
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
-WIRE_ENCODING = f"cvt-swarm-wire/{wire.VERSION}"
-TRUTH_ENCODING = "cvt-swarm-truth/1"
-READY_ROLE = "recorder"  #: liveliness ``swarm/<s>/alive/recorder/0`` once subscribed
+READY_ROLE = "recorder"  #: liveliness ``.../alive/recorder/0`` once subscribed
 
 
 class UsageError(ValueError):
@@ -83,91 +85,52 @@ class UsageError(ValueError):
 # schemas
 
 
-def _obj(**props: Any) -> dict[str, Any]:
-    return {"type": "object", "properties": props}
-
-
-_NUM = {"type": "number"}
-_INT = {"type": "integer"}
-_STR = {"type": "string"}
-_PT = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
-_INTS = {"type": "array", "items": _INT}
-
-#: JSON families: (name, key pattern relative to swarm/<s>/, JSON Schema)
-_JSON_FAMILIES: list[tuple[str, str, dict[str, Any]]] = [
-    ("cvt_swarm.Mission", r"mission", _obj(version=_INT, swarm=_STR, time_mode=_STR)),
-    (
-        "cvt_swarm.Telemetry",
-        r"agent/\d+/telemetry",
-        _obj(
-            robot=_INT,
-            step=_INT,
-            position=_PT,
-            target=_PT,
-            progress=_NUM,
-            v=_NUM,
-            o=_NUM,
-            n_i=_NUM,
-            d_i=_NUM,
-            e_i=_NUM,
-            cell={"type": "object"},
-            counters={"type": "object"},
-        ),
-    ),
-    ("cvt_swarm.Status", r"agent/\d+/status", _obj(phase=_STR, step=_INT)),
-    ("cvt_swarm.RelayDone", r"relay/done", _obj(step=_INT, included=_INTS, late=_INTS, dead=_INTS)),
-    ("cvt_swarm.RelayStats", r"relay/stats", _obj(delivered=_INT, lost=_INT, cut=_INT)),
-    ("cvt_swarm.Ack", r"ground/ack", _obj(step=_INT, removed=_INTS)),
-    ("cvt_swarm.VehicleStats", r"vehicles/stats", {"type": "object"}),
-    ("cvt_swarm.Command", r"cmd/[A-Za-z0-9_]+", _obj(cmd=_STR, reason=_STR, at_unix_s=_NUM)),
-]
-
-#: binary families: (name, key pattern, encoding, description stored as the schema data)
-_RAW_FAMILIES: list[tuple[str, str, str, str]] = [
-    ("cvt_swarm.wire.Message", r"agent/\d+/tx", WIRE_ENCODING, "agent/codec/wire.py KIND_MESSAGE"),
-    ("cvt_swarm.wire.Batch", r"agent/\d+/rx", WIRE_ENCODING, "agent/codec/wire.py KIND_BATCH"),
-    ("cvt_swarm.wire.Tick", r"clock", WIRE_ENCODING, "agent/codec/wire.py KIND_TICK"),
-    ("cvt_swarm.Truth", r"truth", TRUTH_ENCODING, "netsim/radio/truth.py"),
-]
-
 _DECODED_SCHEMAS: dict[str, dict[str, Any]] = {
-    "cvt_swarm.decoded.Message": _obj(
-        sender=_INT,
-        step=_INT,
-        position=_PT,
-        degree=_INT,
-        progress=_NUM,
-        overspeed=_obj(x=_NUM, z=_NUM),
-        velocity=_obj(x=_NUM, z=_NUM),
-        region_stamp=_INT,
-        region_progress=_NUM,
-        region_progress_prev=_NUM,
-        flood=_obj(ages={"type": "array"}, values={"type": "array"}),
+    "cvt_swarm.decoded.Message": schema_object(
+        sender=INTEGER,
+        step=INTEGER,
+        position=POINT,
+        degree=INTEGER,
+        progress=NUMBER,
+        overspeed=schema_object(x=NUMBER, z=NUMBER),
+        velocity=schema_object(x=NUMBER, z=NUMBER),
+        region_stamp=INTEGER,
+        region_progress=NUMBER,
+        region_progress_prev=NUMBER,
+        flood=schema_object(ages={"type": "array"}, values={"type": "array"}),
     ),
-    "cvt_swarm.decoded.Batch": _obj(step=_INT, receiver=_INT, senders=_INTS, sent_ns=_INTS),
-    "cvt_swarm.decoded.Tick": _obj(step=_INT, broadcast=_NUM),
-    "cvt_swarm.decoded.Truth": _obj(
-        stamp=_INT,
-        vehicles={"type": "array", "items": _obj(index=_INT, north_m=_NUM, east_m=_NUM)},
+    "cvt_swarm.decoded.Batch": schema_object(
+        step=INTEGER, receiver=INTEGER, senders=INTEGERS, sent_ns=INTEGERS
     ),
-    "cvt_swarm.Alive": _obj(key=_STR, role=_STR, id=_INT, alive={"type": "boolean"}),
-    "cvt_swarm.Metrics": _obj(  # netsim.sim.simulator.METRIC_COLUMNS, and who was in the step
-        step=_INT,
-        alive=_INT,
-        progress=_NUM,
-        progress_spread=_NUM,
-        coverage_disk=_NUM,
-        coverage_cell=_NUM,
-        n_min=_NUM,
-        e_max=_NUM,
-        d_max=_NUM,
-        region_d=_NUM,
+    "cvt_swarm.decoded.Tick": schema_object(step=INTEGER, broadcast=NUMBER),
+    "cvt_swarm.decoded.Truth": schema_object(
+        stamp=INTEGER,
+        vehicles={
+            "type": "array",
+            "items": schema_object(index=INTEGER, north_m=NUMBER, east_m=NUMBER),
+        },
+    ),
+    "cvt_swarm.Alive": schema_object(
+        key=STRING, role=STRING, id=INTEGER, alive={"type": "boolean"}
+    ),
+    # netsim.sim.simulator.METRIC_COLUMNS, and who was in the step
+    "cvt_swarm.Metrics": schema_object(
+        step=INTEGER,
+        alive=INTEGER,
+        progress=NUMBER,
+        progress_spread=NUMBER,
+        coverage_disk=NUMBER,
+        coverage_cell=NUMBER,
+        n_min=NUMBER,
+        e_max=NUMBER,
+        d_max=NUMBER,
+        region_d=NUMBER,
         connected={"type": "boolean"},
-        collisions=_INT,
-        residual=_NUM,
-        v=_NUM,
-        o=_NUM,
-        live=_INTS,
+        collisions=INTEGER,
+        residual=NUMBER,
+        v=NUMBER,
+        o=NUMBER,
+        live=INTEGERS,
     ),
     "cvt_swarm.Other": {"type": "object"},
 }
@@ -209,22 +172,12 @@ def _sent_ns(attachment: bytes | None, count: int) -> list[int]:
 # the writer side (no Zenoh: testable on its own)
 
 
-@dataclass
-class _Family:
-    name: str
-    pattern: re.Pattern[str]
-    encoding: str  #: the channel's message encoding
-    schema_encoding: str
-    schema_data: bytes
-    decode: Callable[[str, bytes, bytes | None], tuple[str, Any] | None] | None = None
-
-
 def _decode_tx(key: str, payload: bytes, att: bytes | None) -> tuple[str, Any]:
-    return "cvt_swarm.decoded.Message", _message_json(wire.decode_message(payload))
+    return "cvt_swarm.decoded.Message", _message_json(topics.TX.decode(key, payload))
 
 
 def _decode_rx(key: str, payload: bytes, att: bytes | None) -> tuple[str, Any]:
-    batch = wire.decode_batch(payload)
+    batch = topics.RX.decode(key, payload)
     senders = [m.sender for m in batch.messages]
     return "cvt_swarm.decoded.Batch", {
         "step": batch.step,
@@ -235,34 +188,23 @@ def _decode_rx(key: str, payload: bytes, att: bytes | None) -> tuple[str, Any]:
 
 
 def _decode_tick(key: str, payload: bytes, att: bytes | None) -> tuple[str, Any]:
-    tick = wire.decode_tick(payload)
+    tick = topics.CLOCK_TICK.decode(key, payload)
     return "cvt_swarm.decoded.Tick", {"step": tick.step, "broadcast": tick.broadcast}
 
 
 def _decode_truth(key: str, payload: bytes, att: bytes | None) -> tuple[str, Any]:
-    stamp, items = decode_truth(payload)
+    stamp, items = topics.TRUTH.decode(key, payload)
     vehicles = [{"index": i, "north_m": n, "east_m": e} for i, n, e in items]
     return "cvt_swarm.decoded.Truth", {"stamp": stamp, "vehicles": vehicles}
 
 
-_DECODERS = {
-    "cvt_swarm.wire.Message": _decode_tx,
-    "cvt_swarm.wire.Batch": _decode_rx,
-    "cvt_swarm.wire.Tick": _decode_tick,
-    "cvt_swarm.Truth": _decode_truth,
+#: the JSON mirror of each binary topic, by its schema name
+_DECODERS: dict[str, Callable[[str, bytes, bytes | None], tuple[str, Any]]] = {
+    topics.TX.schema.name: _decode_tx,
+    topics.RX.schema.name: _decode_rx,
+    topics.CLOCK_TICK.schema.name: _decode_tick,
+    topics.TRUTH.schema.name: _decode_truth,
 }
-
-
-def _families() -> list[_Family]:
-    out = [
-        _Family(name, re.compile(pat), "json", "jsonschema", _dumps(schema))
-        for name, pat, schema in _JSON_FAMILIES
-    ]
-    out += [
-        _Family(name, re.compile(pat), enc, enc, f"{name}: {text}".encode(), _DECODERS[name])
-        for name, pat, enc, text in _RAW_FAMILIES
-    ]
-    return out
 
 
 class Recorder:
@@ -276,14 +218,14 @@ class Recorder:
         run_meta: dict[str, str] | None = None,
     ) -> None:
         self.swarm = swarm
-        self.prefix = f"swarm/{swarm}/"
         compression = CompressionType.ZSTD
         self.writer = Writer(stream, chunk_size=CHUNK_BYTES, compression=compression)
         self.writer.start(profile="", library="cvt-swarm recorder")
         self.writer.add_metadata("swarm", {"swarm": swarm, "started_ns": str(time.time_ns())})
         if run_meta:  # the run's settings beyond the mission (groundstation.record.derive.RunInfo)
             self.writer.add_metadata("run", dict(run_meta))
-        self.families = _families()
+        #: the topics the recorder has a schema for (the rest: ``cvt_swarm.Other`` or raw)
+        self.known = [(t.pattern(), t.schema) for t in topics.TOPICS if t.schema is not None]
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         self.sequence: Counter[int] = Counter()
@@ -337,13 +279,13 @@ class Recorder:
         self, received_ns: int, key: str, payload: bytes, attachment: bytes | None = None
     ) -> None:
         self.latest_ns = max(self.latest_ns, received_ns)
-        rel = key[len(self.prefix) :] if key.startswith(self.prefix) else key
+        rel = topics.relative(self.swarm, key)
         topic = "/" + rel
         pub_ns = received_ns
         if attachment is not None and len(attachment) == 8:
             pub_ns = int.from_bytes(attachment, "little")
-        family = next((f for f in self.families if f.pattern.fullmatch(rel)), None)
-        if family is None:  # a topic this recorder does not know: JSON if it parses, else raw
+        schema = next((s for pattern, s in self.known if pattern.fullmatch(rel)), None)
+        if schema is None:  # a topic this recorder does not know: JSON if it parses, else raw
             try:
                 json.loads(payload)
                 cid = self._json_channel(topic, "cvt_swarm.Other")
@@ -352,19 +294,20 @@ class Recorder:
             self._write(cid, topic, payload, received_ns, pub_ns)
             return
         cid = self._channel(
-            topic, family.name, family.encoding, family.schema_encoding, family.schema_data
+            topic, schema.name, schema.message_encoding, schema.encoding, schema.data
         )
         self._write(cid, topic, payload, received_ns, pub_ns)
-        if family.decode is not None:
+        decode = _DECODERS.get(schema.name)
+        if decode is not None:
             try:
-                schema, obj = family.decode(key, payload, attachment)
+                mirror, obj = decode(key, payload, attachment)
                 data = _dumps(obj)
             except ValueError:  # WireError, truth errors, a non-finite value
                 self.malformed[topic] += 1
             else:
                 dtopic = topic + "/decoded"
-                self._write(self._json_channel(dtopic, schema), dtopic, data, received_ns, pub_ns)
-                if self.derived and schema == "cvt_swarm.decoded.Batch":  # heard at step + 1
+                self._write(self._json_channel(dtopic, mirror), dtopic, data, received_ns, pub_ns)
+                if self.derived and mirror == "cvt_swarm.decoded.Batch":  # heard at step + 1
                     pairs = ((obj["receiver"], j) for j in obj["senders"])
                     self.heard.setdefault(obj["step"] + 1, set()).update(pairs)
         if self.derived:
@@ -541,10 +484,10 @@ def record(
                 raise UsageError(str(exc)) from None
             log(f"recorder: Foxglove live view on {rec.live.url}")
         session = session_factory()
-        keep.append(session.declare_subscriber(f"swarm/{swarm}/**", sample_callback(q, "s")))
+        keep.append(session.declare_subscriber(topics.everything(swarm), sample_callback(q, "s")))
         keep.append(
             session.liveliness().declare_subscriber(
-                f"swarm/{swarm}/alive/**", sample_callback(q, "alive"), history=True
+                topics.alive_any(swarm), sample_callback(q, "alive"), history=True
             )
         )
         got = sample_callback(q, "s")

@@ -28,14 +28,16 @@ from typing import Any
 import numpy as np
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata
 
+from agent.net.topics import TELEMETRY
 from groundstation.analysis.summary import format_summary
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.recorder import UsageError, _Parser, mcap_records, open_mcap
 from netsim.sim.simulator import SimResult, write_metrics_csv
 
 RUN_METADATA = "run"  #: the MCAP metadata record with the run's settings (``RunInfo``)
-#: the topics the report reads (the rest of the recording is for viewers)
+#: the topics the report reads (the rest of the recording is for viewers), and telemetry
 INPUT_TOPICS = ("/mission", "/truth", "/ground/ack", "/alive")
+_TELEMETRY = TELEMETRY.mcap_pattern()
 #: what the recorder writes itself besides each received sample (not one of its events)
 _WRITTEN_BY_RECORDER = ("/derived/", "/scene/")
 
@@ -54,7 +56,7 @@ class Recording:
 
 
 def _wanted(topic: str) -> bool:
-    return topic in INPUT_TOPICS or (topic.startswith("/agent/") and topic.endswith("/telemetry"))
+    return topic in INPUT_TOPICS or _TELEMETRY.fullmatch(topic) is not None
 
 
 def _received(topic: str) -> bool:

@@ -2,7 +2,7 @@
 
 Runs inside ``swarm netsim`` by default (the relay hands it each step it completes); with
 ``swarm netsim --no-clock`` it runs as its own process (``python -m netsim.radio.clock``) and hears
-``swarm/<s>/relay/done`` instead.  A tick is ``agent.codec.wire.Tick``: the step and, for the
+``.../relay/done`` instead.  A tick is ``agent.codec.wire.Tick``: the step and, for the
 baselines, the operator's true region pose at that step (the constant-speed schedule of
 ``netsim.sim.simulator``), which only the robots that are told it use (all for Lloyd, the leader for
 [14]).  Realtime missions need no clock: robots step on their own wall clock.
@@ -15,56 +15,19 @@ token went away.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 
+from agent.codec.control import ControlError
 from agent.codec.mission import MissionError, MissionSpec, TimeMode, decode_mission
 from agent.codec.wire import Tick, encode_tick
 from agent.core.controller import Method
 from agent.net import topics
 from agent.net.events import WakeQueue, reply_callback, sample_callback
-from agent.net.topics import ControlError, decode_json_object
+from agent.net.topics import decode_done
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
 from netsim.sim.simulator import constant_speed_schedule
-
-
-@dataclass(frozen=True, slots=True)
-class Done:
-    step: int
-    included: tuple[int, ...]
-    late: tuple[int, ...] = ()
-    dead: tuple[int, ...] = ()
-
-
-def encode_done(
-    step: int, included: Sequence[int], late: Sequence[int], dead: Sequence[int]
-) -> bytes:
-    return json.dumps(
-        {"step": step, "included": list(included), "late": list(late), "dead": list(dead)},
-        separators=(",", ":"),
-    ).encode()
-
-
-def decode_done(payload: bytes) -> Done:
-    """A relay/done report (raises ControlError)."""
-    data = decode_json_object(payload, "relay done")
-    if set(data) != {"step", "included", "late", "dead"}:
-        raise ControlError("relay done: expected keys step, included, late, dead")
-    step = data["step"]
-    if isinstance(step, bool) or not isinstance(step, int) or step < -1:
-        raise ControlError("relay done: step must be an integer >= -1")
-    lists = []
-    for name in ("included", "late", "dead"):
-        value = data[name]
-        if not isinstance(value, list) or not all(
-            isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in value
-        ):
-            raise ControlError(f"relay done: {name} must be a list of robot ids")
-        lists.append(tuple(value))
-    return Done(step, *lists)
 
 
 class Clock:

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from agent.codec.control import ControlError
 from agent.codec.mission import (
     SWARM_ID,
     MissionError,
@@ -45,15 +46,15 @@ from agent.codec.mission import (
     decode_mission,
     same_but_plan,
 )
+from agent.codec.truth import decode_truth
 from agent.codec.wire import WireError, decode_message, encode_batch
 from agent.core.units import from_ned_m
 from agent.net import topics
 from agent.net.events import Event, WakeQueue, reply_callback, sample_callback
-from agent.net.topics import ControlError, decode_ack, decode_command
+from agent.net.topics import decode_ack, decode_command, encode_done
 from agent.net.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
-from netsim.radio.clock import Clock, encode_done
-from netsim.radio.truth import decode_truth
+from netsim.radio.clock import Clock
 
 Log = Callable[[str], None]
 Point = tuple[float, float]
@@ -513,7 +514,7 @@ def run(config: RelayConfig, log: Log) -> int:
                 session.get(topics.mission(s), reply_callback(q, "mission"), timeout=5.0)
                 next_query = now + 2.0
             if now >= next_stats:
-                stats_pub.put(json.dumps(relay.stats(), separators=(",", ":")).encode())
+                stats_pub.put(topics.RELAY_STATS.encode(relay.stats()))
                 next_stats = now + config.stats_period_s
             q.wait(min(relay.wait_s(now), max(0.0, next_stats - now)))
         log("stopped: stop command")
@@ -523,7 +524,7 @@ def run(config: RelayConfig, log: Log) -> int:
         return 130
     finally:
         stats = relay.stats()
-        stats_pub.put(json.dumps(stats, separators=(",", ":")).encode())
+        stats_pub.put(topics.RELAY_STATS.encode(stats))
         log(
             f"totals: delivered {stats['delivered']}, lost {stats['dropped_loss']}, "
             f"cut {stats['dropped_partition']}, malformed {json.dumps(stats['malformed'])}"

@@ -44,8 +44,8 @@ another frame or no position) is dropped and counted, never fatal.  With ``--sig
 every vehicle signs what it sends (MAVLink 2 signing, :mod:`agent.mavlink.signing`) and rejects
 unsigned and wrongly signed frames, counting them (``unsigned``, ``bad_signature``); its own
 timestamps start from the wall clock (it keeps no state file).  The counters are logged on
-exit and published as JSON on ``swarm/<s>/vehicles/stats`` every second.  Liveliness tokens
-``swarm/<s>/alive/vehicle/<i>`` say which vehicles are up.  SIGINT/SIGTERM stop it cleanly.
+exit and published as JSON on ``.../vehicles/stats`` every second.  Liveliness tokens
+``.../alive/vehicle/<i>`` say which vehicles are up.  SIGINT/SIGTERM stop it cleanly.
 """
 
 from __future__ import annotations
@@ -71,6 +71,7 @@ from types import FrameType
 
 import numpy as np
 
+from agent.codec.truth import TruthItem, encode_truth
 from agent.mavlink.codec import (
     AUTOPILOT_COMPONENT,
     POSITION_IGNORE_BITS,
@@ -82,8 +83,8 @@ from agent.mavlink.codec import (
 )
 from agent.mavlink.setup import mavlink
 from agent.mavlink.signing import Signing, SigningError, load_key
+from agent.net import topics
 from agent.net.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
-from netsim.radio.truth import TruthItem, encode_truth
 from netsim.vehicle.autopilot import (
     GEODETIC_ORIGIN,
     Autopilot,
@@ -309,7 +310,7 @@ class VehicleEmulator:
     Construction binds every socket (raising :class:`PortInUseError` on a taken port); nothing
     is sent until :meth:`run`.  :meth:`stop` may be called from another thread or a signal
     handler.  ``publish_truth`` / ``publish_stats`` receive encoded payloads (truth:
-    :mod:`netsim.radio.truth`; stats: JSON); they run on the loop's thread.
+    :mod:`agent.codec.truth`; stats: JSON); they run on the loop's thread.
     """
 
     def __init__(
@@ -407,7 +408,7 @@ class VehicleEmulator:
         return total_counters(v.autopilot for v in self.vehicles)
 
     def stats_json(self) -> bytes:
-        """The JSON published on ``swarm/<s>/vehicles/stats``: totals, and the vehicles that
+        """The JSON published on ``.../vehicles/stats``: totals, and the vehicles that
         dropped anything."""
         doc = {
             "pid": os.getpid(),
@@ -421,7 +422,7 @@ class VehicleEmulator:
                 str(v.index): v.stats.dropped for v in self.vehicles if v.stats.dropped
             },
         }
-        return json.dumps(doc, separators=(",", ":")).encode()
+        return topics.VEHICLE_STATS.encode(doc)
 
     # --- the loop -------------------------------------------------------------------------
 
@@ -899,22 +900,22 @@ def run(config: VehiclesConfig, log: Log | None = None) -> int:
             import zenoh  # here, so that --no-zenoh never needs a router
 
             session = open_session(config.zenoh, say)
-            prefix = f"swarm/{config.swarm}"
             truth_pub = session.declare_publisher(
-                f"{prefix}/truth",
+                topics.truth(config.swarm),
                 congestion_control=zenoh.CongestionControl.BLOCK
                 if config.time_mode is TimeMode.LOCKSTEP  # the relay gates on every sample
                 else zenoh.CongestionControl.DROP,  # realtime: the next sample supersedes it
             )
             stats_pub = session.declare_publisher(
-                f"{prefix}/vehicles/stats", congestion_control=zenoh.CongestionControl.DROP
+                topics.vehicle_stats(config.swarm),
+                congestion_control=zenoh.CongestionControl.DROP,
             )
             emulator.set_outputs(
                 publish_truth=_zenoh_put(truth_pub.put, "truth", say),
                 publish_stats=_zenoh_put(stats_pub.put, "stats", say),
             )
             tokens = [
-                session.liveliness().declare_token(f"{prefix}/alive/vehicle/{v.index}")
+                session.liveliness().declare_token(topics.alive(config.swarm, "vehicle", v.index))
                 for v in emulator.vehicles
             ]
         mode = (

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from harness import emulator_thread, wait_for
 
+from agent.codec.truth import decode_truth
 from agent.core.units import vehicle_roundtrip
 from agent.mavlink.codec import (
     AUTOPILOT_COMPONENT,
@@ -25,7 +26,6 @@ from agent.mavlink.codec import (
 )
 from agent.mavlink.link import VehicleLink, parse_endpoint
 from agent.mavlink.setup import import_mavutil, mavlink
-from netsim.radio.truth import decode_truth
 from netsim.vehicle.autopilot import AutopilotOptions
 from netsim.vehicle.emulator import VehiclesConfig
 

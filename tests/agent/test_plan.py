@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agent.codec.control import ControlError
 from agent.core.plan import (
     EditError,
     Plan,
@@ -19,7 +20,7 @@ from agent.core.plan import (
     same_pose,
 )
 from agent.core.region import Pose, Trajectory
-from agent.net.topics import Command, ControlError
+from agent.net.topics import Command
 from agent.runtime.orders import Orders, decode_standing
 
 SQUARE = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])

@@ -6,6 +6,7 @@ import struct
 
 import numpy as np
 import pytest
+from harness import robot_message
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -110,24 +111,8 @@ def test_tick_round_trip(step: int, broadcast: float | None) -> None:
     assert decode_tick(encode_tick(Tick(step, broadcast))) == Tick(step, broadcast)
 
 
-def _message(n: int = 4) -> RobotMessage:
-    flood = FloodTable.empty(n)
-    flood.ages[1] = 3
-    flood.values[1] = (0.1, 0.2, float("inf"))
-    return RobotMessage(
-        sender=1,
-        step=7,
-        position=(0.25, -0.5),
-        degree=2,
-        progress=1.5,
-        overspeed=ConsensusState(0.1, 0.2),
-        velocity=ConsensusState(0.3, 0.4),
-        flood=flood,
-    )
-
-
 def test_small_ages_take_two_bytes_and_large_ones_four() -> None:
-    small = encode_message(_message(10))
+    small = encode_message(robot_message(10))
     big_flood = FloodTable.empty(10)
     big_flood.ages[0] = 70_000
     big = encode_message(
@@ -155,11 +140,11 @@ def test_small_ages_take_two_bytes_and_large_ones_four() -> None:
 )
 def test_bad_messages_are_rejected(mutate, match: str) -> None:
     with pytest.raises(WireError, match=match):
-        decode_message(mutate(encode_message(_message())))
+        decode_message(mutate(encode_message(robot_message())))
 
 
 def test_non_finite_and_absurd_values_are_rejected() -> None:
-    good = bytearray(encode_message(_message()))
+    good = bytearray(encode_message(robot_message()))
     # position.x sits right after header (8) + sender (4) + step (8)
     bad = good.copy()
     bad[20:28] = struct.pack("<d", float("nan"))
@@ -181,7 +166,7 @@ def test_non_finite_and_absurd_values_are_rejected() -> None:
 
 
 def test_bad_batches_and_ticks_are_rejected() -> None:
-    one = encode_message(_message())
+    one = encode_message(robot_message())
     batch = encode_batch(3, [one, one])
     for cut in (len(batch) - 1, len(batch) - len(one), 20, 9):
         with pytest.raises(WireError, match="truncated"):
@@ -249,7 +234,7 @@ def _corridor_plan(revision: int = 3) -> Plan:
 
 
 def test_a_flooded_plan_rides_on_the_message_and_leaves_it_unchanged() -> None:
-    m = _message()
+    m = robot_message()
     plan = _corridor_plan()
     bare = encode_message(m)
     carried = encode_message(m, plan)
@@ -275,6 +260,6 @@ def test_a_flooded_plan_rides_on_the_message_and_leaves_it_unchanged() -> None:
     ],
 )
 def test_bad_plans_are_rejected(cut, match: str) -> None:
-    carried = encode_message(_message(), _corridor_plan())
+    carried = encode_message(robot_message(), _corridor_plan())
     with pytest.raises(WireError, match=match):
         decode_message_plan(cut(carried))

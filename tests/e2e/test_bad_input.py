@@ -15,11 +15,11 @@ import zenoh
 from harness import PY, Procs, client, free_udp_ports, swarm, wait_for
 
 from agent.codec.mission import MissionSpec, TimeMode, encode_mission, mission_to_dict
+from agent.codec.truth import encode_truth
 from agent.codec.wire import MAX_PAYLOAD, Tick, encode_batch, encode_message, encode_tick
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.core.units import to_ned_m, vehicle_roundtrip
 from agent.net import topics
-from netsim.radio.truth import encode_truth
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.simulator import SimConfig, initial_deployment
@@ -87,7 +87,7 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
             session.declare_subscriber(topics.relay_stats(SWARM), stats),
             session.declare_subscriber(topics.telemetry_all(SWARM), telemetry),
             session.liveliness().declare_subscriber(
-                f"swarm/{SWARM}/alive/**",
+                topics.alive_any(SWARM),
                 lambda s: (
                     alive.add(str(s.key_expr))
                     if s.kind == zenoh.SampleKind.PUT

@@ -92,7 +92,7 @@ def _up_long(procs: Procs, endpoint: str, s: str, tmp_path: Path):
 
     session_cm = client(endpoint)
     session = session_cm.__enter__()
-    sub = session.liveliness().declare_subscriber(f"swarm/{s}/alive/**", on_alive, history=True)
+    sub = session.liveliness().declare_subscriber(topics.alive_any(s), on_alive, history=True)
     wanted = {topics.alive(s, "agent", i) for i in range(10)} | {topics.alive(s, "netsim", 0)}
     wait_for(lambda: wanted <= alive_keys, 90, "every agent and the relay alive")
     sub.undeclare()

@@ -5,12 +5,12 @@ from __future__ import annotations
 from harness import fake_telemetry, small_mission
 
 from agent.codec.mission import encode_mission, with_plan
+from agent.codec.truth import encode_truth
 from agent.core.plan import Plan, append
 from agent.core.region import Pose
 from agent.core.units import to_ned_m
 from agent.net import topics
 from groundstation.record.derive import Derivation
-from netsim.radio.truth import encode_truth
 
 SWARM = "d"
 

@@ -19,11 +19,11 @@ from harness import PY, Procs, client, fake_telemetry, free_tcp_port, small_miss
 from websockets.sync.client import connect
 
 from agent.codec.mission import encode_mission
+from agent.codec.truth import encode_truth
 from agent.core.units import to_ned_m
 from agent.net import topics
 from groundstation.record.recorder import wait_ready
 from groundstation.record.scene import ROBOTS, SCENE_TOPICS
-from netsim.radio.truth import encode_truth
 
 SWARM = "live"
 SCALE_M = 100.0

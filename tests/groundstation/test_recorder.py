@@ -22,12 +22,13 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
 from agent.codec import wire
+from agent.codec.truth import encode_truth
 from agent.core.consensus import ConsensusState, FloodTable
 from agent.core.messages import RobotMessage
 from agent.net import topics
+from agent.net.topics import WIRE_ENCODING
 from agent.net.zenoh_config import ZenohOptions, open_session
-from groundstation.record.recorder import WIRE_ENCODING, wait_ready
-from netsim.radio.truth import encode_truth
+from groundstation.record.recorder import wait_ready
 from netsim.scenario.shipped import SCENARIO_DIR
 
 ROOT = Path(__file__).resolve().parents[2]

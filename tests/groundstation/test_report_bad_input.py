@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from agent.codec.truth import encode_truth
 from agent.net import topics
 from groundstation.gs import main as gs_main
 from groundstation.record.recorder import Recorder
-from netsim.radio.truth import encode_truth
 
 
 def _no_mission(path: Path) -> Path:

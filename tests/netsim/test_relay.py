@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 
 from agent.codec.mission import MissionSpec, TimeMode, encode_mission
+from agent.codec.truth import encode_truth
 from agent.codec.wire import decode_batch, decode_tick, encode_message
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.net import topics
-from agent.net.topics import Ack, encode_ack
-from netsim.radio.clock import decode_done
+from agent.net.topics import Ack, decode_done, encode_ack
 from netsim.radio.relay import Partition, Relay, RelayConfig
-from netsim.radio.truth import encode_truth
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
 

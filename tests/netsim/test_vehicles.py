@@ -1,4 +1,4 @@
-"""Tests of netsim.vehicle.emulator (the kinematic MAVLink vehicle emulator) and netsim.radio.truth.
+"""Tests of netsim.vehicle.emulator (the kinematic MAVLink vehicle emulator) and agent.codec.truth.
 
 Real UDP on 127.0.0.1 with ephemeral ports; emulators run on threads (or, once, as a process
 of their own, stopped with SIGTERM); every wait is on a condition with a timeout.
@@ -26,10 +26,11 @@ import numpy as np
 import pytest
 from harness import emulator_thread, wait_for
 
+from agent.codec.truth import TRUTH_VERSION, decode_truth, encode_truth
 from agent.mavlink.codec import POSITION_ONLY_TYPE_MASK, DatagramCodec
 from agent.mavlink.link import VehicleLink
 from agent.mavlink.setup import import_mavutil, mavlink
-from netsim.radio.truth import TRUTH_VERSION, decode_truth, encode_truth
+from agent.net import topics
 from netsim.vehicle.autopilot import AutopilotOptions
 from netsim.vehicle.emulator import (
     PortInUseError,
@@ -440,8 +441,10 @@ def test_vehicles_process_serves_publishes_and_stops_on_sigterm(zenoh_router: st
     truth: queue.Queue[bytes] = queue.Queue()
     stats: queue.Queue[bytes] = queue.Queue()
     with zenoh.open(client) as session:
-        session.declare_subscriber("swarm/t1/truth", lambda s: truth.put(bytes(s.payload)))
-        session.declare_subscriber("swarm/t1/vehicles/stats", lambda s: stats.put(bytes(s.payload)))
+        session.declare_subscriber(topics.truth("t1"), lambda s: truth.put(bytes(s.payload)))
+        session.declare_subscriber(
+            topics.vehicle_stats("t1"), lambda s: stats.put(bytes(s.payload))
+        )
         code = "import sys; from netsim.vehicle.emulator import main; sys.exit(main(sys.argv[1:]))"
         proc = subprocess.Popen(
             [sys.executable, "-c", code, "--positions", "[[1.0, 2.0], [3.0, 4.0]]",
@@ -456,11 +459,11 @@ def test_vehicles_process_serves_publishes_and_stops_on_sigterm(zenoh_router: st
             ports = json.loads(_wait_line(lines, r"ready: .* ports=(\[[\d, ]+\])").group(1))
 
             def alive() -> list[str]:  # tokens reach the router shortly after "ready"
-                replies = session.liveliness().get("swarm/t1/alive/vehicle/*", timeout=1.0)
+                replies = session.liveliness().get(topics.alive_all("t1", "vehicle"), timeout=1.0)
                 return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
 
             wait_for(lambda: len(alive()) == 2, timeout_s=5.0)
-            assert alive() == ["swarm/t1/alive/vehicle/0", "swarm/t1/alive/vehicle/1"]
+            assert alive() == [topics.alive("t1", "vehicle", i) for i in (0, 1)]
             with VehicleLink(f"udpout:127.0.0.1:{ports[1]}", 2) as link:
                 assert link.wait_position(0, 5.0) == (3.0, 4.0, 0)
                 link.send_target(-7.5, 8.25, 0.0, 0)

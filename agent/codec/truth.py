@@ -1,4 +1,4 @@
-"""Wire format of ``swarm/<s>/truth``: where the vehicles really are (simulation only).
+"""Wire format of ``.../truth``: where the vehicles really are (simulation only).
 
 Little-endian, no padding::
 
