@@ -86,6 +86,8 @@ class Kind(StrEnum):
 
 @dataclass(frozen=True)
 class Codec:
+    """A payload format: ``decode(key, encode(value))`` gives ``value`` back."""
+
     what: str  #: the payload's format, for docs/topics.md
     encode: Callable[[Any], bytes]
     decode: Callable[[str, bytes], Any]  #: (key, payload) -> value; raises ValueError
@@ -116,6 +118,9 @@ TRUTH_ENCODING = f"cvt-swarm-truth/{truth_codec.TRUTH_VERSION}"
 
 @dataclass(frozen=True)
 class Topic:
+    """One key family: its key template, who publishes (or queries, or holds the token) and
+    who subscribes (or answers), the payload's codec and the recorder's schema."""
+
     template: str  #: relative to ``swarm/<s>/``; fields ``{i}``, ``{name}``, ``{role}``
     publishers: tuple[Role, ...]
     subscribers: tuple[Role, ...]
@@ -301,10 +306,9 @@ class Done:
 def encode_done(
     step: int, included: Sequence[int], late: Sequence[int], dead: Sequence[int]
 ) -> bytes:
-    return json.dumps(
-        {"step": step, "included": list(included), "late": list(late), "dead": list(dead)},
-        separators=(",", ":"),
-    ).encode()
+    return encode_json_object(
+        {"step": step, "included": list(included), "late": list(late), "dead": list(dead)}
+    )
 
 
 def decode_done(payload: bytes) -> Done:

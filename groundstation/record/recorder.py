@@ -198,12 +198,12 @@ def _decode_truth(key: str, payload: bytes, att: bytes | None) -> tuple[str, Any
     return "cvt_swarm.decoded.Truth", {"stamp": stamp, "vehicles": vehicles}
 
 
-#: the JSON mirror of each binary topic, by its schema name
+#: the JSON mirror of each binary topic (by its key template)
 _DECODERS: dict[str, Callable[[str, bytes, bytes | None], tuple[str, Any]]] = {
-    topics.TX.schema.name: _decode_tx,
-    topics.RX.schema.name: _decode_rx,
-    topics.CLOCK_TICK.schema.name: _decode_tick,
-    topics.TRUTH.schema.name: _decode_truth,
+    topics.TX.template: _decode_tx,
+    topics.RX.template: _decode_rx,
+    topics.CLOCK_TICK.template: _decode_tick,
+    topics.TRUTH.template: _decode_truth,
 }
 
 
@@ -225,7 +225,7 @@ class Recorder:
         if run_meta:  # the run's settings beyond the mission (groundstation.record.derive.RunInfo)
             self.writer.add_metadata("run", dict(run_meta))
         #: the topics the recorder has a schema for (the rest: ``cvt_swarm.Other`` or raw)
-        self.known = [(t.pattern(), t.schema) for t in topics.TOPICS if t.schema is not None]
+        self.known = [(t.pattern(), t.template, t.schema) for t in topics.TOPICS if t.schema]
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         self.sequence: Counter[int] = Counter()
@@ -284,7 +284,9 @@ class Recorder:
         pub_ns = received_ns
         if attachment is not None and len(attachment) == 8:
             pub_ns = int.from_bytes(attachment, "little")
-        schema = next((s for pattern, s in self.known if pattern.fullmatch(rel)), None)
+        template, schema = next(
+            ((t, s) for pattern, t, s in self.known if pattern.fullmatch(rel)), ("", None)
+        )
         if schema is None:  # a topic this recorder does not know: JSON if it parses, else raw
             try:
                 json.loads(payload)
@@ -297,7 +299,7 @@ class Recorder:
             topic, schema.name, schema.message_encoding, schema.encoding, schema.data
         )
         self._write(cid, topic, payload, received_ns, pub_ns)
-        decode = _DECODERS.get(schema.name)
+        decode = _DECODERS.get(template)
         if decode is not None:
             try:
                 mirror, obj = decode(key, payload, attachment)
