@@ -1,7 +1,7 @@
 """The ground station's view of a running swarm: per-step metrics from truth and telemetry.
 
-It computes exactly what ``netsim.sim.simulator.run`` computes for each step (same functions of
-``netsim.sim.metrics`` on the same numbers: the vehicles' true positions and the cells, n/d/e,
+It judges each step exactly as ``netsim.sim.simulator.run`` does (``netsim.sim.evaluation``, on
+the functions of ``netsim.sim.metrics``, fed the vehicles' true positions and the cells, n/d/e,
 progress, v and o each robot reports), so ``swarm up`` prints the same summary as
 ``swarm sim``, and a lockstep run gives the same numbers.
 
@@ -23,14 +23,22 @@ from typing import Any
 import numpy as np
 
 from agent.codec.mission import MissionSpec, TimeMode
-from agent.core.cell import Cell, polygon_halfplanes
+from agent.core.cell import Cell
 from agent.core.controller import Method
-from agent.core.region import as_points, polygon_area, pose_distance
 from agent.core.units import from_ned_m
 from agent.net import topics
 from agent.net.topics import ControlError, decode_json_object
 from netsim.radio.truth import decode_truth
-from netsim.sim.metrics import cell_coverage, pair_stats, true_coverage
+from netsim.sim.evaluation import (
+    append_row,
+    at_final_cvt,
+    measured_view,
+    metric_row,
+    outcome,
+    region_progress,
+    step_failure,
+)
+from netsim.sim.metrics import pair_stats
 from netsim.sim.simulator import SimConfig, SimResult, constant_speed_schedule
 
 Point = tuple[float, float]
@@ -270,62 +278,49 @@ class Monitor:
     def _row(
         self, k: int, live: list[int], truth: dict[int, Point], tele: dict[int, Telemetry]
     ) -> Row:
-        """One step of ``netsim.sim.simulator.run``'s metrics, on the reported numbers."""
+        """One step judged as ``netsim.sim.simulator.run`` judges it (``netsim.sim.evaluation``),
+        on the reported numbers."""
         cfg = self.config
         p = cfg.params
         traj = cfg.trajectory
         live_pos = np.array([truth[i] for i in live])
         stats = pair_stats(live_pos, p.r, cfg.safety * p.r)
-        sig = [tele[i].progress for i in live]
-        if self.schedule is not None:
-            true_sigma = self.schedule[min(k, len(self.schedule) - 1)]
-        else:
-            true_sigma = float(np.mean(sig))
+        sig = np.array([tele[i].progress for i in live])
+        true_sigma = region_progress(k, sig, self.schedule)
         region = traj.vertices_at(true_sigma)
-        cov = true_coverage(live_pos, stats.neighbours, region, p.r)
-        at_end = true_sigma >= traj.final and (
-            self.schedule is not None or all(s >= traj.final for s in sig)
+        reports = [tele[i] for i in live]
+        view = measured_view(
+            live_pos,
+            stats.neighbours,
+            region,
+            p.r,
+            [t.cell for t in reports],
+            [t.e_i for t in reports],
+            [t.d_i for t in reports],
+            [t.v for t in reports],
+            [t.o for t in reports],
         )
-        at_cvt = bool(at_end and cov.residual < cfg.cvt_tolerance)
+        at_cvt = at_final_cvt(
+            true_sigma, sig, view.residual, traj.final, self.schedule, cfg.cvt_tolerance
+        )
         if at_cvt and self.cvt_reached_at is None:
             self.cvt_reached_at = k
-        region_halfplanes = polygon_halfplanes(as_points(region))
-        m = self.result.metrics
-        m["step"].append(k)
-        m["alive"].append(len(live))
-        m["progress"].append(true_sigma)
-        m["progress_spread"].append(max(sig) - min(sig))
-        m["coverage_disk"].append(cov.ratio)
-        m["coverage_cell"].append(
-            cell_coverage([tele[i].cell for i in live], region_halfplanes, polygon_area(region))
-        )
-        m["n_min"].append(stats.n_min / p.r)
-        m["e_max"].append(max(tele[i].e_i for i in live) / p.r)
-        m["d_max"].append(max(tele[i].d_i for i in live) / p.r)
-        m["region_d"].append(
-            0.0 if self.prev_region is None else pose_distance(self.prev_region, region) / p.r
-        )
-        m["connected"].append(stats.connected)
-        m["collisions"].append(stats.collisions)
-        m["residual"].append(cov.residual)
-        if self.schedule is None:
-            m["v"].append(float(np.mean([tele[i].v for i in live])))
-        else:
-            m["v"].append(
-                self.schedule[k + 1] - self.schedule[k] if k + 1 < len(self.schedule) else 0.0
-            )
-        m["o"].append(float(np.mean([tele[i].o for i in live])))
+        append_row(
+            self.result.metrics,
+            metric_row(k, true_sigma, sig, stats, view, region, self.prev_region, p.r,
+                       self.schedule),
+        )  # fmt: skip
         full = np.full((self.n, 2), np.nan)
         full[live] = live_pos
         self.result.positions.append(full)
         self.prev_region = region
         self.row_times_s.append(time.monotonic())
-        if not self.result.failure and (not stats.connected or stats.collisions):
-            self.result.failure = (
-                f"disconnected at step {k}" if not stats.connected else f"collision at step {k}"
-            )
+        # the row that reaches the CVT ends the mission before it is judged, as in the simulator
+        failure = "" if at_cvt else step_failure(k, stats)
+        if failure and not self.result.failure:
+            self.result.failure = failure
         self.last_row_s = time.monotonic() if self.lockstep else self.last_row_s
-        return Row(k, tuple(live), true_sigma, at_cvt, tuple(tele[i].cell for i in live))
+        return Row(k, tuple(live), true_sigma, at_cvt, tuple(t.cell for t in reports))
 
     def done(self) -> bool:
         """The mission has ended: CVT over the final region, or the step budget spent."""
@@ -334,21 +329,20 @@ class Monitor:
         return self.next_step > self.config.max_steps
 
     def finish(self, removed: list[int], removed_at: int | None, failure: str = "") -> SimResult:
-        """The result, as ``netsim.sim.simulator.run`` would have returned it."""
+        """The result, as ``netsim.sim.simulator.run`` would have returned it; ``failure``: why
+        the run stopped early, if it did (a step's own failure comes first)."""
         r = self.result
         r.removed = sorted(removed)
         r.removed_at = removed_at
-        steps_run = len(r.metrics["step"])
-        r.steps = self.cvt_reached_at if self.cvt_reached_at is not None else max(steps_run - 1, 0)
-        if failure and not r.failure:
-            r.failure = failure
-        coverage = r.metrics["coverage_cell"]
-        minimum = self.config.min_coverage_mean
-        if self.cvt_reached_at is not None and not r.failure and np.mean(coverage) < minimum:
-            r.failure = f"mean coverage {100 * np.mean(coverage):.1f}% below {100 * minimum:.0f}%"
-        r.success = self.cvt_reached_at is not None and not r.failure
-        if self.cvt_reached_at is None and not r.failure:
-            r.failure = f"no CVT over the final region within {self.config.max_steps} steps"
+        end = outcome(
+            self.cvt_reached_at,
+            len(r.metrics["step"]),
+            r.metrics["coverage_cell"],
+            r.failure or failure,
+            self.config.max_steps,
+            self.config.min_coverage_mean,
+        )
+        r.success, r.steps, r.failure = end.success, end.steps, end.failure
         return r
 
     def report(self) -> dict[str, Any]:

@@ -47,6 +47,7 @@ from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
 from groundstation.launch.monitor import Monitor
 from groundstation.operator.mission_server import MissionServer
+from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
@@ -202,11 +203,6 @@ class UpConfig:
     wait_start: bool = False  #: ``--wait-start``: the mission goes out at ``swarm gs start``
 
 
-def _leader(positions: np.ndarray, region: np.ndarray) -> int:
-    centre = region.mean(axis=0)
-    return int(np.argmin(np.hypot(*(positions - centre).T)))
-
-
 def build_config(args: argparse.Namespace) -> UpConfig:
     from groundstation.cli import scenario_path
     from netsim.scenario.loader import load_scenario
@@ -246,7 +242,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     deployed, _ = initial_deployment(sim)
     start = np.array([vehicle_roundtrip(tuple(q), scale_m) for q in deployed])
     q0 = scenario.trajectory.vertices_at(0.0)
-    mission = Mission(scenario.trajectory, params, args.method, leader=_leader(start, q0))
+    mission = Mission(scenario.trajectory, params, args.method, leader=central_leader(start, q0))
     swarm = args.swarm or f"up{os.getpid()}"
     spec = MissionSpec(
         mission,
@@ -579,16 +575,15 @@ def _fault_due(config: UpConfig, step: int, true_sigma: float) -> bool:
     if config.kill_at is not None:
         return step >= config.kill_at
     fault = config.sim.fault
-    return config.use_scenario_fault and fault is not None and true_sigma >= fault.at_progress
+    if not config.use_scenario_fault or fault is None:
+        return False
+    return fault_due(fault.at_progress, true_sigma)
 
 
 def _victims(config: UpConfig, live: list[int], leader: int) -> list[int]:
     """The robots to remove, drawn as ``netsim.sim.simulator.run`` draws them."""
     fraction = config.kill_fraction if config.kill_at is not None else config.sim.fault.fraction  # type: ignore[union-attr]
-    rng = np.random.default_rng([config.sim.seed, 1])
-    candidates = [i for i in live if not (config.sim.method is Method.FF14 and i == leader)]
-    count = min(len(candidates) - 1, round(fraction * len(live)))
-    return sorted(rng.choice(candidates, size=max(count, 0), replace=False).tolist())
+    return fault_victims(live, fraction, config.sim.seed, config.sim.method, leader)
 
 
 # ----------------------------------------------------------------------------------------

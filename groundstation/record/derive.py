@@ -3,10 +3,11 @@
 :class:`Derivation` takes the swarm's samples by topic (the MCAP topic: the Zenoh key without
 ``swarm/<s>``), in the order they arrived, each with its receive time, and feeds a
 :class:`groundstation.launch.monitor.Monitor` exactly as ``swarm up`` does: the mission starts it,
-truth and telemetry fill its steps, the ground station's acknowledgements remove the robots it
-killed after their step, and a robot's liveliness end counts only :data:`DEAD_GRACE_S` after
-it came.  The recorder runs it live (``/derived/metrics``); ``swarm gs report`` runs it over a
-recording, with the receive times as its clock, and so gets the same rows.
+truth and telemetry fill its steps (judged by ``netsim.sim.evaluation``), the ground station's
+acknowledgements remove the robots it killed after their step, and a robot's liveliness end
+counts only :data:`DEAD_GRACE_S` after it came.  The recorder runs it live
+(``/derived/metrics``); ``swarm gs report`` runs it over a recording, with the receive times as
+its clock, and so gets the same rows.
 
 Time is seconds since the epoch (the receive times, ``time.time_ns()``), given by the caller,
 never read here.
@@ -17,14 +18,13 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
 from agent.codec.mission import MissionError, MissionSpec, decode_mission, same_but_plan
 from agent.net.topics import ControlError, decode_ack
-
-if TYPE_CHECKING:
-    from groundstation.launch.monitor import Monitor, Row
-    from netsim.sim.simulator import SimConfig
+from groundstation.launch.monitor import Monitor, Row
+from netsim.scenario.loader import Fault
+from netsim.sim.simulator import SimConfig
 
 #: a robot's liveliness end counts only this long after it came: Zenoh delivers liveliness
 #: ahead of queued data, so the robot's last samples may still be coming
@@ -76,9 +76,6 @@ def _opt(meta: dict[str, str], name: str, kind: type[_T]) -> _T | None:
 
 def sim_config(spec: MissionSpec, run: RunInfo) -> SimConfig:
     """The simulator's configuration of a mission as the swarm ran it."""
-    from netsim.scenario.loader import Fault
-    from netsim.sim.simulator import SimConfig
-
     m = spec.mission
     fault = None
     if run.fault_fraction is not None and run.fault_at_progress is not None:
@@ -152,8 +149,6 @@ class Derivation:
             self.monitor.on_alive(key, False)
 
     def _start(self, payload: bytes) -> None:
-        from groundstation.launch.monitor import Monitor
-
         try:
             spec = decode_mission(payload)
         except MissionError:

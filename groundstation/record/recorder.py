@@ -67,6 +67,7 @@ from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_ar
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.live import LiveError, LiveView
 from netsim.radio.truth import decode_truth
+from netsim.sim.evaluation import METRIC_COLUMNS
 
 FLUSH_S = 0.5  #: close and write the chunk in progress at least this often
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
@@ -151,7 +152,7 @@ _DECODED_SCHEMAS: dict[str, dict[str, Any]] = {
         vehicles={"type": "array", "items": _obj(index=_INT, north_m=_NUM, east_m=_NUM)},
     ),
     "cvt_swarm.Alive": _obj(key=_STR, role=_STR, id=_INT, alive={"type": "boolean"}),
-    "cvt_swarm.Metrics": _obj(  # netsim.sim.simulator.METRIC_COLUMNS, and who was in the step
+    "cvt_swarm.Metrics": _obj(  # netsim.sim.evaluation.METRIC_COLUMNS, and who was in the step
         step=_INT,
         alive=_INT,
         progress=_NUM,
@@ -408,8 +409,6 @@ class Recorder:
         if not self.derived or self.monitor is None:
             return
         now_ns = self.latest_ns
-        from netsim.sim.simulator import METRIC_COLUMNS
-
         try:
             rows = self.derivation.poll(self.latest_ns / 1e9 if now_s is None else now_s)
             monitor = self.monitor

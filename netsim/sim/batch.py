@@ -69,8 +69,8 @@ from netsim.sim.batch_geometry import (
     voronoi_cells,
     voronoi_job,
 )
+from netsim.sim.evaluation import StepView
 from netsim.sim.metrics import PairStats
-from netsim.sim.simulator import StepView
 
 # ------------------------------------------------------------------------------------------
 # the swarm's memories and messages, one row per robot

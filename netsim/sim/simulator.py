@@ -34,31 +34,27 @@ from agent.core.controller import (
 )
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
-from agent.core.region import Trajectory, as_points, polygon_area, pose_distance
+from agent.core.region import Trajectory, as_points
 from agent.core.units import vehicle_roundtrip
-from netsim.sim.metrics import PairStats, cell_coverage, pair_stats, true_coverage
+from netsim.sim import batch
+from netsim.sim.evaluation import (
+    METRIC_COLUMNS,
+    StepView,
+    append_row,
+    at_final_cvt,
+    central_leader,
+    fault_due,
+    fault_victims,
+    measured_view,
+    metric_row,
+    outcome,
+    region_progress,
+    step_failure,
+)
+from netsim.sim.metrics import PairStats, pair_stats
 
 if TYPE_CHECKING:
     from netsim.scenario.loader import Fault
-
-#: columns of the per-step metrics table, in order
-METRIC_COLUMNS = (
-    "step",
-    "alive",
-    "progress",
-    "progress_spread",
-    "coverage_disk",
-    "coverage_cell",
-    "n_min",
-    "e_max",
-    "d_max",
-    "region_d",
-    "connected",
-    "collisions",
-    "residual",
-    "v",
-    "o",
-)
 
 
 def _csv_value(value: object) -> str:
@@ -196,11 +192,8 @@ def initial_deployment(config: SimConfig) -> tuple[np.ndarray, int]:
     dropped uniformly at random (seeded) in Q_0, then static Lloyd until converged."""
     q0 = config.trajectory.vertices_at(0.0)
     start = random_points_in(q0, config.params.n, np.random.default_rng(config.seed))
-    deploy = lloyd_deploy
-    if config.vectorised:
-        from netsim.sim.batch import (
-            lloyd_deploy as deploy,  # the same iterations, all cells at once
-        )
+    # the vectorised one: the same iterations, all cells at once
+    deploy = batch.lloyd_deploy if config.vectorised else lloyd_deploy
     return deploy(q0, start, config.params.r, config.deploy_tolerance, config.deploy_max_iterations)
 
 
@@ -213,20 +206,6 @@ def constant_speed_schedule(
         s = sigma[-1]
         sigma.append(trajectory.advance(s, trajectory.limit_velocity(s, eta, r)))
     return sigma
-
-
-@dataclass(frozen=True, slots=True)
-class StepView:
-    """What the metrics need of one step of every live robot (rows in live order)."""
-
-    e: np.ndarray  #: e_i of Alg. 1
-    d: np.ndarray  #: d_i of Alg. 1
-    velocity: np.ndarray  #: v after the step (consensus state x)
-    overspeed: np.ndarray  #: o after the step (consensus state x)
-    coverage_disk: float  #: ``true_coverage(...).ratio`` (positions before the step)
-    residual: float  #: ``true_coverage(...).residual``
-    coverage_cell: float  #: ``cell_coverage`` of the cells the robots computed
-    outputs: object  #: the engine's own result, handed back to it
 
 
 class RobotSwarm:
@@ -277,18 +256,17 @@ class RobotSwarm:
             if broadcast is not None and (mission.method is Method.LLOYD or i == mission.leader):
                 told = broadcast
             outs[i] = step(self.states[i], self.pos[i], inbox, mission, told)
-        col = lambda f: np.array([f(outs[i]) for i in live])  # noqa: E731
-        r = mission.params.r
-        cov = true_coverage(positions, neighbours, region, r)
-        cells = [outs[i].report.deploy.cell for i in live]
-        return StepView(
+        col = lambda f: [f(outs[i]) for i in live]  # noqa: E731
+        return measured_view(
+            positions,
+            neighbours,
+            region,
+            mission.params.r,
+            col(lambda o: o.report.deploy.cell),
             col(lambda o: o.report.deploy.e_i),
             col(lambda o: o.report.deploy.d_i),
             col(lambda o: o.state.velocity.x),
             col(lambda o: o.state.overspeed.x),
-            cov.ratio,
-            cov.residual,
-            cell_coverage(cells, polygon_halfplanes(as_points(region)), polygon_area(region)),
             outs,
         )
 
@@ -318,6 +296,7 @@ def run(
 
     ``config.vectorised`` runs all robots of a step at once (``netsim.sim.batch``), which gives the
     same result as every robot running ``agent.core.controller.step`` itself, only faster.
+    Each step is judged by ``netsim.sim.evaluation`` (as ``swarm up`` judges it).
     """
     p = config.params
     traj = config.trajectory
@@ -331,15 +310,13 @@ def run(
         positions = np.array(
             [vehicle_roundtrip(tuple(q), config.vehicle_scale_m) for q in positions]
         )
-    fault_rng = np.random.default_rng([config.seed, 1])
 
-    mission = Mission(traj, p, config.method, leader=_leader(positions, q0))
-    if config.vectorised:
-        from netsim.sim.batch import BatchSwarm  # netsim.sim.batch imports this module
-
-        swarm: RobotSwarm | BatchSwarm = BatchSwarm(mission, positions, config.vehicle_scale_m)
-    else:
-        swarm = RobotSwarm(mission, positions, config.vehicle_scale_m)
+    mission = Mission(traj, p, config.method, leader=central_leader(positions, q0))
+    swarm: RobotSwarm | batch.BatchSwarm = (
+        batch.BatchSwarm(mission, positions, config.vehicle_scale_m)
+        if config.vectorised
+        else RobotSwarm(mission, positions, config.vehicle_scale_m)
+    )
     schedule = (
         constant_speed_schedule(traj, config.constant_eta, p.r, config.max_steps + 1)
         if config.method is not Method.PROPOSED
@@ -354,44 +331,18 @@ def run(
         live_pos = swarm.positions()
         sig = swarm.progress()
         stats, radio = swarm.pair_stats(live_pos, p.r, safety)
-        true_sigma = schedule[k] if schedule is not None else float(np.mean(sig))
+        true_sigma = region_progress(k, sig, schedule)
         region = traj.vertices_at(true_sigma)
 
         broadcast = schedule[k] if schedule is not None else None
         view = swarm.step(live_pos, radio, broadcast, region)  # type: ignore[arg-type]
 
-        # the mission has ended once the region is at its final pose and the swarm at a CVT
-        # (proposed: every robot's own estimate has arrived; baselines: the operator's pose)
-        at_end = true_sigma >= traj.final and (
-            schedule is not None or bool(np.all(sig >= traj.final))
-        )
-        if at_end and view.residual < config.cvt_tolerance:
+        if at_final_cvt(true_sigma, sig, view.residual, traj.final, schedule, config.cvt_tolerance):
             cvt_reached_at = k
-
-        m = result.metrics
-        m["step"].append(k)
-        m["alive"].append(len(live))
-        m["progress"].append(true_sigma)
-        m["progress_spread"].append(float(np.max(sig) - np.min(sig)))
-        m["coverage_disk"].append(view.coverage_disk)
-        m["coverage_cell"].append(view.coverage_cell)
-        m["n_min"].append(stats.n_min / p.r)
-        m["e_max"].append(float(np.max(view.e)) / p.r)
-        m["d_max"].append(float(np.max(view.d)) / p.r)
-        m["region_d"].append(
-            0.0 if prev_region is None else pose_distance(prev_region, region) / p.r
+        append_row(
+            result.metrics,
+            metric_row(k, true_sigma, sig, stats, view, region, prev_region, p.r, schedule),
         )
-        m["connected"].append(stats.connected)
-        m["collisions"].append(stats.collisions)
-        m["residual"].append(view.residual)
-        m["v"].append(
-            float(np.mean(view.velocity))
-            if schedule is None
-            else (schedule[k + 1] - schedule[k])
-            if k + 1 < len(schedule)
-            else 0.0
-        )
-        m["o"].append(float(np.mean(view.overspeed)))
         full = np.full((p.n, 2), np.nan)
         full[live] = live_pos
         result.positions.append(full)
@@ -401,10 +352,9 @@ def run(
 
         if cvt_reached_at is not None:
             break
-        if not result.failure and (not stats.connected or stats.collisions):
-            result.failure = (
-                f"disconnected at step {k}" if not stats.connected else f"collision at step {k}"
-            )
+        failure = step_failure(k, stats)
+        if failure and not result.failure:
+            result.failure = failure
             if config.stop_on_failure:
                 break
 
@@ -414,30 +364,22 @@ def run(
         if (
             config.fault is not None
             and result.removed_at is None
-            and true_sigma >= config.fault.at_progress
+            and fault_due(config.fault.at_progress, true_sigma)
         ):
-            candidates = [
-                i for i in live if not (config.method is Method.FF14 and i == mission.leader)
-            ]
-            count = min(len(candidates) - 1, round(config.fault.fraction * len(live)))
-            gone = sorted(fault_rng.choice(candidates, size=max(count, 0), replace=False).tolist())
+            gone = fault_victims(
+                live, config.fault.fraction, config.seed, config.method, mission.leader
+            )
             swarm.remove(gone)
             result.removed = gone
             result.removed_at = k
 
-    result.steps = cvt_reached_at if cvt_reached_at is not None else len(result.metrics["step"]) - 1
-    if cvt_reached_at is None and not result.failure:
-        result.failure = f"no CVT over the final region within {config.max_steps} steps"
-    coverage_mean = float(np.mean(result.metrics["coverage_cell"]))
-    if not result.failure and coverage_mean < config.min_coverage_mean:
-        result.failure = (
-            f"mean coverage {100 * coverage_mean:.1f}% below {100 * config.min_coverage_mean:.0f}%"
-        )
-    result.success = not result.failure
+    end = outcome(
+        cvt_reached_at,
+        len(result.metrics["step"]),
+        result.metrics["coverage_cell"],
+        result.failure,
+        config.max_steps,
+        config.min_coverage_mean,
+    )
+    result.success, result.steps, result.failure = end.success, end.steps, end.failure
     return result
-
-
-def _leader(positions: np.ndarray, region: np.ndarray) -> int:
-    """[14]'s central leader: the robot nearest the region's vertex mean."""
-    centre = region.mean(axis=0)
-    return int(np.argmin(np.hypot(*(positions - centre).T)))
