@@ -31,19 +31,23 @@ the first field that differs) until it is made.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
-from agent.core.cell import Cell
+from agent.core.cell import Cell, polygon_halfplanes
 from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
 from agent.core.controller import Method, Mission, RobotState, StepOutput, StepReport
 from agent.core.deploy import DeployResult, split_halfplane, toward_within_voronoi
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
-from agent.core.region import RigidMotion, Trajectory, extrapolate
+from agent.core.region import RigidMotion, Trajectory, as_points, extrapolate, polygon_area
 from netsim.sim.batch_geometry import (
     BoolArray,
     CellJob,
@@ -71,6 +75,7 @@ from netsim.sim.batch_geometry import (
 )
 from netsim.sim.evaluation import StepView
 from netsim.sim.metrics import PairStats
+from netsim.sim.metrics import pair_stats as reference_pair_stats
 
 # ------------------------------------------------------------------------------------------
 # the swarm's memories and messages, one row per robot
@@ -863,9 +868,6 @@ def _with_truth_metrics(
     of the true positions over the true region are clipped in one loop, the robots' cells
     clipped to the true region too when the swarm is small (a loop step costs about the same
     for 50 rows as for 150), after it from the finished cells when it is large."""
-    from agent.core.cell import polygon_halfplanes
-    from agent.core.region import as_points, polygon_area
-
     halfplanes = np.array(polygon_halfplanes(as_points(region)))
     true_cells = voronoi_job(
         np.asarray(positions, dtype=float), radio.index, radio.valid, halfplanes, 0.5 * r
@@ -900,9 +902,6 @@ def true_coverage(
     positions: FloatArray, neighbours: Heard, region: FloatArray, r: float
 ) -> tuple[float, float]:
     """``netsim.sim.metrics.true_coverage``: (coverage by disks, CVT residual / r)."""
-    from agent.core.cell import polygon_halfplanes
-    from agent.core.region import as_points, polygon_area
-
     halfplanes = np.array(polygon_halfplanes(as_points(region)))
     cells = voronoi_cells(positions, neighbours.index, neighbours.valid, halfplanes, 0.5 * r)
     return _coverage_and_residual(cells, positions, polygon_area(region), r)
@@ -921,12 +920,6 @@ def pair_stats(positions: FloatArray, r: float, safety: float) -> tuple[PairStat
     graph has an edge, the smallest distance are exactly the reference's.  Without an edge
     (or for a safety distance of r or more) the reference runs itself.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    from netsim.sim.metrics import pair_stats as reference
-
     m = len(positions)
     pairs = (
         cKDTree(positions).query_pairs(r * (1.0 + 1e-9), output_type="ndarray")
@@ -937,7 +930,7 @@ def pair_stats(positions: FloatArray, r: float, safety: float) -> tuple[PairStat
     dist = np.hypot(positions[i, 0] - positions[j, 0], positions[i, 1] - positions[j, 1])
     edge = dist <= r
     if not edge.any():
-        stats = reference(positions, r, safety)
+        stats = reference_pair_stats(positions, r, safety)
         return stats, Heard.from_lists(stats.neighbours)
     i, j, dist = i[edge], j[edge], dist[edge]
     rows = np.concatenate((i, j))
@@ -962,9 +955,6 @@ def lloyd_deploy(
     region: FloatArray, start: FloatArray, r: float, tolerance: float, max_iterations: int
 ) -> tuple[FloatArray, int]:
     """``netsim.sim.simulator.lloyd_deploy``, with the cells of all robots computed at once."""
-    from agent.core.cell import polygon_halfplanes
-    from agent.core.region import as_points
-
     halfplanes = np.array(polygon_halfplanes(as_points(region)))
     p = np.array(start, dtype=float)
     for it in range(1, max_iterations + 1):
@@ -995,8 +985,6 @@ def keep_freed_memory() -> None:
         return
     _malloc_tuned = True
     try:
-        import ctypes
-
         libc = ctypes.CDLL("libc.so.6")
     except OSError:
         return
