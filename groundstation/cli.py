@@ -7,68 +7,28 @@ Every subcommand parses its flags into values, runs, and returns an exit code: 0
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from agent.core.controller import Method
-from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
-
-
-class UsageError(Exception):
-    """Bad input from the command line: reported as one line, exit code 2."""
+from groundstation.analysis.summary import format_summary
+from groundstation.args import (
+    UsageError,
+    eta,
+    eta_list,
+    int_list,
+    methods,
+    positive_int,
+    scenario_path,
+)
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, not usage + error
         raise UsageError(f"{self.prog}: {message}")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _int_list(text: str) -> list[int]:
-    return [_positive_int(t) for t in text.split(",") if t.strip()]
-
-
-def _eta(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 < value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {value}")
-    return value
-
-
-def _eta_list(text: str) -> list[float]:
-    return [_eta(t) for t in text.split(",") if t.strip()]
-
-
-def _methods(text: str) -> list[Method]:
-    try:
-        return [Method(t.strip()) for t in text.split(",") if t.strip()]
-    except ValueError:
-        choices = ", ".join(m.value for m in Method)
-        raise argparse.ArgumentTypeError(f"methods are {choices}; got {text!r}") from None
-
-
-def scenario_path(text: str) -> Path:
-    """A scenario file path, or the name of a shipped scenario (``corridor``)."""
-    path = Path(text)
-    if path.suffix == "" and not path.exists():
-        path = SCENARIO_DIR / f"{text}.toml"
-    if not path.is_file():
-        raise UsageError(f"{text}: no such scenario file")
-    return path
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,10 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("sim", help="simulate one mission in-process (lockstep)")
     sim.add_argument("scenario", help="scenario file, or a shipped scenario's name")
     sim.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
-    sim.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
-    sim.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    sim.add_argument("--eta", type=eta, help="proposed: prudency; baselines: constant speed")
+    sim.add_argument("-n", type=positive_int, help="robots (default: the scenario's)")
     sim.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
-    sim.add_argument("--max-steps", type=_positive_int, help="default: the scenario's")
+    sim.add_argument("--max-steps", type=positive_int, help="default: the scenario's")
     sim.add_argument("--out", type=Path, default=Path("out"), help="folder for CSV and PNG")
     sim.add_argument("--no-plot", action="store_true", help="skip the PNG")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -95,14 +55,16 @@ def build_parser() -> argparse.ArgumentParser:
     exp_sub = exp.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
     fig3 = exp_sub.add_parser("fig3", help="Fig. 3: methods x n x seeds, table and PNG")
     fig3.add_argument("--scenario", default="corridor")
-    fig3.add_argument("--n", type=_int_list, default=None, help="comma list, default 10..300")
-    fig3.add_argument("--etas", type=_eta_list, default=None, help="default 0.2,0.4,0.6")
-    fig3.add_argument("--seeds", type=_positive_int, default=1, help="seeds per cell")
-    fig3.add_argument("--methods", type=_methods, default=list(Method))
+    fig3.add_argument("--n", type=int_list, default=None, help="comma list, default 10..300")
+    fig3.add_argument("--etas", type=eta_list, default=None, help="default 0.2,0.4,0.6")
+    fig3.add_argument("--seeds", type=positive_int, default=1, help="seeds per cell")
+    fig3.add_argument("--methods", type=methods, default=list(Method))
     fig3.add_argument("--lloyd-max-n", type=int, default=50, help="Lloyd only up to this n")
-    fig3.add_argument("--workers", type=_positive_int, default=None)
+    fig3.add_argument("--workers", type=positive_int, default=None)
     fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
 
+    # here, as every sim-only import of this module: the agent's install (no sim extra) runs
+    # ``swarm agent`` through this module, and up needs scipy (tests/deploy/test_install.py)
     from groundstation.launch.up import add_arguments as add_up_arguments
 
     add_up_arguments(sub.add_parser("up", help="the whole swarm as real processes"))
@@ -145,8 +107,6 @@ def _missing_extra(exc: ModuleNotFoundError) -> bool:
 
 
 def _process_main(name: str, argv: Sequence[str]) -> int:
-    import importlib
-
     module = importlib.import_module(PROCESSES[name][0])
     return int(module.main(list(argv)))
 
@@ -169,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "experiment":
             return cmd_fig3(args)
         if args.command == "up":
-            from groundstation.launch.up import cmd_up
+            from groundstation.launch.up import cmd_up  # the sim extra (see build_parser)
 
             return cmd_up(args)
         raise UsageError(f"unknown command {args.command}")
@@ -188,15 +148,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _load(text: str):
-    from netsim.scenario.loader import load_scenario
+    from netsim.scenario.loader import load_scenario  # shapely: the sim extra
 
     return load_scenario(scenario_path(text))
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    from tqdm import tqdm  # the sim extra, as the simulator's scipy
 
-    from groundstation.analysis.summary import format_summary
     from netsim.sim.simulator import SimConfig, run, write_metrics_csv
 
     scenario = _load(args.scenario)
@@ -229,7 +188,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     stem = f"{scenario.name}-{args.method.value}-n{n}"
     summary["csv"] = str(write_metrics_csv(result.metrics, args.out / f"{stem}.csv"))
     if not args.no_plot:
-        from groundstation.analysis.plots import mission_figure
+        from groundstation.analysis.plots import mission_figure  # matplotlib: only for the PNG
 
         title = f"{scenario.name}: {args.method.value}, n={n}, eta={summary['eta']:g}"
         summary["png"] = str(mission_figure(result, args.out / f"{stem}.png", title=title))
@@ -241,7 +200,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_fig3(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    from tqdm import tqdm  # the sim extra, as the experiments' scipy and matplotlib
 
     from groundstation.analysis.experiment import (
         DEFAULT_ETAS,

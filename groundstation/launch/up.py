@@ -45,17 +45,15 @@ from agent.net.events import WakeQueue, sample_callback
 from agent.net.topics import Ack, Command, encode_ack, encode_command
 from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
+from groundstation.args import UsageError, eta, positive_int, scenario_path
 from groundstation.launch.monitor import Monitor
 from groundstation.operator.mission_server import MissionServer
+from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
-
-
-class UsageError(ValueError):
-    """Bad flags: one line, exit code 2."""
 
 
 # ----------------------------------------------------------------------------------------
@@ -204,9 +202,6 @@ class UpConfig:
 
 
 def build_config(args: argparse.Namespace) -> UpConfig:
-    from groundstation.cli import scenario_path
-    from netsim.scenario.loader import load_scenario
-
     scenario = load_scenario(scenario_path(args.scenario))
     n = args.n or scenario.n
     overrides = (
@@ -536,7 +531,7 @@ def _start_recorder(
     """``--record``: the recorder as a child, subscribed before anything else starts."""
     if config.record is None:
         return None
-    from groundstation.record.recorder import wait_ready
+    from groundstation.record.recorder import wait_ready  # mcap, foxglove: only with --record
 
     argv = [sys.executable, "-m", "groundstation.record.recorder", "record", str(config.record)]
     meta = [f"--meta={k}={v}" for k, v in _run_meta(config).items()]  # for swarm gs report
@@ -591,17 +586,15 @@ def _victims(config: UpConfig, live: list[int], leader: int) -> list[int]:
 
 
 def add_arguments(up: argparse.ArgumentParser) -> None:
-    from groundstation.cli import _eta, _positive_int
-
     up.add_argument("scenario", help="scenario file, or a shipped scenario's name")
-    up.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    up.add_argument("-n", type=positive_int, help="robots (default: the scenario's)")
     mode = up.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", help="clock-driven steps (default)")
     mode.add_argument("--realtime", action="store_true", help="wall-clock period T")
     up.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     up.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
-    up.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
-    up.add_argument("--max-steps", type=_positive_int)
+    up.add_argument("--eta", type=eta, help="proposed: prudency; baselines: constant speed")
+    up.add_argument("--max-steps", type=positive_int)
     up.add_argument("--period-s", type=float, help="T [s] (lockstep 1.0, realtime 0.1)")
     up.add_argument(
         "--scale-m", type=float, help=f"metres per unit (default r = {DEFAULT_RANGE_M:g} m)"

@@ -208,7 +208,7 @@ def write_report(report: Report, source: Path, out: Path, plot: bool = True) -> 
     summary = result.summary()
     files = {"csv": write_metrics_csv(result.metrics, out / f"{stem}.csv")}
     if plot:
-        from groundstation.analysis.plots import mission_figure
+        from groundstation.analysis.plots import mission_figure  # matplotlib: only for the PNG
 
         cfg = result.config
         title = (

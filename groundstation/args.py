@@ -1,0 +1,93 @@
+"""The ground station's command-line types: what every ``swarm`` subcommand's flags are parsed
+with, and the one error bad input raises.
+
+Each ``type=`` function raises ``argparse.ArgumentTypeError`` (argparse names the flag);
+:class:`UsageError` is bad input found after parsing (reported as one line, exit code 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from agent.core.controller import Method
+from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
+
+
+class UsageError(ValueError):
+    """Bad input on the command line, or a request the mission server refused: one line,
+    exit code 2."""
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (robots, steps, workers)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def int_list(text: str) -> list[int]:
+    """Comma-separated :func:`positive_int` s."""
+    return [positive_int(t) for t in text.split(",") if t.strip()]
+
+
+def eta(text: str) -> float:
+    """The prudency eta of eq. (4), in (0, 1]; the baselines' constant speed likewise."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {value}")
+    return value
+
+
+def eta_list(text: str) -> list[float]:
+    """Comma-separated :func:`eta` s."""
+    return [eta(t) for t in text.split(",") if t.strip()]
+
+
+def methods(text: str) -> list[Method]:
+    """Comma-separated method names (proposed, ff14, lloyd)."""
+    try:
+        return [Method(t.strip()) for t in text.split(",") if t.strip()]
+    except ValueError:
+        choices = ", ".join(m.value for m in Method)
+        raise argparse.ArgumentTypeError(f"methods are {choices}; got {text!r}") from None
+
+
+def finite(text: str) -> float:
+    """A finite number (normalised coordinates, degrees, scales)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def robot_ids(text: str) -> list[int]:
+    """Comma-separated robot ids >= 0, at least one."""
+    try:
+        ids = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"robot ids separated by commas, got {text!r}") from None
+    if not ids or min(ids) < 0:
+        raise argparse.ArgumentTypeError(f"robot ids >= 0, got {text!r}")
+    return ids
+
+
+def scenario_path(text: str) -> Path:
+    """A scenario file path, or the name of a shipped scenario (``corridor``)."""
+    path = Path(text)
+    if path.suffix == "" and not path.exists():
+        path = SCENARIO_DIR / f"{text}.toml"
+    if not path.is_file():
+        raise UsageError(f"{text}: no such scenario file")
+    return path
