@@ -14,12 +14,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,52 +34,20 @@ from agent.codec.mission import (
 )
 from agent.core.controller import Method, Mission
 from agent.net import topics
-from agent.net.events import Event, WakeQueue, sample_callback
-from agent.net.topics import AgentAck, ControlError, decode_agent_ack
-from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
+from agent.net.events import WakeQueue, sample_callback
+from agent.net.topics import AgentAck
+from agent.net.zenoh_config import open_session, options_from_args
+from agent.runtime.process import sigterm_as_interrupt
+from groundstation.args import UsageError, finite, robot_ids, scenario_path
+from groundstation.operator.link import Acks, Link, NoServer, add_link_args
+from groundstation.operator.mission_server import MissionServer
 
 OPS = ("mission", "waypoint", "start", "pause", "resume", "abort", "status", "serve")
-
-
-class UsageError(ValueError):
-    """Bad input or a refused request: one line, exit code 2."""
-
-
-class NoServer(RuntimeError):
-    """No mission server answered: exit code 1."""
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UsageError(f"{self.prog.removeprefix('swarm gs').strip() or 'usage'}: {message}")
-
-
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--swarm", default="default", help="swarm id <s> of the Zenoh keys")
-    p.add_argument(
-        "--timeout", type=float, default=10.0, help="seconds to wait for the answer and the acks"
-    )
-    add_zenoh_args(p)
-
-
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return value
-
-
-def _ids(text: str) -> list[int]:
-    try:
-        ids = [int(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"robot ids separated by commas, got {text!r}") from None
-    if not ids or min(ids) < 0:
-        raise argparse.ArgumentTypeError(f"robot ids >= 0, got {text!r}")
-    return ids
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -95,37 +61,39 @@ def build_parser() -> argparse.ArgumentParser:
     load.add_argument("--realtime", action="store_true", help="first mission: realtime")
     load.add_argument("--period-s", type=float, help="first mission: T [s]")
     load.add_argument("--scale-m", type=float, help="first mission: metres per unit")
-    _common(load)
+    add_link_args(load)
     wp = sub.add_parser("waypoint", help="the waypoint list")
     wsub = wp.add_subparsers(dest="action", required=True, parser_class=_Parser)
     add = wsub.add_parser("add", help="append a waypoint (normalised units, like scenarios)")
-    add.add_argument("x", type=_finite)
-    add.add_argument("y", type=_finite)
-    add.add_argument("theta", type=_finite, nargs="?", help="angle [deg] (default the last's)")
-    add.add_argument("--scale", type=_finite, help="the last waypoint's shape times this")
+    add.add_argument("x", type=finite)
+    add.add_argument("y", type=finite)
+    add.add_argument("theta", type=finite, nargs="?", help="angle [deg] (default the last's)")
+    add.add_argument("--scale", type=finite, help="the last waypoint's shape times this")
     who = add.add_mutually_exclusive_group()
-    who.add_argument("--to", type=_ids, metavar="IDS", help="teleoperated: only these robots")
+    who.add_argument("--to", type=robot_ids, metavar="IDS", help="teleoperated: only these robots")
     who.add_argument("--teleop", type=int, metavar="K", help="teleoperated: K live robots")
-    _common(add)
-    _common(wsub.add_parser("list", help="the current waypoints and revision"))
+    add_link_args(add)
+    add_link_args(wsub.add_parser("list", help="the current waypoints and revision"))
     clear = wsub.add_parser("clear-after", help="remove the waypoints after INDEX")
     clear.add_argument("index", type=int)
-    clear.add_argument("--to", type=_ids, metavar="IDS", help="teleoperated: only these robots")
-    _common(clear)
+    clear.add_argument(
+        "--to", type=robot_ids, metavar="IDS", help="teleoperated: only these robots"
+    )
+    add_link_args(clear)
     for name in ("start", "pause", "resume", "abort"):
-        _common(sub.add_parser(name, help=f"{name} the mission"))
+        add_link_args(sub.add_parser(name, help=f"{name} the mission"))
     status = sub.add_parser("status", help="a live table of the swarm")
     status.add_argument("--json", action="store_true", help="one JSON object per refresh")
     status.add_argument("--once", action="store_true", help="print once and exit")
     status.add_argument("--interval", type=float, default=1.0, help="seconds between refreshes")
-    _common(status)
+    add_link_args(status)
     serve = sub.add_parser("serve", help="a mission server alone (no swarm up)")
     serve.add_argument("file", type=Path, nargs="?", help="first mission (else mission load)")
     serve.add_argument("-n", type=int)
     serve.add_argument("--realtime", action="store_true")
     serve.add_argument("--period-s", type=float)
     serve.add_argument("--scale-m", type=float)
-    _common(serve)
+    add_link_args(serve)
     return root
 
 
@@ -133,115 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
 # talking to the server
 
 
-class Link:
-    """One CLI invocation's Zenoh side: requests to the server, acks and liveliness heard."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        self.swarm = args.swarm
-        self.timeout_s = args.timeout
-        # no retry line: a CLI either reaches the router within --timeout or says so once
-        self.session = open_session(
-            options_from_args(args), lambda _text: None, give_up_s=self.timeout_s
-        )
-        self.queue = WakeQueue()
-        s = self.swarm
-        self.acks: list[AgentAck] = []
-        self.alive: set[int] = set()
-        self.dead: set[int] = set()
-        self.malformed = 0
-        # who is alive now, before any request goes out; first, because a liveliness get
-        # after declaring a liveliness subscriber with history returns nothing (zenoh 1.x)
-        for reply in self.session.liveliness().get(topics.alive_all(s, "agent"), timeout=2.0):
-            parsed = None if reply.ok is None else topics.alive_of(str(reply.ok.key_expr))
-            if parsed is not None:
-                self.alive.add(parsed[1])
-        self._keep = [  # then the changes, and the acks
-            self.session.declare_subscriber(
-                topics.agent_ack_all(s), sample_callback(self.queue, "ack")
-            ),
-            self.session.liveliness().declare_subscriber(
-                topics.alive_all(s, "agent"), sample_callback(self.queue, "alive")
-            ),
-        ]
-
-    def subscribe(self, key: str, kind: str) -> None:
-        """Also queue the samples of ``key`` (as events of ``kind``) for :meth:`take`."""
-        self._keep.append(self.session.declare_subscriber(key, sample_callback(self.queue, kind)))
-
-    def request(self, body: dict[str, Any]) -> dict[str, Any]:
-        """The server's answer (raises NoServer, or UsageError for a refused request)."""
-        replies = self.session.get(
-            topics.operator(self.swarm), payload=json.dumps(body).encode(), timeout=self.timeout_s
-        )
-        for reply in replies:
-            ok = reply.ok
-            if ok is None:
-                continue
-            try:
-                answer = topics.decode_json_object(ok.payload.to_bytes(), "answer")
-            except ControlError as exc:
-                raise NoServer(f"the mission server's answer is not valid: {exc}") from exc
-            if not answer.get("ok"):
-                raise UsageError(str(answer.get("error", "refused")))
-            return answer
-        raise NoServer(
-            f"no mission server for swarm {self.swarm!r} answered within {self.timeout_s:g} s "
-            "(is `swarm up` or `swarm gs serve` running, and --connect right?)"
-        )
-
-    def take(self, other: Callable[[Event], None] | None = None) -> None:
-        """Take the queued acks and liveliness changes in; other events go to ``other``."""
-        for event in self.queue.drain():
-            if event.kind not in ("ack", "alive"):
-                if other is not None:
-                    other(event)
-            elif event.kind == "ack":
-                try:
-                    self.acks.append(decode_agent_ack(event.key, event.payload))
-                except ControlError:
-                    self.malformed += 1
-            elif event.kind == "alive":
-                parsed = topics.alive_of(event.key)
-                if parsed is not None:
-                    if event.deleted:
-                        self.alive.discard(parsed[1])
-                        self.dead.add(parsed[1])
-                    else:
-                        self.alive.add(parsed[1])
-
-    def wait_acks(self, done: Callable[[AgentAck], bool], deadline: float) -> Acks:
-        """Wait until every agent alive when the request went out has sent an ack ``done``
-        accepts, or has died (its liveliness token went away), or the deadline."""
-        expected = set(self.alive)
-        while True:
-            self.take()
-            expected |= self.alive  # tokens the first look had not seen yet
-            acked = {a.robot for a in self.acks if done(a) and a.ok}
-            refused = {a.robot for a in self.acks if done(a) and not a.ok} - acked
-            gone = (expected & self.dead) - acked - refused - self.alive
-            answered = acked | refused | gone
-            if (expected and expected <= answered) or time.monotonic() >= deadline:
-                return Acks(expected - gone, acked, refused, gone)
-            self.queue.wait(0.05)
-
-    def close(self) -> None:
-        for entity in self._keep:
-            with contextlib.suppress(zenoh.ZError):
-                entity.undeclare()
-        self.session.close()
-        self.queue.close()
-
-
 def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
-
-
-@dataclass(frozen=True)
-class Acks:
-    live: set[int]  #: alive when asked, and not dead without answering
-    acked: set[int]
-    refused: set[int]
-    gone: set[int]  #: died before they answered
 
 
 def _report_acks(link: Link, what: str, acks: Acks) -> int:
@@ -270,12 +131,12 @@ def _report_acks(link: Link, what: str, acks: Acks) -> int:
 
 def _mission_dict(args: argparse.Namespace, current: dict[str, Any] | None) -> dict[str, Any]:
     """The mission of a scenario file, validated as scenario files are (UsageError)."""
-    from groundstation import cli
+    # shapely: the sim extra, which the other operator commands do without
     from netsim.scenario.loader import ScenarioError, load_scenario
 
     try:
-        scenario = load_scenario(cli.scenario_path(str(args.file)))
-    except (ScenarioError, OSError, cli.UsageError) as exc:
+        scenario = load_scenario(scenario_path(str(args.file)))
+    except (ScenarioError, OSError, UsageError) as exc:
         raise UsageError(str(exc).splitlines()[0]) from None
     if current is not None:  # running: the file gives the waypoints
         return current | {"waypoints": waypoints_to_list(scenario.trajectory)}
@@ -310,6 +171,7 @@ def run_op(args: argparse.Namespace) -> int:
     if args.op == "mission":  # validate the file before talking to anyone
         _mission_dict(args, {"waypoints": []})
     if args.op == "status":
+        # netsim.sim.metrics (scipy): the sim extra, which the other operator commands do without
         from groundstation.operator.status import run_status
 
         return run_status(args)
@@ -377,9 +239,6 @@ def format_waypoints(answer: dict[str, Any]) -> str:
 
 def serve(args: argparse.Namespace) -> int:
     """``swarm gs serve``: the mission server alone, until interrupted."""
-    from agent.runtime.process import sigterm_as_interrupt
-    from groundstation.operator.mission_server import MissionServer
-
     spec = None
     if args.file is not None:
         spec = mission_from_dict(_mission_dict(args, None))

@@ -27,8 +27,9 @@ from agent.core.region import as_points, polygon_area
 from agent.net import topics
 from agent.net.events import Event
 from agent.net.topics import ControlError, decode_json_object
+from groundstation.args import UsageError
 from groundstation.launch.monitor import Telemetry, decode_telemetry
-from groundstation.operator.commands import Link, NoServer, UsageError
+from groundstation.operator.link import Link, NoServer
 from netsim.sim.metrics import cell_coverage
 
 
