@@ -316,7 +316,7 @@ class Monitor:
         self.prev_region = region
         self.row_times_s.append(time.monotonic())
         # the row that reaches the CVT ends the mission before it is judged, as in the simulator
-        failure = "" if at_cvt else step_failure(k, stats)
+        failure = "" if k == self.cvt_reached_at else step_failure(k, stats)
         if failure and not self.result.failure:
             self.result.failure = failure
         self.last_row_s = time.monotonic() if self.lockstep else self.last_row_s
