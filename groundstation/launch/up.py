@@ -45,16 +45,15 @@ from agent.net.events import WakeQueue, sample_callback
 from agent.net.topics import Ack, Command, encode_ack, encode_command
 from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
+from groundstation.args import UsageError, eta, positive_int, scenario_path
 from groundstation.launch.monitor import Monitor
 from groundstation.operator.mission_server import MissionServer
+from netsim.scenario.loader import load_scenario
+from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
-
-
-class UsageError(ValueError):
-    """Bad flags: one line, exit code 2."""
 
 
 # ----------------------------------------------------------------------------------------
@@ -202,15 +201,7 @@ class UpConfig:
     wait_start: bool = False  #: ``--wait-start``: the mission goes out at ``swarm gs start``
 
 
-def _leader(positions: np.ndarray, region: np.ndarray) -> int:
-    centre = region.mean(axis=0)
-    return int(np.argmin(np.hypot(*(positions - centre).T)))
-
-
 def build_config(args: argparse.Namespace) -> UpConfig:
-    from groundstation.cli import scenario_path
-    from netsim.scenario.loader import load_scenario
-
     scenario = load_scenario(scenario_path(args.scenario))
     n = args.n or scenario.n
     overrides = (
@@ -246,7 +237,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     deployed, _ = initial_deployment(sim)
     start = np.array([vehicle_roundtrip(tuple(q), scale_m) for q in deployed])
     q0 = scenario.trajectory.vertices_at(0.0)
-    mission = Mission(scenario.trajectory, params, args.method, leader=_leader(start, q0))
+    mission = Mission(scenario.trajectory, params, args.method, leader=central_leader(start, q0))
     swarm = args.swarm or f"up{os.getpid()}"
     spec = MissionSpec(
         mission,
@@ -540,7 +531,7 @@ def _start_recorder(
     """``--record``: the recorder as a child, subscribed before anything else starts."""
     if config.record is None:
         return None
-    from groundstation.record.recorder import wait_ready
+    from groundstation.record.recorder import wait_ready  # mcap, foxglove: only with --record
 
     argv = [sys.executable, "-m", "groundstation.record.recorder", "record", str(config.record)]
     meta = [f"--meta={k}={v}" for k, v in _run_meta(config).items()]  # for swarm gs report
@@ -579,16 +570,15 @@ def _fault_due(config: UpConfig, step: int, true_sigma: float) -> bool:
     if config.kill_at is not None:
         return step >= config.kill_at
     fault = config.sim.fault
-    return config.use_scenario_fault and fault is not None and true_sigma >= fault.at_progress
+    if not config.use_scenario_fault or fault is None:
+        return False
+    return fault_due(fault.at_progress, true_sigma)
 
 
 def _victims(config: UpConfig, live: list[int], leader: int) -> list[int]:
     """The robots to remove, drawn as ``netsim.sim.simulator.run`` draws them."""
     fraction = config.kill_fraction if config.kill_at is not None else config.sim.fault.fraction  # type: ignore[union-attr]
-    rng = np.random.default_rng([config.sim.seed, 1])
-    candidates = [i for i in live if not (config.sim.method is Method.FF14 and i == leader)]
-    count = min(len(candidates) - 1, round(fraction * len(live)))
-    return sorted(rng.choice(candidates, size=max(count, 0), replace=False).tolist())
+    return fault_victims(live, fraction, config.sim.seed, config.sim.method, leader)
 
 
 # ----------------------------------------------------------------------------------------
@@ -596,17 +586,15 @@ def _victims(config: UpConfig, live: list[int], leader: int) -> list[int]:
 
 
 def add_arguments(up: argparse.ArgumentParser) -> None:
-    from groundstation.cli import _eta, _positive_int
-
     up.add_argument("scenario", help="scenario file, or a shipped scenario's name")
-    up.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    up.add_argument("-n", type=positive_int, help="robots (default: the scenario's)")
     mode = up.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", help="clock-driven steps (default)")
     mode.add_argument("--realtime", action="store_true", help="wall-clock period T")
     up.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     up.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
-    up.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
-    up.add_argument("--max-steps", type=_positive_int)
+    up.add_argument("--eta", type=eta, help="proposed: prudency; baselines: constant speed")
+    up.add_argument("--max-steps", type=positive_int)
     up.add_argument("--period-s", type=float, help="T [s] (lockstep 1.0, realtime 0.1)")
     up.add_argument(
         "--scale-m", type=float, help=f"metres per unit (default r = {DEFAULT_RANGE_M:g} m)"

@@ -28,7 +28,8 @@ from agent.core.plan import current_waypoint
 from agent.core.region import as_points, polygon_area
 from agent.net import topics
 from agent.net.events import Event
-from groundstation.operator.commands import Link, NoServer, UsageError
+from groundstation.args import UsageError
+from groundstation.operator.link import Link, NoServer
 from netsim.sim.metrics import cell_coverage
 
 

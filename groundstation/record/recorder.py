@@ -71,6 +71,7 @@ from agent.net.events import WakeQueue, sample_callback
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.live import LiveError, LiveView
+from netsim.sim.evaluation import METRIC_COLUMNS
 
 FLUSH_S = 0.5  #: close and write the chunk in progress at least this often
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
@@ -113,7 +114,7 @@ _DECODED_SCHEMAS: dict[str, dict[str, Any]] = {
     "cvt_swarm.Alive": schema_object(
         key=STRING, role=STRING, id=INTEGER, alive={"type": "boolean"}
     ),
-    # netsim.sim.simulator.METRIC_COLUMNS, and who was in the step
+    # netsim.sim.evaluation.METRIC_COLUMNS, and who was in the step
     "cvt_swarm.Metrics": schema_object(
         step=INTEGER,
         alive=INTEGER,
@@ -353,8 +354,6 @@ class Recorder:
         if not self.derived or self.monitor is None:
             return
         now_ns = self.latest_ns
-        from netsim.sim.simulator import METRIC_COLUMNS
-
         try:
             rows = self.derivation.poll(self.latest_ns / 1e9 if now_s is None else now_s)
             monitor = self.monitor
