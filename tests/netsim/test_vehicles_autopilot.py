@@ -243,7 +243,10 @@ def test_mavsdk_connects_reads_position_arms_flies_offboard_holds_and_lands(
     # the landed state comes in EXTENDED_SYS_STATE (1 Hz), the armed flag in HEARTBEAT: MAVSDK
     # may see the disarm up to a second before the ON_GROUND
     wait_for(lambda: telemetry.landed_state() == LandedState.ON_GROUND, 5.0, "ON_GROUND")
-    assert emu.positions()[0] == pytest.approx((12.0, 23.0, 0.0), abs=1e-3)
+    # on the ground where it held: the hold starts wherever the vehicle is when MAVSDK stops
+    # (still braking onto the setpoint, by up to a few mm on a loaded machine), not on it
+    north, east, down = emu.positions()[0]
+    assert (north, east) == pytest.approx((12.0, 23.0), abs=0.01) and down == 0.0
     assert emu.autopilot_totals().refused == 0
     assert emu.totals().unexpected == 0  # everything MAVSDK sent was understood (PING too)
 
