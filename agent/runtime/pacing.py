@@ -18,6 +18,7 @@ from agent.core.controller import RobotState
 from agent.core.messages import RobotMessage
 from agent.net.counters import Counters
 from agent.net.inbox import Heard
+from agent.runtime.clock import Clock
 
 _UINT32 = 2**32
 
@@ -147,11 +148,12 @@ class RealtimePacer:
 
     wake_on_vehicle = False  #: the latest position is read when the period starts
 
-    def __init__(self, spec: MissionSpec, hold_periods: float) -> None:
+    def __init__(self, spec: MissionSpec, hold_periods: float, clock: Clock = time) -> None:
         self.period_s = spec.period_s
         self.hold_s = hold_periods * spec.period_s
+        self.clock = clock
         self.t0_s = 0.0
-        self.boot_s = time.monotonic()
+        self.boot_s = clock.monotonic()
         self.index = 0
         self.heard: dict[int, tuple[float, RobotMessage]] = {}
         self.start_at_s: float | None = None  #: monotonic time of step 0, from cmd/start
@@ -163,7 +165,7 @@ class RealtimePacer:
     def command_start(self, at_unix_s: float | None, now_s: float) -> None:
         """``cmd/start``: step 0 at that wall-clock time (now if none), so that robots that
         share a clock step in phase."""
-        delay = 0.0 if at_unix_s is None else at_unix_s - time.time()
+        delay = 0.0 if at_unix_s is None else at_unix_s - self.clock.time()
         if self.start_at_s is None:
             self.start_at_s = now_s + delay
 
@@ -209,7 +211,7 @@ class RealtimePacer:
         return int((now_s - self.boot_s) * 1000.0) % _UINT32
 
     def taken(self, plan: StepPlan, counters: Counters) -> None:
-        now = time.monotonic()
+        now = self.clock.monotonic()
         self.index += 1
         behind = math.floor((now - self.t0_s) / self.period_s) - self.index + 1
         if behind > 0:  # whole periods went by while stepping: skip them
