@@ -12,9 +12,9 @@ from collections.abc import Sequence
 
 from agent.codec.mission import SWARM_ID
 from agent.net.inbox import InboxMode
-from agent.net.zenoh_config import add_zenoh_args, options_from_args
+from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from agent.runtime.config_file import ConfigFileError, apply_config_file
-from agent.runtime.loop import AgentConfig, AgentRuntime
+from agent.runtime.loop import AgentConfig, AgentRuntime, SessionPublishers
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
 
 DEFAULT_VEHICLE_BASE_PORT = 14600  #: vehicle i listens on this + i (``swarm vehicles``)
@@ -188,16 +188,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as exc:
         print(f"swarm agent: vehicle {config.vehicle_url}: {exc}", file=sys.stderr)
         return 2
-    runtime = AgentRuntime(config, link, log)
+    session = None
     try:
-        return runtime.run()
+        session = open_session(config.zenoh, log)
+        return AgentRuntime(config, link, log, SessionPublishers(session)).run(session)
     except KeyboardInterrupt:
         log("interrupted")
         return 130
     finally:
         link.close()
-        if runtime.session is not None:
-            runtime.session.close()
+        if session is not None:
+            session.close()
 
 
 if __name__ == "__main__":

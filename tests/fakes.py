@@ -9,6 +9,7 @@ records what the runtime sends it; :class:`RecordingPublishers` is an
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 from agent.codec.mission import MissionSpec, TimeMode
 from agent.core.controller import Method, Mission
@@ -111,6 +112,7 @@ class RecordingPublishers:
         return self.by_key[key].puts if key in self.by_key else []
 
 
+@cache  # loading the scenario takes 0.1 s; the spec is frozen
 def corridor_spec(
     time_mode: TimeMode = TimeMode.LOCKSTEP,
     n: int = 3,

@@ -66,7 +66,8 @@ from agent.net.counters import Counters
 from agent.net.events import Event, WakeQueue, reply_callback, sample_callback
 from agent.net.inbox import INBOX_SOURCES, Heard, InboxMode
 from agent.net.topics import AgentAck, ControlError, decode_command, encode_agent_ack
-from agent.net.zenoh_config import ZenohOptions, open_session
+from agent.net.zenoh_config import ZenohOptions
+from agent.runtime.clock import Clock
 from agent.runtime.orders import Orders, decode_standing
 from agent.runtime.pacing import LockstepPacer, RealtimePacer, StepPlan
 
@@ -123,6 +124,43 @@ class VehicleIO(Protocol):
     def close(self) -> None: ...
 
 
+class Publisher(Protocol):
+    """What the runtime does with a declared publisher (``zenoh.Publisher``)."""
+
+    def put(self, payload: bytes, *, attachment: bytes | None = None) -> None: ...
+
+
+class Publishers(Protocol):
+    """Declares the runtime's publishers: :class:`SessionPublishers` on its Zenoh session
+    (None: Zenoh's default)."""
+
+    def declare(
+        self,
+        key: str,
+        *,
+        congestion_control: zenoh.CongestionControl | None = None,
+        express: bool | None = None,
+    ) -> Publisher: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SessionPublishers:
+    """Publishers declared on a Zenoh session."""
+
+    session: zenoh.Session
+
+    def declare(
+        self,
+        key: str,
+        *,
+        congestion_control: zenoh.CongestionControl | None = None,
+        express: bool | None = None,
+    ) -> Publisher:
+        return self.session.declare_publisher(
+            key, congestion_control=congestion_control, express=express
+        )
+
+
 # ----------------------------------------------------------------------------------------
 # the robot
 
@@ -143,19 +181,27 @@ def _finite_or_none(x: float) -> float | None:
 
 
 class AgentRuntime:
-    """The robot process's loop.  ``link_factory(spec)`` opens the vehicle link."""
+    """The robot process's loop: :meth:`run` on a Zenoh session; the vehicle link, the
+    publishers and the clock are handed in (tests/agent/test_runtime_loop.py hands in fakes)."""
 
     def __init__(
         self,
         config: AgentConfig,
         link: VehicleIO,
         log: Log,
-        session: zenoh.Session | None = None,
+        publishers: Publishers,
+        clock: Clock = time,
     ) -> None:
         self.config = config
         self.link = link
         self.log = log
-        self.session = session
+        self.publishers = publishers
+        self.clock = clock
+        self.ack_pub = publishers.declare(
+            topics.agent_ack(config.swarm, config.robot),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        self.status_pub = publishers.declare(topics.status(config.swarm, config.robot))
         self.counters = Counters()
         self.queue = WakeQueue()
         self.inbox_source = INBOX_SOURCES[config.inbox]()
@@ -192,16 +238,12 @@ class AgentRuntime:
                 topics.agent_mission(s, c.robot), sample_callback(q, "teleop")
             )
         )
-        self.ack_pub = session.declare_publisher(
-            topics.agent_ack(s, c.robot), congestion_control=zenoh.CongestionControl.BLOCK
-        )
         self._keep.append(session.declare_subscriber(topics.clock(s), sample_callback(q, "clock")))
         self._keep.append(
             session.declare_subscriber(
                 self.inbox_source.key(s, c.robot), sample_callback(q, "heard")
             )
         )
-        self.status_pub = session.declare_publisher(topics.status(s, c.robot))
         # the token last: once it is visible, this robot hears everything addressed to it
         self._keep.append(session.liveliness().declare_token(topics.alive(s, "agent", c.robot)))
         self._query_mission(session)
@@ -211,15 +253,15 @@ class AgentRuntime:
             topics.mission(self.config.swarm), reply_callback(self.queue, "mission"), timeout=5.0
         )
 
-    def _publishers(self, session: zenoh.Session, spec: MissionSpec) -> None:
+    def _publishers(self, spec: MissionSpec) -> None:
         c = self.config
         lockstep = spec.time_mode is TimeMode.LOCKSTEP
         # lockstep: nothing may be lost (determinism); realtime: stale state is worthless
         cc = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
-        self.tx_pub = session.declare_publisher(
+        self.tx_pub = self.publishers.declare(
             topics.tx(c.swarm, c.robot), congestion_control=cc, express=not lockstep
         )
-        self.telemetry_pub = session.declare_publisher(
+        self.telemetry_pub = self.publishers.declare(
             topics.telemetry(c.swarm, c.robot), congestion_control=cc
         )
 
@@ -263,13 +305,12 @@ class AgentRuntime:
                 spec, self.config.step_timeout_s, self.config.inbox is InboxMode.RELAYED
             )
         else:
-            self.pacer = RealtimePacer(spec, self.config.hold_periods)
+            self.pacer = RealtimePacer(spec, self.config.hold_periods, self.clock)
             if spec.mission.method is not Method.PROPOSED:
                 self.log("realtime baseline: no operator broadcast, the robot uses its own pose")
         # realtime: the setpoint stream keeps going between steps; lockstep: one per step
         self.link.start_control(self.config.arm, spec.time_mode is TimeMode.REALTIME)
-        assert self.session is not None
-        self._publishers(self.session, spec)
+        self._publishers(spec)
         self.log(
             f"mission: n = {spec.n}, {spec.time_mode.value}, T = {spec.period_s} s, "
             f"{spec.mission.method.value}"
@@ -277,7 +318,7 @@ class AgentRuntime:
         # commands that came ahead of the mission, and those in force when it was asked for
         self._early_commands += self._standing_commands(event.attachment)
         for command in self._early_commands:
-            self._on_command(command, time.monotonic())
+            self._on_command(command, self.clock.monotonic())
         self._early_commands.clear()
 
     def _standing_commands(self, attachment: bytes | None) -> list[topics.Command]:
@@ -329,7 +370,8 @@ class AgentRuntime:
             self.link.hold_here(pos[2])
         self.log("aborted: holding position")
 
-    def _on_event(self, event: Event, now_s: float) -> None:
+    def on_event(self, event: Event, now_s: float) -> None:
+        """Take one event off the queue in (decoded here; what does not decode is counted)."""
         kind = event.kind
         if event.key != self._own_tx_key:  # not our own echo
             self._zenoh_heard_s = now_s
@@ -374,7 +416,7 @@ class AgentRuntime:
     def _publish_message(self, message: RobotMessage) -> None:
         plan = None if self.orders is None else self.orders.flooded_plan(message.step)
         self.tx_pub.put(
-            encode_message(message, plan), attachment=time.time_ns().to_bytes(8, "little")
+            encode_message(message, plan), attachment=self.clock.time_ns().to_bytes(8, "little")
         )
 
     def _maybe_announce(self, now_s: float) -> None:
@@ -424,7 +466,7 @@ class AgentRuntime:
                               plan.target_time_boot_ms)  # fmt: skip
         self._publish_message(out.message)
         pacer.taken(plan, c)
-        done_s = time.monotonic()
+        done_s = self.clock.monotonic()
         c.steps += 1
         if not pacer.deadline_met(plan, done_s):
             c.deadline_missed += 1
@@ -470,19 +512,18 @@ class AgentRuntime:
 
     # -- the loop
 
-    def run(self) -> int:
-        """Run until a stop command (0), a mission timeout (1) or an interrupt (raised)."""
+    def run(self, session: zenoh.Session) -> int:
+        """Run on ``session`` until a stop command (0), a mission timeout (1) or an interrupt
+        (raised)."""
         c = self.config
-        if self.session is None:
-            self.session = open_session(c.zenoh, self.log)
-        self._declare(self.session)
+        self._declare(session)
         self.log(f"up: vehicle {c.vehicle_url} (system {c.system_id}), inbox {c.inbox.value}")
-        started = time.monotonic()
+        started = self.clock.monotonic()
         next_query = started + 2.0
         next_status = started
         try:
             while self.stop_reason is None:
-                now = time.monotonic()
+                now = self.clock.monotonic()
                 if now >= next_status:
                     self._publish_status()
                     next_status = now + STATUS_PERIOD_S
@@ -490,29 +531,25 @@ class AgentRuntime:
                 self.link.heartbeat_if_due(now)
                 self.link.service(now)
                 for event in self.queue.drain():
-                    self._on_event(event, now)
+                    self.on_event(event, now)
                 if self.stop_reason is not None:
                     break
-                self._watch_links(now)
+                self.watch_links(now)
                 if self.spec is None:
                     if c.mission_timeout_s and now - started > c.mission_timeout_s:
                         self.log(f"no mission within {c.mission_timeout_s} s")
                         return 1
                     if now >= next_query:  # nobody served it yet: ask again
-                        self._query_mission(self.session)
+                        self._query_mission(session)
                         next_query = now + 2.0
                     self.queue.wait(0.5, [self.link.fileno()])
                     continue
-                assert self.pacer is not None and self.state is not None
+                assert self.pacer is not None
                 if self.orders is not None and self.orders.aborted:  # holds until stopped
                     self.queue.wait(0.5, [self.link.fileno()])
                     continue
-                self._maybe_announce(now)
-                if self.pacer.started():
-                    plan = self.pacer.due(now, self.state, self.link)
-                    if plan is not None:
-                        self._step(plan, now)
-                        continue
+                if self.step_if_due(now):
+                    continue
                 wait = self.pacer.wait_s(now) if self.pacer.started() else 0.1
                 if isinstance(self.pacer, LockstepPacer) and self.pacer.last_step < 0:
                     wait = min(wait, max(0.0, self._next_initial_s - now))
@@ -526,6 +563,18 @@ class AgentRuntime:
             return 0
         finally:
             self.close()
+
+    def step_if_due(self, now_s: float) -> bool:
+        """Announce (step -1) or step, when the pacer says so; whether a step was taken."""
+        assert self.pacer is not None and self.state is not None
+        self._maybe_announce(now_s)
+        if not self.pacer.started():
+            return False
+        plan = self.pacer.due(now_s, self.state, self.link)
+        if plan is None:
+            return False
+        self._step(plan, now_s)
+        return True
 
     def _phase(self) -> str:
         if self.spec is None:
@@ -590,7 +639,7 @@ class AgentRuntime:
         self._last_setpoint = point
         return point
 
-    def _watch_links(self, now_s: float) -> None:
+    def watch_links(self, now_s: float) -> None:
         """Realtime: enter or leave the hold (one log line each).  Entering it sends the current
         position as the setpoint at once; from then on each step sends the position
         (:meth:`_safe_setpoint`) and the link's keepalive repeats it between steps, so the

@@ -234,4 +234,5 @@ def test_realtime_skips_the_periods_a_slow_step_ran_into() -> None:
 def test_realtime_time_boot_ms_counts_from_the_pacer_and_wraps() -> None:
     pacer, _, _, _ = _realtime()
     assert pacer.time_boot_ms(1000.0) == 0 and pacer.time_boot_ms(1001.5) == 1500
+    assert pacer.time_boot_ms(1000.0 + 1 + 2**-10) == 1000  # 1000.98 ms: whole ms, truncated
     assert pacer.time_boot_ms(1000.0 + 4_294_968.0) == 4_294_968_000 - UINT32  # 704
