@@ -46,7 +46,7 @@ from agent.net.topics import Ack, Command, encode_ack, encode_command
 from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
 from groundstation.launch.monitor import Monitor
-from groundstation.operator.mission_server import MissionServer
+from groundstation.operator.mission_server import MissionServer, blocking_put
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
@@ -355,8 +355,10 @@ def run(config: UpConfig, log: Any) -> Outcome:
 
         # the authoritative mission: its queryable, the operator's requests (swarm gs ...)
         server = MissionServer(
-            session, s, lambda text: log(f"up: {text}"), spec, wake=q, held=config.wait_start
-        )
+            blocking_put(session), s, lambda text: log(f"up: {text}"), spec, wake=q,
+            held=config.wait_start,
+        )  # fmt: skip
+        server.serve(session)
         keep += [
             server,
             session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),

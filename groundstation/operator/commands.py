@@ -378,7 +378,7 @@ def format_waypoints(answer: dict[str, Any]) -> str:
 def serve(args: argparse.Namespace) -> int:
     """``swarm gs serve``: the mission server alone, until interrupted."""
     from agent.runtime.process import sigterm_as_interrupt
-    from groundstation.operator.mission_server import MissionServer
+    from groundstation.operator.mission_server import MissionServer, blocking_put
 
     spec = None
     if args.file is not None:
@@ -386,7 +386,8 @@ def serve(args: argparse.Namespace) -> int:
     sigterm_as_interrupt()
     session = open_session(options_from_args(args), _say)
     q = WakeQueue()
-    server = MissionServer(session, args.swarm, _say, spec, wake=q)
+    server = MissionServer(blocking_put(session), args.swarm, _say, spec, wake=q)
+    server.serve(session)
     keep = [
         session.declare_subscriber(
             topics.telemetry_all(args.swarm), sample_callback(q, "telemetry")

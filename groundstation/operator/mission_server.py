@@ -18,7 +18,9 @@ one alone (a field deployment without ``swarm up``).  It
 
 The agents acknowledge on ``swarm/<s>/agent/<i>/ack``; the CLI, not the server, waits for
 those, so the server never blocks.  Zenoh callbacks only enqueue; :meth:`poll` handles the
-requests in the owner's loop.
+requests in the owner's loop.  The server publishes through a ``publish(key, payload)`` function
+(:func:`blocking_put` on the session) and reads a :class:`agent.runtime.clock.Clock`, so that
+tests/groundstation/test_mission_server.py feeds it requests as bytes, with no session.
 """
 
 from __future__ import annotations
@@ -50,8 +52,10 @@ from agent.core.region import Pose
 from agent.net import topics
 from agent.net.events import Event, WakeQueue
 from agent.net.topics import Command, ControlError, decode_json_object, encode_command
+from agent.runtime.clock import Clock
 
 Log = Callable[[str], None]
+Publish = Callable[[str, bytes], None]  #: put one payload on one key
 BLOCK = zenoh.CongestionControl.BLOCK
 OPERATOR_COMMANDS = ("start", "pause", "resume", "abort")
 ABORT_GRACE_S = 1.0
@@ -61,9 +65,18 @@ class RequestError(ValueError):
     """A request the server refuses; the message says why (the CLI prints it, exit 2)."""
 
 
+def blocking_put(session: zenoh.Session) -> Publish:
+    """Puts on ``session`` with congestion control BLOCK: every change reaches every live agent."""
+
+    def put(key: str, payload: bytes) -> None:
+        session.put(key, payload, congestion_control=BLOCK)
+
+    return put
+
+
 @dataclass
 class MissionServer:
-    session: zenoh.Session
+    publish: Publish
     swarm: str
     log: Log
     spec: MissionSpec | None = None
@@ -79,6 +92,7 @@ class MissionServer:
     on_change: Callable[[MissionSpec], None] | None = None  #: a new revision (swarm up's monitor)
     aborted_at: float | None = None  #: monotonic time of the abort
     malformed: int = 0  #: requests that failed in a way no check names
+    clock: Clock = time
 
     def __post_init__(self) -> None:
         self._requests: queue.SimpleQueue[zenoh.Query] = queue.SimpleQueue()
@@ -87,18 +101,28 @@ class MissionServer:
         #: queryable replies so a robot that joins late or restarts takes them in too
         self._standing: dict[str, dict[str, Any]] = {}
         self._standing_bytes: bytes | None = None
+        self._keep: list[zenoh.Queryable[None]] = []
+
+    def serve(self, session: zenoh.Session) -> None:
+        """Declare the mission and operator queryables on ``session``."""
         s = self.swarm
-        self._keep = [
-            self.session.declare_queryable(topics.mission(s), self._serve_mission),
-            self.session.declare_queryable(topics.operator(s), self._enqueue),
+        self._keep += [
+            session.declare_queryable(topics.mission(s), self._serve_mission),
+            session.declare_queryable(topics.operator(s), self._enqueue),
         ]
 
     # -- Zenoh callbacks (only read an immutable value, or enqueue)
 
-    def _serve_mission(self, query: zenoh.Query) -> None:
+    def mission_reply(self) -> tuple[bytes, bytes | None] | None:
+        """What the mission queryable answers: the mission and the standing commands (a JSON
+        array, for :func:`agent.runtime.orders.decode_standing`); None while none or held."""
         payload, standing = self._bytes, self._standing_bytes
-        if payload and not self.held:
-            query.reply(topics.mission(self.swarm), payload, attachment=standing)
+        return (payload, standing) if payload and not self.held else None
+
+    def _serve_mission(self, query: zenoh.Query) -> None:
+        reply = self.mission_reply()
+        if reply is not None:
+            query.reply(topics.mission(self.swarm), reply[0], attachment=reply[1])
 
     def _enqueue(self, query: zenoh.Query) -> None:
         self._requests.put(query)
@@ -130,12 +154,14 @@ class MissionServer:
     def ended(self) -> bool:
         """Aborted, and the agents have had ``ABORT_GRACE_S`` to get their acks out before
         the owner stops them (an ack put just before a process exits can be lost)."""
-        return self.aborted_at is not None and time.monotonic() - self.aborted_at > ABORT_GRACE_S
+        return (
+            self.aborted_at is not None and self.clock.monotonic() - self.aborted_at > ABORT_GRACE_S
+        )
 
     def announce(self) -> None:
         """Put the mission (if any, and not held) to every robot that is subscribed now."""
         if self._bytes and not self.held:
-            self.session.put(topics.mission(self.swarm), self._bytes, congestion_control=BLOCK)
+            self.publish(topics.mission(self.swarm), self._bytes)
 
     def current(self) -> int:
         """The waypoint the swarm is heading to: the furthest robot's (it may not change).
@@ -154,8 +180,9 @@ class MissionServer:
             except queue.Empty:
                 return
             with query:
-                reply = self._answer(query)
-                query.reply(topics.operator(self.swarm), json.dumps(reply).encode())
+                payload = query.payload
+                reply = self.answer(b"" if payload is None else payload.to_bytes())
+                query.reply(topics.operator(self.swarm), reply)
 
     def close(self) -> None:
         for entity in self._keep:
@@ -165,10 +192,13 @@ class MissionServer:
 
     # -- requests
 
-    def _answer(self, query: zenoh.Query) -> dict[str, Any]:
-        payload = query.payload
+    def answer(self, request_bytes: bytes) -> bytes:
+        """The reply to one operator request (JSON object in, JSON object out)."""
+        return json.dumps(self._answer(request_bytes)).encode()
+
+    def _answer(self, request_bytes: bytes) -> dict[str, Any]:
         try:
-            request = decode_json_object(b"" if payload is None else payload.to_bytes(), "request")
+            request = decode_json_object(request_bytes, "request")
             op = request.get("op")
             handler = _HANDLERS.get(op) if isinstance(op, str) else None
             if handler is None:
@@ -209,11 +239,10 @@ class MissionServer:
         if self.held:
             self.log(f"gs: mission revision {spec.revision}, held until start")
         elif targets is None:
-            self.session.put(topics.mission(self.swarm), self._bytes, congestion_control=BLOCK)
+            self.publish(topics.mission(self.swarm), self._bytes)
         else:
             for i in targets:
-                key = topics.agent_mission(self.swarm, i)
-                self.session.put(key, self._bytes, congestion_control=BLOCK)
+                self.publish(topics.agent_mission(self.swarm, i), self._bytes)
         if not self.held:
             self.log(f"gs: mission revision {spec.revision} to {where}")
         if self.on_change is not None:
@@ -309,7 +338,7 @@ class MissionServer:
             raise RequestError("the mission was aborted")
         if name in ("pause", "abort"):
             self.state = "paused" if name == "pause" else "aborted"
-            self.aborted_at = time.monotonic() if name == "abort" else None
+            self.aborted_at = self.clock.monotonic() if name == "abort" else None
         elif name == "resume":
             self.state = "running"
         if self.held and name != "start":  # nobody has the mission: it starts that way
@@ -327,9 +356,9 @@ class MissionServer:
         cid = self.next_cmd_id
         self.next_cmd_id += 1
         # realtime: step 0 a moment from now, common to robots that share a clock
-        at = time.time() + 0.3 if name == "start" else None
+        at = self.clock.time() + 0.3 if name == "start" else None
         payload = encode_command(Command(name, "operator", at_unix_s=at, id=cid))
-        self.session.put(topics.cmd(self.swarm, name), payload, congestion_control=BLOCK)
+        self.publish(topics.cmd(self.swarm, name), payload)
         if name == "resume":
             self._standing.pop("pause", None)
         else:
