@@ -47,7 +47,7 @@ from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
 from groundstation.args import UsageError, eta, positive_int, scenario_path
 from groundstation.launch.monitor import Monitor
-from groundstation.operator.mission_server import MissionServer
+from groundstation.operator.mission_server import MissionServer, blocking_put
 from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
@@ -346,8 +346,10 @@ def run(config: UpConfig, log: Any) -> Outcome:
 
         # the authoritative mission: its queryable, the operator's requests (swarm gs ...)
         server = MissionServer(
-            session, s, lambda text: log(f"up: {text}"), spec, wake=q, held=config.wait_start
-        )
+            blocking_put(session), s, lambda text: log(f"up: {text}"), spec, wake=q,
+            held=config.wait_start,
+        )  # fmt: skip
+        server.serve(session)
         keep += [
             server,
             session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),

@@ -40,7 +40,7 @@ from agent.net.zenoh_config import open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt
 from groundstation.args import UsageError, finite, robot_ids, scenario_path
 from groundstation.operator.link import Acks, Link, NoServer, add_link_args
-from groundstation.operator.mission_server import MissionServer
+from groundstation.operator.mission_server import MissionServer, blocking_put
 
 OPS = ("mission", "waypoint", "start", "pause", "resume", "abort", "status", "serve")
 
@@ -245,7 +245,8 @@ def serve(args: argparse.Namespace) -> int:
     sigterm_as_interrupt()
     session = open_session(options_from_args(args), _say)
     q = WakeQueue()
-    server = MissionServer(session, args.swarm, _say, spec, wake=q)
+    server = MissionServer(blocking_put(session), args.swarm, _say, spec, wake=q)
+    server.serve(session)
     keep = [
         session.declare_subscriber(
             topics.telemetry_all(args.swarm), sample_callback(q, "telemetry")

@@ -20,9 +20,10 @@ from typing import Any
 
 import zenoh
 
+from agent.codec.control import ControlError
 from agent.net import topics
 from agent.net.events import Event, WakeQueue, sample_callback
-from agent.net.topics import AgentAck, ControlError, decode_agent_ack
+from agent.net.topics import AgentAck, decode_agent_ack
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from groundstation.args import UsageError
 
