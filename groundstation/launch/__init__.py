@@ -1,1 +1,1 @@
-"""Launching a swarm on one host (``swarm up``): processes, router, monitor."""
+"""Launching a swarm on one host (``swarm up``): processes, the embedded router, supervision."""

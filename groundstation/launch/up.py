@@ -4,7 +4,7 @@ It computes the initial CVT deployment exactly as ``netsim.sim.simulator.run`` d
 start; positions through ``agent.core.units.vehicle_roundtrip``), then starts, each as its own OS
 process in its own process group: the embedded Zenoh router, the vehicle emulator, the relay
 (with the lockstep clock) and N agents.  It serves the mission on ``.../mission``,
-watches truth and telemetry (:mod:`groundstation.launch.monitor`), injects the scenario's fault (or
+watches truth and telemetry (:mod:`groundstation.record.monitor`), injects the scenario's fault (or
 ``--kill-at``) by SIGKILLing agents, decides the end as the simulator does, sends
 ``.../cmd/stop``, stops everything and prints the same summary as ``swarm sim``.
 
@@ -46,8 +46,8 @@ from agent.net.topics import Ack, Command, encode_ack, encode_command
 from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
 from groundstation.args import UsageError, eta, positive_int, scenario_path
-from groundstation.launch.monitor import Monitor
 from groundstation.operator.mission_server import MissionServer, blocking_put
+from groundstation.record.monitor import Monitor
 from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv

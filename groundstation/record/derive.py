@@ -3,7 +3,7 @@
 :class:`Derivation` takes the swarm's samples by topic (the MCAP topic: ``/`` and the Zenoh
 key relative to the swarm, :func:`agent.net.topics.relative`), in the order they arrived,
 each with its receive time, and feeds a
-:class:`groundstation.launch.monitor.Monitor` exactly as ``swarm up`` does: the mission starts it,
+:class:`groundstation.record.monitor.Monitor` exactly as ``swarm up`` does: the mission starts it,
 truth and telemetry fill its steps (judged by ``netsim.sim.evaluation``), the ground station's
 acknowledgements remove the robots it killed after their step, and a robot's liveliness end
 counts only :data:`DEAD_GRACE_S` after it came.  The recorder runs it live
@@ -24,7 +24,7 @@ from agent.codec.control import ControlError
 from agent.codec.mission import MissionError, MissionSpec, decode_mission, same_but_plan
 from agent.net import topics
 from agent.net.topics import decode_ack
-from groundstation.launch.monitor import Monitor, Row
+from groundstation.record.monitor import Monitor, Row
 from netsim.scenario.loader import Fault
 from netsim.sim.simulator import SimConfig
 
@@ -100,7 +100,7 @@ def sim_config(spec: MissionSpec, run: RunInfo) -> SimConfig:
 
 @dataclass
 class Derivation:
-    """Samples in, :class:`~groundstation.launch.monitor.Row` s out (see the module's doc)."""
+    """Samples in, :class:`~groundstation.record.monitor.Row` s out (see the module's doc)."""
 
     run: RunInfo = field(default_factory=RunInfo)
     dead_grace_s: float = DEAD_GRACE_S

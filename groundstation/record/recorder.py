@@ -17,7 +17,7 @@ the swarm id is file metadata):
 * decoded mirrors (JSON): ``/agent/<i>/tx/decoded``, ``/agent/<i>/rx/decoded`` (step,
   receiver, senders: the relay's delivery graph), ``/truth/decoded``, ``/clock/decoded``.
 * ``/alive``: liveliness changes; ``/derived/metrics``: one row per step (coverage, n_min,
-  e_max, v, connectivity, ...) computed by :class:`groundstation.launch.monitor.Monitor`, the
+  e_max, v, connectivity, ...) computed by :class:`groundstation.record.monitor.Monitor`, the
   functions ``swarm up`` and ``swarm sim`` use, once the mission has been seen (fed by
   :class:`groundstation.record.derive.Derivation`, as ``swarm gs report`` does offline);
 * ``/scene/*``: the step as ``foxglove.SceneUpdate`` s (:mod:`groundstation.record.scene`), which

@@ -1,6 +1,6 @@
 """One step of a mission as Foxglove 3D scenes: robots, their cells and disks, the region.
 
-Each computed step (:class:`groundstation.launch.monitor.Row`) becomes one ``foxglove.SceneUpdate``
+Each computed step (:class:`groundstation.record.monitor.Row`) becomes one ``foxglove.SceneUpdate``
 per topic of :data:`SCENE_TOPICS`, built with foxglove-sdk's message types and encoded by it
 (protobuf, with its ``foxglove.SceneUpdate`` schema: the records foxglove-sdk's own MCAP
 writer and WebSocket server produce), so the recorder and the live server send the same bytes.

@@ -1,7 +1,7 @@
 """How a mission is judged: one step's metric row, the end, the success rule, the fault.
 
 The one definition used by the in-process simulator (``netsim.sim.simulator.run``), the
-ground station's monitor of ``swarm up`` (``groundstation.launch.monitor.Monitor``) and the
+ground station's monitor of ``swarm up`` (``groundstation.record.monitor.Monitor``) and the
 report of a recording (``groundstation.record.report``, through the same Monitor), so the three
 print the same numbers for the same mission.  Pure functions over arrays and dataclasses: the
 callers measure (positions, the robots' reports) and keep the time; nothing here does I/O.

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from agent.codec.mission import MissionSpec, TimeMode
 from agent.core.controller import Method, Mission
-from groundstation.launch.monitor import Monitor
+from groundstation.record.monitor import Monitor
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.simulator import SimConfig
