@@ -6,10 +6,11 @@ for every other robot, the youngest entry among its own previous table and its n
 tables, one hop older.  A robot that stops talking stops refreshing its entry, so its age grows
 by one per step everywhere and the entry is dropped past ``flood_max_age``: dead robots age out.
 
-Average consensus.  The PI dynamic average consensus estimator of Freeman, Yang and Lynch
-(2006, "Stability and convergence properties of dynamic average consensus estimators"), in the
-form of Kia, Van Scoy, Cortes, Freeman, Lynch and Martinez (2019, "Tutorial on dynamic average
-consensus", IEEE Control Systems Magazine, Sec. "robust to initialization"), discretised with a
+Average consensus (written once for one robot and a swarm, ``agent.core.rows``).  The PI dynamic
+average consensus estimator of Freeman, Yang and Lynch (2006, "Stability and convergence
+properties of dynamic average consensus estimators"), in the form of Kia, Van Scoy, Cortes,
+Freeman, Lynch and Martinez (2019, "Tutorial on dynamic average consensus", IEEE Control
+Systems Magazine, Sec. "robust to initialization"), discretised with a
 unit step and the proportional state replaced by the reference each step:
 
     x_i+ = u_i - K_P sum_j a_ij (x_i - x_j) + K_I sum_j a_ij (z_i - z_j)
@@ -26,8 +27,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from agent.core.rows import column, cumulative_sum, select
 
 #: age of an entry never heard of (or aged out)
 UNKNOWN_AGE = 1 << 20
@@ -114,37 +118,40 @@ class ConsensusState:
     z: float = 0.0
 
 
-def metropolis_weight(degree_i: int, degree_j: int) -> float:
-    """a_ij = 1 / (1 + max(deg_i, deg_j)): symmetric, Laplacian spectrum within [0, 2)."""
-    return 1.0 / (1.0 + max(degree_i, degree_j))
+def metropolis_weights(degree: Any, their_degrees: Any) -> Any:
+    """a_ij = 1 / (1 + max(deg_i, deg_j)) of each neighbour j: symmetric, Laplacian spectrum
+    within [0, 2).  ``degree`` a robot's (int) or one per row, shaped against its neighbours
+    (``agent.core.rows.column``); ``their_degrees`` the neighbours' announced degrees."""
+    return 1.0 / (1.0 + np.maximum(degree, their_degrees))
 
 
 def pi_consensus(
-    own: ConsensusState,
-    reference: float,
-    neighbours: Sequence[tuple[ConsensusState, float]],
+    x: Any,
+    z: Any,
+    reference: Any,
+    their_x: np.ndarray,
+    their_z: np.ndarray,
+    weights: np.ndarray,
+    valid: Any,
     kp: float,
     ki: float,
-) -> ConsensusState:
+) -> tuple[Any, Any]:
     """One step of the PI dynamic average consensus (module docstring): the new (x, z).
 
-    ``neighbours`` holds each neighbour's last broadcast state and the edge weight a_ij.
+    For one robot (floats, its neighbours as (K,) arrays) or every robot (rows, neighbours
+    (m, K)); ``their_x``/``their_z`` are the neighbours' last broadcast states, ``weights``
+    a_ij, ``valid`` which slots hold a neighbour (``True`` for all).  The Laplacian sums run
+    in slot order (``agent.core.rows.cumulative_sum``).
     """
-    lx = 0.0
-    lz = 0.0
-    for state, weight in neighbours:
-        lx += weight * (own.x - state.x)
-        lz += weight * (own.z - state.z)
-    return ConsensusState(reference - kp * lx + ki * lz, own.z - ki * lx)
+    lx = cumulative_sum(select(valid, weights * (column(x) - their_x), 0.0), axis=-1)
+    lz = cumulative_sum(select(valid, weights * (column(z) - their_z), 0.0), axis=-1)
+    return reference - kp * lx + ki * lz, z - ki * lx
 
 
-def metropolis_average(own: float, neighbours: Sequence[tuple[float, float]]) -> float:
-    """One step of plain average consensus: own + sum_j a_ij (x_j - own).
+def metropolis_average(own: Any, their: np.ndarray, weights: np.ndarray, valid: Any) -> Any:
+    """One step of plain average consensus: own + sum_j a_ij (x_j - own), in slot order.
 
-    ``neighbours`` holds (x_j, a_ij).  With symmetric weights the sum over the robots is
-    preserved and the values agree at the rate of the graph's connectivity.
+    Shapes as ``pi_consensus``.  With symmetric weights the sum over the robots is preserved
+    and the values agree at the rate of the graph's connectivity.
     """
-    change = 0.0  # a loop, not sum(): 3.12's compensated float sum would change the bits
-    for value, weight in neighbours:
-        change += weight * (value - own)
-    return own + change
+    return own + cumulative_sum(select(valid, weights * (their - column(own)), 0.0), axis=-1)

@@ -21,24 +21,20 @@ says they do (Sec. V, Fig. 3):
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
+import numpy as np
+
 from agent.core.cell import polygon_halfplanes
-from agent.core.consensus import (
-    ConsensusState,
-    FloodTable,
-    merge_flood,
-    metropolis_average,
-    metropolis_weight,
-    pi_consensus,
-)
+from agent.core.consensus import ConsensusState, FloodTable, merge_flood, metropolis_weights
 from agent.core.deploy import DeployResult, deploy_step
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
 from agent.core.region import Trajectory, as_points, estimate_motion, extrapolate
-from agent.core.speed import drag_force, next_velocity, overspeed
+from agent.core.regulation import Neighbours, regulate
+from agent.core.speed import limit_velocity, overspeed
 
 Point = tuple[float, float]
 
@@ -139,6 +135,20 @@ def latest_by_sender(inbox: Iterable[RobotMessage], robot: int) -> list[RobotMes
     return [newest[s] for s in sorted(newest)]
 
 
+def neighbours(heard: Sequence[RobotMessage]) -> Neighbours:
+    """The heard messages as the (K,) arrays of ``agent.core.regulation``, in sender order."""
+    degree = np.array([m.degree for m in heard], dtype=np.int64)
+    return Neighbours(
+        np.array([m.progress for m in heard], dtype=float),
+        np.array([m.overspeed.x for m in heard], dtype=float),
+        np.array([m.overspeed.z for m in heard], dtype=float),
+        np.array([m.velocity.x for m in heard], dtype=float),
+        np.array([m.velocity.z for m in heard], dtype=float),
+        metropolis_weights(len(heard), degree),
+        True,
+    )
+
+
 def step(
     state: RobotState,
     position: Point,
@@ -222,48 +232,21 @@ def step(
         p.flood_max_age,
     )
     o_local = overspeed(flood.n_min(), flood.e_max(), p)  # Alg. 2 l.4, Def. 4
-    v_lim = 0.0 if hold else traj.limit_velocity(state.progress, p.eta, p.r)  # eq. (4)
+    v_lim = limit_velocity(traj.leg_length(state.progress), p.eta, p.r, hold)  # eq. (4)
 
     if mission.method is Method.PROPOSED:
-        degree = len(heard)
-        weights = [metropolis_weight(degree, m.degree) for m in heard]
-        # Alg. 2 l.3: average consensus of o (reference: this robot's Def. 4 overspeed)
-        o_state = pi_consensus(
-            state.overspeed,
-            o_local,
-            [(m.overspeed, w) for m, w in zip(heard, weights, strict=True)],
-            p.consensus_kp,
-            p.consensus_ki,
-        )
-        drag = drag_force(o_state.x, state.overspeed.x, p)  # eq. (5)
-        v_local = next_velocity(state.velocity.x, drag, v_lim, p)  # eq. (6)
-        # ... and of v (reference: this robot's eq. (6) update of its consensus velocity)
-        v_state = pi_consensus(
-            state.velocity,
-            v_local,
-            [(m.velocity, w) for m, w in zip(heard, weights, strict=True)],
-            p.consensus_kp,
-            p.consensus_ki,
-        )
-        v = min(max(v_state.x, 0.0), v_lim)  # eq. (6) saturation, after averaging
-        v_state = ConsensusState(v, v_state.z)
-        arrived = state.progress >= traj.final
-        # Alg. 2 l.6, eq. (2), from the pose averaged with the neighbours' (module docstring)
-        sigma = state.progress
-        if p.pose_consensus and not arrived:
-            sigma = metropolis_average(
-                sigma, [(m.progress, w) for m, w in zip(heard, weights, strict=True)]
-            )
-        next_progress = traj.advance(sigma, v)
-        if arrived:
-            # The final pose is absorbing: nothing moves any more, so v means nothing here,
-            # and eq. (4)'s v_lim = 0 would drag the neighbours' consensus v to 0 and leave
-            # them creeping up to the end.  An arrived robot holds its pose and its v.
-            v_state = state.velocity
+        # Alg. 2 l.3-6, the same function as the simulator's batch of every robot
+        out = regulate(
+            state.progress, state.overspeed.x, state.overspeed.z, state.velocity.x,
+            state.velocity.z, o_local, v_lim, neighbours(heard), traj, p,
+        )  # fmt: skip
+        o_state = ConsensusState(float(out.overspeed_x), float(out.overspeed_z))
+        v_state = ConsensusState(float(out.velocity_x), float(out.velocity_z))
+        next_progress = float(out.progress)
         # the feedforward (Alg. 1 l.4) extrapolates the region's motion, sigma -> sigma + v,
         # not the consensus correction: neighbours corrected by different amounts would
         # otherwise extrapolate different motions and drive into each other
-        motion_from = sigma
+        motion_from = float(out.sigma)
     else:
         o_state = ConsensusState(o_local, 0.0)
         v_state = state.velocity

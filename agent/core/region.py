@@ -28,8 +28,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+
+from agent.core.rows import select
+from agent.core.speed import limit_velocity
 
 #: samples of s per leg when taking the maximum vertex speed of a rotating leg
 _LEG_SPEED_SAMPLES = 257
@@ -166,21 +170,35 @@ class Trajectory:
         return self.leg_lengths[self.leg(sigma)]
 
     def limit_velocity(self, sigma: float, eta: float, r: float) -> float:
-        """eq. (4): v_lim = eta r / ||Q_{w+1} - Q_w||; 0 once the last waypoint is reached."""
-        length = self.leg_length(sigma)
-        if length <= 0.0:
-            return 0.0
-        return min(1.0, eta * r / length)
+        """eq. (4) at progress sigma: ``agent.core.speed.limit_velocity`` of its leg."""
+        return limit_velocity(self.leg_length(sigma), eta, r)
 
-    def advance(self, sigma: float, v: float) -> float:
+    def advance(self, sigma: Any, v: Any) -> Any:
         """eq. (2): Q_{k+1} = Q_k + v (Q_{w+1} - Q_w), as progress.
 
         v is a fraction of the current leg.  What passes the end of a leg carries into the
         next one as the same distance (fraction times leg length), so crossing a waypoint
         neither jumps nor stalls the region.  Progress stops at the last waypoint.
+
+        For one robot (floats) or every robot at once (arrays, ``agent.core.rows``): within a
+        leg it is sigma + v for all rows together; a step that crosses a waypoint runs
+        ``_carry`` (a loop over the legs) for its row alone.
         """
-        if v <= 0.0 or sigma >= self.final:
-            return min(sigma, self.final)
+        final = self.final
+        nxt = sigma + v
+        still = (v <= 0.0) | (sigma >= final)
+        out = select(still, sigma, nxt)
+        out = select(final < out, final, out)  # min(., final), Python's argument order
+        w = np.minimum(np.floor(sigma), max(len(self.waypoints) - 2, 0))  # self.leg(sigma)
+        crossing = (v > 0.0) & (sigma < final) & (nxt > w + 1) & (w + 1 < final)
+        if not isinstance(crossing, np.ndarray):
+            return self._carry(sigma, v) if crossing else out
+        for i in np.flatnonzero(crossing):
+            out[i] = self._carry(float(sigma[i]), float(v[i]))
+        return out
+
+    def _carry(self, sigma: float, v: float) -> float:
+        """eq. (2) for a step that crosses into the next leg (``advance``)."""
         w = self.leg(sigma)
         nxt = sigma + v
         while nxt > w + 1 and w + 1 < self.final:

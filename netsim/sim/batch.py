@@ -38,12 +38,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.core.cell import Cell
-from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
+from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable, metropolis_weights
 from agent.core.controller import Method, Mission, RobotState, StepOutput, StepReport
 from agent.core.deploy import DeployResult, split_halfplane, toward_within_voronoi
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
 from agent.core.region import RigidMotion, Trajectory, extrapolate
+from agent.core.regulation import Neighbours, regulate
+from agent.core.rows import column
+from agent.core.speed import limit_velocity, overspeed
 from netsim.sim.batch_geometry import (
     BoolArray,
     CellJob,
@@ -59,7 +62,6 @@ from netsim.sim.batch_geometry import (
     clipped_job,
     closest_boundary_rows,
     contains_rows,
-    cumulative_sum,
     estimate_motions,
     exact_map,
     exact_map_where,
@@ -607,108 +609,25 @@ def _merge_flood(
 # 4. overspeed, speed law and consensus (Alg. 2 l.3-6, Def. 4, eqs. 1, 4, 5, 6)
 
 
-def _sat01(x: FloatArray) -> FloatArray:
-    """``agent.core.speed._sat01``: 0 if x <= 0, 1 if x >= 1, else x."""
-    return np.where(x <= 0.0, 0.0, np.where(x >= 1.0, 1.0, x))
-
-
-def _overspeed(n_min: FloatArray, e_max: FloatArray, p: Params) -> FloatArray:
-    """eq. (1), as ``agent.core.speed.overspeed``."""
-    n_warn, n_alarm = p.n_warning * p.r, p.n_alarm * p.r
-    e_warn, e_alarm = p.e_warning * p.r, p.e_alarm * p.r
-    crowding = _sat01((n_warn - n_min) / (n_warn - n_alarm))
-    lagging = _sat01((e_max - e_warn) / (e_alarm - e_warn))
-    return _sat01(crowding + lagging)
-
-
-def _limit_velocity(traj: Trajectory, sigma: FloatArray, eta: float, r: float) -> FloatArray:
-    """eq. (4), as ``Trajectory.limit_velocity``."""
+def _leg_lengths(traj: Trajectory, sigma: FloatArray) -> FloatArray:
+    """``Trajectory.leg_length`` of every row (the lookup; eq. (4) itself is shared)."""
     lengths = np.array(traj.leg_lengths or (0.0,), dtype=float)
     leg = np.minimum(np.floor(sigma), max(len(traj.waypoints) - 2, 0)).astype(np.int64)
-    length = np.where((sigma >= traj.final) | (not traj.leg_lengths), 0.0, lengths[leg])
-    with np.errstate(divide="ignore"):
-        v = eta * r / length
-    return np.where(length <= 0.0, 0.0, np.where(v < 1.0, v, 1.0))
+    return np.where((sigma >= traj.final) | (not traj.leg_lengths), 0.0, lengths[leg])
 
 
-def _pi_consensus(
-    x: FloatArray,
-    z: FloatArray,
-    reference: FloatArray,
-    their_x: FloatArray,
-    their_z: FloatArray,
-    weights: FloatArray,
-    valid: BoolArray,
-    p: Params,
-) -> tuple[FloatArray, FloatArray]:
-    """``agent.core.consensus.pi_consensus`` for every robot; neighbours summed in sender order."""
-    lx = cumulative_sum(np.where(valid, weights * (x[:, None] - their_x), 0.0), axis=1)
-    lz = cumulative_sum(np.where(valid, weights * (z[:, None] - their_z), 0.0), axis=1)
-    return reference - p.consensus_kp * lx + p.consensus_ki * lz, z - p.consensus_ki * lx
-
-
-def _speed(
-    state: BatchState,
-    heard: Heard,
-    outbox: BatchMessages,
-    o_local: FloatArray,
-    v_lim: FloatArray,
-    p: Params,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The proposed method's o and v (Alg. 2 l.3-5): new (o.x, o.z, v.x, v.z)."""
-    idx, valid = heard.index, heard.valid
-    theirs = outbox.state
-    weights = 1.0 / (1.0 + np.maximum(heard.degree[:, None], outbox.degree[idx]))
-    ox, oz = _pi_consensus(
-        state.overspeed_x,
-        state.overspeed_z,
-        o_local,
+def _neighbours(heard: Heard, outbox: BatchMessages) -> Neighbours:
+    """What each robot heard, as the (m, K) rows of ``agent.core.regulation``."""
+    idx, theirs = heard.index, outbox.state
+    return Neighbours(
+        theirs.progress[idx],
         theirs.overspeed_x[idx],
         theirs.overspeed_z[idx],
-        weights,
-        valid,
-        p,
-    )
-    drag = _sat01(p.kp * (ox + p.td * (ox - state.overspeed_x)))  # eq. (5)
-    v = state.velocity_x + (p.lead_force - drag) / (p.density * p.n)  # eq. (6)
-    v_local = np.where(v <= 0.0, 0.0, np.where(v >= v_lim, v_lim, v))
-    vx, vz = _pi_consensus(
-        state.velocity_x,
-        state.velocity_z,
-        v_local,
         theirs.velocity_x[idx],
         theirs.velocity_z[idx],
-        weights,
-        valid,
-        p,
+        metropolis_weights(column(heard.degree), outbox.degree[idx]),
+        heard.valid,
     )
-    vx = np.where(vx < 0.0, 0.0, vx)  # min(max(v, 0.0), v_lim), Python's argument order
-    vx = np.where(v_lim < vx, v_lim, vx)
-    return ox, oz, vx, vz
-
-
-def _advance(traj: Trajectory, sigma: FloatArray, v: FloatArray) -> FloatArray:
-    """``Trajectory.advance(sigma_i, v_i)`` (eq. 2): sigma + v within the leg, the per-robot
-    method itself for the robots whose step crosses into the next leg."""
-    final = traj.final
-    w = np.minimum(np.floor(sigma), max(len(traj.waypoints) - 2, 0))
-    nxt = sigma + v
-    still = (v <= 0.0) | (sigma >= final)
-    out = np.where(still, sigma, nxt)
-    out = np.where(final < out, final, out)  # min(., final), Python's argument order
-    crossing = ~still & (nxt > w + 1) & (w + 1 < final)
-    for i in np.flatnonzero(crossing):
-        out[i] = traj.advance(float(sigma[i]), float(v[i]))
-    return out
-
-
-def _pose_consensus(state: BatchState, heard: Heard, outbox: BatchMessages) -> FloatArray:
-    """``agent.core.consensus.metropolis_average`` of the progress with the neighbours' (the pose
-    consensus of ``agent.core.controller``): own + sum_j a_ij (sigma_j - own), in sender order."""
-    weights = 1.0 / (1.0 + np.maximum(heard.degree[:, None], outbox.degree[heard.index]))
-    own = state.progress
-    terms = weights * (outbox.state.progress[heard.index] - own[:, None])
-    return own + cumulative_sum(np.where(heard.valid, terms, 0.0), axis=1)
 
 
 # ------------------------------------------------------------------------------------------
@@ -756,6 +675,7 @@ def batch_step(
     outbox: BatchMessages,
     mission: Mission,
     broadcast: FloatArray | None = None,
+    hold: BoolArray | None = None,
     truth: FloatArray | None = None,
     memo: RegionMemo | None = None,
 ) -> BatchOutput:
@@ -763,7 +683,8 @@ def batch_step(
 
     ``positions`` (m, 2) are the robots' own positions p_{i,k}; robot i heard the messages
     ``outbox`` rows ``heard.index[i]`` (its inbox).  ``broadcast`` (m,) is the true pose the
-    operator sends each robot this step, NaN for none (the per-robot ``broadcast=None``).
+    operator sends each robot this step, NaN for none (the per-robot ``broadcast=None``);
+    ``hold`` (m,) which robots the operator holds (``swarm gs pause``; none when None).
 
     ``truth``, the vertices of the true region, also computes the simulator's metrics against
     it (:class:`TruthMetrics`), in the same vectorised pass as the robots' cells; ``positions``
@@ -778,6 +699,7 @@ def batch_step(
     px = np.ascontiguousarray(positions[:, 0], dtype=float)
     py = np.ascontiguousarray(positions[:, 1], dtype=float)
     told = np.full(m, np.nan) if broadcast is None else np.asarray(broadcast, dtype=float)
+    held = np.zeros(m, dtype=bool) if hold is None else np.asarray(hold, dtype=bool)
     memo = RegionMemo(traj) if memo is None else memo
 
     if mission.method is Method.PROPOSED:
@@ -799,18 +721,16 @@ def batch_step(
     known = ages < UNKNOWN_AGE
     n_min = np.where(known, values[0], np.inf).min(axis=1)
     e_max = np.where(known, values[2], -np.inf).max(axis=1)
-    o_local = _overspeed(n_min, e_max, p)  # Alg. 2 l.4, Def. 4
-    v_lim = _limit_velocity(traj, state.progress, p.eta, p.r)  # eq. (4)
+    o_local = overspeed(n_min, e_max, p)  # Alg. 2 l.4, Def. 4
+    v_lim = limit_velocity(_leg_lengths(traj, state.progress), p.eta, p.r, held)  # eq. (4)
 
-    if mission.method is Method.PROPOSED:
-        ox, oz, vx, vz = _speed(state, heard, outbox, o_local, v_lim, p)
-        arrived = state.progress >= traj.final  # the final pose is absorbing (controller)
-        sigma = state.progress
-        if p.pose_consensus:
-            sigma = np.where(arrived, state.progress, _pose_consensus(state, heard, outbox))
-        next_progress = _advance(traj, sigma, vx)  # Alg. 2 l.6, eq. (2)
-        vx = np.where(arrived, state.velocity_x, vx)
-        vz = np.where(arrived, state.velocity_z, vz)
+    if mission.method is Method.PROPOSED:  # Alg. 2 l.3-6, agent.core.controller.step's own
+        out = regulate(
+            state.progress, state.overspeed_x, state.overspeed_z, state.velocity_x,
+            state.velocity_z, o_local, v_lim, _neighbours(heard, outbox), traj, p,
+        )  # fmt: skip
+        ox, oz, vx, vz = out.overspeed_x, out.overspeed_z, out.velocity_x, out.velocity_z
+        next_progress, sigma = out.progress, out.sigma
     else:
         ox, oz = o_local, np.zeros(m)
         vx, vz = state.velocity_x, state.velocity_z
@@ -1049,8 +969,9 @@ class BatchSwarm:
             else:
                 told[self.state.robots == self.mission.leader] = broadcast
         out = batch_step(
-            self.state, positions, heard, self.outbox, self.mission, told, region, self.memo
-        )
+            self.state, positions, heard, self.outbox, self.mission, told,
+            truth=region, memo=self.memo,
+        )  # fmt: skip
         d, truth = out.deploy, out.truth
         assert truth is not None
         return StepView(

@@ -34,6 +34,7 @@ import numpy as np
 
 from agent.core.cell import _COLLINEAR_TOL, _EMPTY_REL_AREA, clip_polygon
 from agent.core.region import Trajectory
+from agent.core.rows import cumulative_sum
 
 FloatArray = np.ndarray
 IntArray = np.ndarray
@@ -65,16 +66,6 @@ def exact_map_where(
     if mask.any():
         out[mask] = exact_map(fn, *(a[mask] for a in arrays))
     return out
-
-
-def cumulative_sum(terms: FloatArray, axis: int = 0) -> FloatArray:
-    """``acc = 0.0; for t in terms: acc += t`` along ``axis`` (default: the slots of
-    slot-major arrays), in that order, for every other index.
-
-    Starting from the first term instead of 0.0 changes at most the sign of a zero partial
-    sum (0.0 + -0.0 is +0.0), and so of a zero total: the final + 0.0 restores it.
-    """
-    return np.add.accumulate(terms, axis=axis).take(-1, axis=axis) + 0.0
 
 
 # ------------------------------------------------------------------------------------------

@@ -17,7 +17,8 @@ from agent.core.consensus import (
     ConsensusState,
     FloodTable,
     merge_flood,
-    metropolis_weight,
+    metropolis_average,
+    metropolis_weights,
     pi_consensus,
 )
 from agent.core.params import Params
@@ -186,7 +187,27 @@ def test_merge_is_deterministic_and_ignores_foreign_sized_tables():
 
 def metropolis(adj: Graph) -> list[list[tuple[int, float]]]:
     deg = [len(nb) for nb in adj]
-    return [[(j, metropolis_weight(deg[i], deg[j])) for j in nb] for i, nb in enumerate(adj)]
+    return [
+        [(j, float(metropolis_weights(deg[i], deg[j]))) for j in nb] for i, nb in enumerate(adj)
+    ]
+
+
+def pi_step(
+    own: ConsensusState, reference: float, neighbours: list[tuple[ConsensusState, float]]
+) -> ConsensusState:
+    """One robot's ``pi_consensus`` (its neighbours as (K,) arrays), as the controller calls it."""
+    x, z = pi_consensus(
+        own.x,
+        own.z,
+        reference,
+        np.array([s.x for s, _ in neighbours]),
+        np.array([s.z for s, _ in neighbours]),
+        np.array([a for _, a in neighbours]),
+        True,
+        KP,
+        KI,
+    )
+    return ConsensusState(float(x), float(z))
 
 
 def pi_run(
@@ -204,7 +225,7 @@ def pi_run(
     for k in range(k0, k0 + steps):
         u = refs(k)
         states = [
-            pi_consensus(states[i], float(u[i]), [(states[j], a) for j, a in w[i]], KP, KI)
+            pi_step(states[i], float(u[i]), [(states[j], a) for j, a in w[i]])
             for i in range(m)
         ]
         history.append((np.array([s.x for s in states]), u))
@@ -381,12 +402,10 @@ def test_pi_consensus_tracks_slowly_varying_references():
 
 
 def test_metropolis_average_is_exact_and_preserves_the_sum_on_a_symmetric_pair():
-    from agent.core.consensus import metropolis_average, metropolis_weight
-
-    w = metropolis_weight(1, 1)  # two robots hearing only each other: a_ij = 1/2
+    w = metropolis_weights(1, np.array([1]))  # two robots hearing only each other: a_ij = 1/2
     a, b = 0.2, 1.0
-    a2 = metropolis_average(a, [(b, w)])
-    b2 = metropolis_average(b, [(a, w)])
+    a2 = metropolis_average(a, np.array([b]), w, True)
+    b2 = metropolis_average(b, np.array([a]), w, True)
     assert a2 == pytest.approx(0.6, abs=1e-15) and b2 == pytest.approx(0.6, abs=1e-15)
     assert a2 + b2 == pytest.approx(a + b, abs=1e-15)
-    assert metropolis_average(0.7, []) == 0.7
+    assert metropolis_average(0.7, np.zeros(0), np.zeros(0), True) == 0.7
