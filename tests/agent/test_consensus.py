@@ -225,8 +225,7 @@ def pi_run(
     for k in range(k0, k0 + steps):
         u = refs(k)
         states = [
-            pi_step(states[i], float(u[i]), [(states[j], a) for j, a in w[i]])
-            for i in range(m)
+            pi_step(states[i], float(u[i]), [(states[j], a) for j, a in w[i]]) for i in range(m)
         ]
         history.append((np.array([s.x for s in states]), u))
     return states, history

@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point as SPoint
 from shapely.geometry import Polygon
+from step_paths import ALL_PATHS, StepPath
 
 from agent.core.cell import Cell, polygon_halfplanes, voronoi_cell
 from agent.core.controller import (
@@ -62,6 +63,17 @@ def deploy_all(region, robots, r, motion=None, margin=0.0):
         )
         for i, p in enumerate(robots)
     ]
+
+
+def deploy_on(path: StepPath, region, robots, r):
+    """Alg. 1 for every robot as a controller step on ``path`` computes it: a static region
+    (so no feedforward), no margin; each robot hears every other one."""
+    traj = Trajectory((Pose((0.0, 0.0), 0.0, np.array(region, dtype=float)),))
+    mission = Mission(traj, Params.for_swarm(len(robots), r=r))
+    states = [initial_state(i, mission) for i in range(len(robots))]
+    sent = [initial_message(s, p) for s, p in zip(states, robots, strict=True)]
+    inboxes = [[m for m in sent if m.sender != i] for i in range(len(robots))]
+    return [o.report.deploy for o in path.many(states, robots, inboxes, mission)]
 
 
 def assert_no_overlap(results, region, r):
@@ -116,16 +128,18 @@ def swarms(draw, outside: bool):
     return region, robots
 
 
+@ALL_PATHS
 @PROPS
 @given(swarms(outside=False), st.floats(0.1, 2.0))
-def test_cells_never_overlap_robots_inside(case, r):
+def test_cells_never_overlap_robots_inside(path, case, r):
     region, robots = case
-    assert_no_overlap(deploy_all(region, robots, r), region, r)
+    assert_no_overlap(deploy_on(path, region, robots, r), region, r)
 
 
+@ALL_PATHS
 @PROPS
 @given(swarms(outside=True), st.floats(1.0, 1.5))
-def test_cells_never_overlap_with_reentry_when_all_hear_each_other(case, scale):
+def test_cells_never_overlap_with_reentry_when_all_hear_each_other(path, case, scale):
     """Some robots are outside the region: their cells are centred at their re-entry points,
     their Voronoi half-planes are those of the real positions.  With r at least the swarm's
     diameter everyone hears everyone, and the cells stay disjoint."""
@@ -133,7 +147,7 @@ def test_cells_never_overlap_with_reentry_when_all_hear_each_other(case, scale):
     pts = np.array(robots)
     diameter = float(np.max(np.hypot(*(pts[:, None] - pts[None, :]).transpose(2, 0, 1))))
     r = scale * diameter + 1e-9
-    results = deploy_all(region, robots, r)
+    results = deploy_on(path, region, robots, r)
     assume(any(d.e_i > 0 for d in results))
     assert_no_overlap(results, region, r)
     poly = Polygon(region)
@@ -144,33 +158,37 @@ def test_cells_never_overlap_with_reentry_when_all_hear_each_other(case, scale):
             assert poly.exterior.distance(SPoint(d.anchor)) <= 1e-12  # re-entry on the boundary
 
 
-def test_cells_never_overlap_with_reentry_robot_out_of_earshot():
+@ALL_PATHS
+def test_cells_never_overlap_with_reentry_robot_out_of_earshot(path):
     """Robot 0 inside the unit square at (0.5, 0.1); robot 1 outside at (0.5, -0.35), 0.45
     from robot 0 with r = 0.4: they do not hear each other.  Robot 1 re-enters at (0.5, 0); a
     full r/2 half-disk there would lie almost entirely in robot 0's cell (an earlier bug)."""
     robots = [(0.5, 0.1), (0.5, -0.35)]
     r = 0.4
-    results = deploy_all(UNIT_SQUARE, robots, r)
+    results = deploy_on(path, UNIT_SQUARE, robots, r)
     assert results[1].anchor == (0.5, 0.0) and results[1].e_i == pytest.approx(0.35)
     assert_no_overlap(results, UNIT_SQUARE, r)
 
 
-def test_coincident_robots_get_disjoint_cells():
+@ALL_PATHS
+def test_coincident_robots_get_disjoint_cells(path):
     p = (0.4, 0.5)
     robots = [(0.85, 0.5), p, p]  # robots 1 and 2 at exactly the same point
     r = 0.6
-    results = deploy_all(UNIT_SQUARE, robots, r)
+    results = deploy_on(path, UNIT_SQUARE, robots, r)
     assert_no_overlap(results, UNIT_SQUARE, r)
     a, b = results[1].cell, results[2].cell
     assert a.area > 0.01 and b.area > 0.01
     # together they cover what one robot at p would: the split is a partition
-    alone = deploy_all(UNIT_SQUARE, robots[:2], r)[1].cell
+    alone = deploy_on(path, UNIT_SQUARE, robots[:2], r)[1].cell
     assert a.area + b.area == pytest.approx(alone.area, abs=1e-12)
     # so they head for different centroids and separate
     assert math.dist(results[1].target, results[2].target) > 0.05
     assert results[1].n_i == 0.0 and results[2].n_i == 0.0
 
 
+# a pure function of two ids and a point, which the batch step calls itself for coincident
+# robots (netsim.sim.batch._bisectors): there is no batch twin to compare
 def test_split_halfplane_is_complementary_and_shared():
     p = (0.3, -0.7)
     for i, j in [(0, 1), (3, 17), (12, 5)]:
@@ -195,6 +213,10 @@ def _transform(angle: float, shift: tuple[float, float]):
     return move
 
 
+# Alg. 1 with an arbitrary feedforward motion, which no controller step takes (its motion is
+# estimated from its own progress), so on deploy_step alone; the batch twin of the same
+# arithmetic is compared with it bit for bit on captured and perturbed swarms, feedforward
+# included, in tests/netsim/test_batch.py
 @PROPS
 @given(
     swarms(outside=True),
@@ -242,8 +264,9 @@ EMPTY_CELL_CASE = [(1.5, 1.2), (1.5, 1.45)]
 EMPTY_CELL_R = 0.5
 
 
-def test_empty_cell_fallback_heads_for_the_reentry_point_inside_its_voronoi_cell():
-    res = deploy_all(UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
+@ALL_PATHS
+def test_empty_cell_fallback_heads_for_the_reentry_point_inside_its_voronoi_cell(path):
+    res = deploy_on(path, UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
     assert res[1].cell.area == 0.0 and res[1].anchor == (1.0, 1.0)
     t = res[1].target
     # on its own side of the bisector y = 1.325, shrunk by the safety distance 0.005 r
@@ -251,17 +274,19 @@ def test_empty_cell_fallback_heads_for_the_reentry_point_inside_its_voronoi_cell
     assert math.dist(t, (1.0, 1.0)) < math.dist(EMPTY_CELL_CASE[1], (1.0, 1.0))  # closer
 
 
-def test_empty_cell_fallback_moves_at_most_half_r():
-    res = deploy_all(UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
+@ALL_PATHS
+def test_empty_cell_fallback_moves_at_most_half_r(path):
+    res = deploy_on(path, UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
     assert res[1].cell.area == 0.0
     assert res[1].d_i <= 0.5 * EMPTY_CELL_R + 1e-12  # was 0.2784 with an axis-aligned box
 
 
-def test_empty_cell_fallback_is_rotation_invariant():
+@ALL_PATHS
+def test_empty_cell_fallback_is_rotation_invariant(path):
     move = _transform(math.pi / 6, (0.0, 0.0))
-    base = deploy_all(UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
-    moved = deploy_all(
-        [move(v) for v in UNIT_SQUARE], [move(p) for p in EMPTY_CELL_CASE], EMPTY_CELL_R
+    base = deploy_on(path, UNIT_SQUARE, EMPTY_CELL_CASE, EMPTY_CELL_R)
+    moved = deploy_on(
+        path, [move(v) for v in UNIT_SQUARE], [move(p) for p in EMPTY_CELL_CASE], EMPTY_CELL_R
     )
     assert math.dist(moved[0].target, move(base[0].target)) < 1e-12  # the robot with a cell
     assert math.dist(moved[1].target, move(base[1].target)) < 1e-9  # axis-aligned box: 0.056
@@ -281,10 +306,10 @@ def grid(k: int, lo: float, hi: float) -> list[tuple[float, float]]:
     return [(float(x), float(y)) for y in xs for x in xs]
 
 
-def lockstep(mission, positions, steps, broadcast=None, move=True):
-    """A minimal in-test lockstep world: radio range r on true positions, vehicles reach
-    their targets (unless ``move`` is False).  Returns the per-step (states, outputs,
-    positions, inboxes), the final states, outbox and positions."""
+def lockstep(path: StepPath, mission, positions, steps, broadcast=None, move=True):
+    """A minimal in-test lockstep world, stepped on ``path``: radio range r on true positions,
+    vehicles reach their targets (unless ``move`` is False).  Returns the per-step (states,
+    outputs, positions, inboxes), the final states, outbox and positions."""
     n = len(positions)
     r = mission.params.r
     states = [initial_state(i, mission) for i in range(n)]
@@ -292,13 +317,12 @@ def lockstep(mission, positions, steps, broadcast=None, move=True):
     outbox = [initial_message(states[i], pos[i]) for i in range(n)]
     history = []
     for k in range(steps):
-        outs = []
-        inboxes = []
-        for i in range(n):
-            inbox = [outbox[j] for j in range(n) if j != i and math.dist(pos[i], pos[j]) <= r]
-            b = broadcast(k, i) if broadcast is not None else None
-            outs.append(step(states[i], pos[i], inbox, mission, b))
-            inboxes.append(inbox)
+        inboxes = [
+            [outbox[j] for j in range(n) if j != i and math.dist(pos[i], pos[j]) <= r]
+            for i in range(n)
+        ]
+        told = [broadcast(k, i) if broadcast is not None else None for i in range(n)]
+        outs = path.many(states, pos, inboxes, mission, told)
         history.append((states, outs, list(pos), inboxes))
         states = [o.state for o in outs]
         outbox = [o.message for o in outs]
@@ -318,26 +342,28 @@ def moving_square_mission(n: int, method: Method = Method.PROPOSED) -> Mission:
     return Mission(traj, Params.for_swarm(n), method)
 
 
+@ALL_PATHS
 @settings(max_examples=20, database=None, deadline=None)
 @given(st.permutations(list(range(8))), st.integers(0, 5))
-def test_inbox_order_changes_nothing_bitwise(perm, extra_steps):
+def test_inbox_order_changes_nothing_bitwise(path, perm, extra_steps):
     mission = moving_square_mission(9)
-    history, states, outbox, pos = lockstep(mission, grid(3, 1 / 6, 5 / 6), 3 + extra_steps)
+    history, states, outbox, pos = lockstep(path, mission, grid(3, 1 / 6, 5 / 6), 3 + extra_steps)
     i = 4  # the centre robot hears all eight others
     inbox = [outbox[j] for j in range(9) if j != i]
     assert len(inbox) == 8
-    ref = step(states[i], pos[i], inbox, mission)
+    ref = step(states[i], pos[i], inbox, mission)  # the per-robot reference, for every path
     shuffled = [inbox[k] for k in perm]
-    assert step(states[i], pos[i], shuffled, mission) == ref
+    assert path.one(states[i], pos[i], shuffled, mission) == ref
     # older messages of the same senders (from the previous step) change nothing either
     stale = [o.message for o in history[-1][1] if o.message.sender != i]
     mixed = shuffled[:4] + stale + shuffled[4:]
     random.Random(extra_steps).shuffle(mixed)
-    assert step(states[i], pos[i], mixed, mission) == ref
+    assert path.one(states[i], pos[i], mixed, mission) == ref
     assert [m.sender for m in latest_by_sender(mixed, i)] == [j for j in range(9) if j != i]
 
 
-def test_single_robot_converges_to_the_centroid_of_a_static_square():
+@ALL_PATHS
+def test_single_robot_converges_to_the_centroid_of_a_static_square(path):
     traj = Trajectory((Pose((0.5, 0.5), 0.0, square_shape(1.0)),))
     mission = Mission(traj, Params.for_swarm(1))
     for start in [(0.1, 0.2), (0.97, 0.03), (-0.5, 0.5)]:  # the last one re-enters
@@ -345,7 +371,7 @@ def test_single_robot_converges_to_the_centroid_of_a_static_square():
         p = start
         first = None
         for _ in range(60):
-            out = step(state, p, [], mission)
+            out = path.one(state, p, [], mission)
             first = first or out
             state, p = out.state, out.target
         assert math.dist(p, (0.5, 0.5)) < 1e-9
@@ -355,7 +381,8 @@ def test_single_robot_converges_to_the_centroid_of_a_static_square():
         assert state.progress == 0.0 and state.velocity.x == 0.0
 
 
-def test_single_robot_small_radius_stops_where_its_disk_fits():
+@ALL_PATHS
+def test_single_robot_small_radius_stops_where_its_disk_fits(path):
     """With r/2 < 1/2 every point whose disk lies inside the square is its own centroid:
     the robot walks in from a corner and stops once the disk fits (Lloyd's fixed point)."""
     traj = Trajectory((Pose((0.5, 0.5), 0.0, square_shape(1.0)),))
@@ -363,7 +390,7 @@ def test_single_robot_small_radius_stops_where_its_disk_fits():
     state = initial_state(0, mission)
     p = (0.05, 0.1)
     for _ in range(200):
-        out = step(state, p, [], mission)
+        out = path.one(state, p, [], mission)
         state, p = out.state, out.target
     # the approach to the fixed point is slow (the cut-off cap shrinks like its depth^1.5)
     assert out.report.deploy.d_i < 1e-5
@@ -372,6 +399,8 @@ def test_single_robot_small_radius_stops_where_its_disk_fits():
     assert out.report.deploy.cell.area == pytest.approx(math.pi * 0.09, rel=1e-4)
 
 
+# Lloyd's iteration of the simulator's initial deployment (netsim.sim.simulator.lloyd_deploy),
+# not Alg. 2: its batch twin is checked against it in tests/netsim/test_batch.py.
 def test_lloyd_converges_to_a_cvt_on_a_static_square_n9():
     square = np.array(UNIT_SQUARE)
     r = default_radius(9)
@@ -397,10 +426,11 @@ def test_lloyd_converges_to_a_cvt_on_a_static_square_n9():
     assert len(set(dist.argmin(axis=1).tolist())) == 9
 
 
-def test_proposed_on_a_static_region_does_nothing():
+@ALL_PATHS
+def test_proposed_on_a_static_region_does_nothing(path):
     traj = Trajectory((Pose((0.5, 0.5), 0.0, square_shape(1.0)),))
     mission = Mission(traj, Params.for_swarm(9))
-    history, _, _, pos = lockstep(mission, grid(3, 1 / 6, 5 / 6), 10)
+    history, _, _, pos = lockstep(path, mission, grid(3, 1 / 6, 5 / 6), 10)
     for _, outs, _, _ in history:
         for o in outs:
             assert o.report.v_lim == 0.0
@@ -410,12 +440,13 @@ def test_proposed_on_a_static_region_does_nothing():
     np.testing.assert_allclose(pos, grid(3, 1 / 6, 5 / 6), atol=1e-12)  # already a CVT
 
 
-def test_proposed_first_steps_accelerate_by_lead_force_over_mass():
+@ALL_PATHS
+def test_proposed_first_steps_accelerate_by_lead_force_over_mass(path):
     """At a CVT with nothing alarming, o = 0, so eq. (6) gives v_k = k F_L / (delta n) on every
     robot (the consensus of equal values is that value), and the progress integrates it."""
     n = 9
     mission = moving_square_mission(n)
-    history, states, _, _ = lockstep(mission, grid(3, 1 / 6, 5 / 6), 3)
+    history, states, _, _ = lockstep(path, mission, grid(3, 1 / 6, 5 / 6), 3)
     inc = 0.25 / n
     for k, (_, outs, _, _) in enumerate(history, start=1):
         for o in outs:
@@ -441,13 +472,15 @@ def line_mission(method: Method, n: int):
     return mission, positions, schedule
 
 
-def test_ff14_region_pose_travels_one_hop_per_step():
+@ALL_PATHS
+def test_ff14_region_pose_travels_one_hop_per_step(path):
     n = 6
     mission, positions, schedule = line_mission(Method.FF14, n)
     r = mission.params.r
     steps = 12
     # the vehicles stay put, so the hop structure is the path 0 - 1 - ... - 5
     history, *_ = lockstep(
+        path,
         mission,
         positions,
         steps,
@@ -484,21 +517,27 @@ def test_ff14_region_pose_travels_one_hop_per_step():
                 assert math.dist(o.target, ref.target) < 1e-12
 
 
-def test_ff14_broadcast_to_a_non_leader_is_not_a_pose():
+@ALL_PATHS
+def test_ff14_broadcast_to_a_non_leader_is_not_a_pose(path):
     n = 3
     mission, positions, schedule = line_mission(Method.FF14, n)
-    history, *_ = lockstep(mission, positions, 4, broadcast=lambda k, i: schedule[k], move=False)
+    history, *_ = lockstep(
+        path, mission, positions, 4, broadcast=lambda k, i: schedule[k], move=False
+    )
     for k, (_, outs, _, _) in enumerate(history):
         assert outs[0].state.region_stamp == k
         assert outs[2].state.region_stamp == max(k - 2, 0)
 
 
-def test_lloyd_every_robot_gets_the_pose_and_no_feedforward():
+@ALL_PATHS
+def test_lloyd_every_robot_gets_the_pose_and_no_feedforward(path):
     n = 4
     mission, positions, schedule = line_mission(Method.LLOYD, n)
     r = mission.params.r
     traj = mission.trajectory
-    history, *_ = lockstep(mission, positions, 5, broadcast=lambda k, i: schedule[k], move=False)
+    history, *_ = lockstep(
+        path, mission, positions, 5, broadcast=lambda k, i: schedule[k], move=False
+    )
     for k, (_, outs, pos, inboxes) in enumerate(history):
         true = as_points(traj.vertices_at(schedule[k]))
         for i, o in enumerate(outs):
@@ -508,12 +547,13 @@ def test_lloyd_every_robot_gets_the_pose_and_no_feedforward():
             assert o.target == ref.target
 
 
-def test_pose_consensus_pulls_progress_toward_the_neighbours():
+@ALL_PATHS
+def test_pose_consensus_pulls_progress_toward_the_neighbours(path):
     """Alg. 2 with pose consensus: a robot that hears a neighbour further along the
     trajectory moves its own progress toward it before eq. (2); without it, it does not."""
     from dataclasses import replace
 
-    from agent.core.controller import Method, Mission, initial_message, initial_state, step
+    from agent.core.controller import Method, Mission, initial_message, initial_state
     from agent.core.params import Params
     from agent.core.region import Pose, Trajectory
 
@@ -525,7 +565,7 @@ def test_pose_consensus_pulls_progress_toward_the_neighbours():
         me = initial_state(0, mission)
         other = replace(initial_state(1, mission), progress=0.1, progress_prev=0.1)
         heard = [initial_message(other, (0.2, 0.0))]
-        out = step(me, (-0.2, 0.0), heard, mission)
+        out = path.one(me, (-0.2, 0.0), heard, mission)
         v = out.state.velocity.x
         if on:
             # Metropolis weight 1/2 (own degree 1, the neighbour announced degree 0)
@@ -534,14 +574,15 @@ def test_pose_consensus_pulls_progress_toward_the_neighbours():
             assert out.state.progress == pytest.approx(traj.advance(0.0, v), abs=1e-15)
 
 
-def test_feedforward_extrapolates_the_region_motion_not_the_consensus_correction():
+@ALL_PATHS
+def test_feedforward_extrapolates_the_region_motion_not_the_consensus_correction(path):
     """After a pose-consensus correction, the next step's feedforward must be the motion at
     speed v alone: progress_prev is the averaged pose, so next step estimates the motion
     from it to advance(averaged, v).  (With the raw pose, neighbours corrected by different
     amounts extrapolated different motions: a collision on a back-and-forth patrol.)"""
     from dataclasses import replace
 
-    from agent.core.controller import Method, Mission, initial_message, initial_state, step
+    from agent.core.controller import Method, Mission, initial_message, initial_state
     from agent.core.params import Params
     from agent.core.region import Pose, Trajectory
 
@@ -550,13 +591,14 @@ def test_feedforward_extrapolates_the_region_motion_not_the_consensus_correction
     mission = Mission(traj, Params.for_swarm(2, 1.0), Method.PROPOSED)
     me = initial_state(0, mission)
     other = replace(initial_state(1, mission), progress=0.1, progress_prev=0.1)
-    out = step(me, (-0.2, 0.0), [initial_message(other, (0.2, 0.0))], mission)
+    out = path.one(me, (-0.2, 0.0), [initial_message(other, (0.2, 0.0))], mission)
     averaged = 0.05  # Metropolis weight 1/2 toward the neighbour's 0.1
     assert out.state.progress_prev == pytest.approx(averaged, abs=1e-15)
     assert out.state.progress == pytest.approx(traj.advance(averaged, out.state.velocity.x))
 
 
-def test_final_pose_is_absorbing():
+@ALL_PATHS
+def test_final_pose_is_absorbing(path):
     """A robot whose progress reached the last waypoint keeps it and keeps its v (nothing
     moves any more); without this, pose consensus pulled it back below the end and eq. (4)'s
     v_lim = 0 dragged its neighbours' v to 0, so the swarm crept up to the end for dozens of
@@ -564,7 +606,7 @@ def test_final_pose_is_absorbing():
     from dataclasses import replace
 
     from agent.core.consensus import ConsensusState
-    from agent.core.controller import Method, Mission, initial_message, initial_state, step
+    from agent.core.controller import Method, Mission, initial_message, initial_state
     from agent.core.params import Params
     from agent.core.region import Pose, Trajectory
 
@@ -574,25 +616,27 @@ def test_final_pose_is_absorbing():
     cruising = ConsensusState(0.08, 0.0)
     done = replace(initial_state(0, mission), progress=1.0, progress_prev=0.95, velocity=cruising)
     behind = replace(initial_state(1, mission), progress=0.9, progress_prev=0.82, velocity=cruising)
-    out_done = step(done, (0.9, 0.0), [initial_message(behind, (1.1, 0.0))], mission)
+    out_done = path.one(done, (0.9, 0.0), [initial_message(behind, (1.1, 0.0))], mission)
     assert out_done.state.progress == 1.0
     assert out_done.state.velocity == cruising
-    out_behind = step(behind, (1.1, 0.0), [initial_message(done, (0.9, 0.0))], mission)
+    out_behind = path.one(behind, (1.1, 0.0), [initial_message(done, (0.9, 0.0))], mission)
     assert out_behind.state.velocity.x > 0.05  # not dragged toward the arrived robot's 0
     assert out_behind.state.progress == 1.0  # averaged to 0.95, plus v: arrives now
 
 
-def test_hold_stops_the_region_and_keeps_the_deployment() -> None:
+@ALL_PATHS
+def test_hold_stops_the_region_and_keeps_the_deployment(path: StepPath) -> None:
     """The operator's pause (hold=True): v is 0 and the progress does not advance beyond the
     neighbours' average; the robot still computes the same CVT target on the same region."""
     mission = moving_square_mission(9)
-    _history, states, outbox, pos = lockstep(mission, grid(3, 1 / 6, 5 / 6), 6)
+    _history, states, outbox, pos = lockstep(path, mission, grid(3, 1 / 6, 5 / 6), 6)
     i = 4
     inbox = [outbox[j] for j in range(9) if j != i]
-    moving = step(states[i], pos[i], inbox, mission)
-    held = step(states[i], pos[i], inbox, mission, hold=True)
+    moving = path.one(states[i], pos[i], inbox, mission)
+    held = path.one(states[i], pos[i], inbox, mission, hold=True)
     assert moving.state.velocity.x > 0 and held.state.velocity.x == 0.0
     highest = max([states[i].progress, *(m.progress for m in inbox)])
     assert held.state.progress <= highest < moving.state.progress
     assert held.target == moving.target  # the step's deployment is the same
-    assert step(states[i], pos[i], inbox, mission, hold=False) == moving
+    assert path.one(states[i], pos[i], inbox, mission, hold=False) == moving
+    assert held == step(states[i], pos[i], inbox, mission, hold=True)  # the reference

@@ -14,6 +14,7 @@ metrics, geometry kernels and initial deployment equal their per-robot models.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from pathlib import Path
 
@@ -21,9 +22,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from step_paths import BATCH_ALL, PER_ROBOT
 
 import agent.core.controller as controller
 import netsim.sim.simulator as sim
+from agent.core import consensus
 from agent.core.cell import (
     cell_of,
     clipped_moments,
@@ -283,6 +286,128 @@ def test_state_conversion_roundtrip(mid_mission: Captured):
     messages = sorted(mid_mission.outbox.values(), key=lambda m: m.sender)
     rows = batch.BatchMessages.from_messages(messages)
     assert not differences([rows.message(i) for i in range(len(messages))], messages)
+
+
+# ----------------------------------------------------------------------------------------
+# the mirror's contract: the same inputs, and agreement where the captured states agree
+
+
+#: each input of ``controller.step`` and the ``batch_step`` inputs that carry it for every robot
+BATCH_INPUTS = {
+    "state": ("state",),
+    "position": ("positions",),
+    "inbox": ("heard", "outbox"),
+    "mission": ("mission",),
+    "broadcast": ("broadcast",),
+    "hold": ("hold",),
+}
+#: ``batch_step`` inputs with no per-robot twin: the simulator's metrics and geometry cache
+BATCH_ONLY = ("truth", "memo")
+
+
+def test_batch_step_takes_every_input_of_the_per_robot_step():
+    """A new input of one path (as ``hold`` once was of ``controller.step`` alone) fails here
+    until the other has it too and it is mapped above."""
+    per_robot = inspect.signature(controller.step).parameters
+    batched = inspect.signature(batch.batch_step).parameters
+    assert list(per_robot) == list(BATCH_INPUTS), "map the new input of controller.step"
+    carried = [b for bs in BATCH_INPUTS.values() for b in bs]
+    assert list(batched) == carried + list(BATCH_ONLY), "map the new input of batch_step"
+    for name, carriers in BATCH_INPUTS.items():  # optional on one path, optional on both
+        optional = per_robot[name].default is not inspect.Parameter.empty
+        for b in carriers:
+            assert (batched[b].default is not inspect.Parameter.empty) == optional, b
+    for b in BATCH_ONLY:
+        assert batched[b].default is None, b
+
+
+def test_batch_state_holds_every_field_of_robot_state():
+    """Every field of ``RobotState`` has its column(s) in ``BatchState`` (consensus states as
+    x and z), so a new field of the robot's memory cannot be dropped by the batch."""
+    fields = {f.name for f in dataclasses.fields(RobotState)}
+    columns = {f.name for f in dataclasses.fields(batch.BatchState)}
+    split = {"velocity", "overspeed", "flood"}  # ConsensusState and FloodTable, in columns
+    expected = {"robots"} | (fields - split - {"robot"})
+    expected |= {f"{name}_{c}" for name in ("velocity", "overspeed") for c in ("x", "z")}
+    expected |= {"flood_ages", "flood_values"}
+    assert columns == expected
+
+
+def perturbed(draw, state: RobotState, final: float, max_age: int) -> RobotState:
+    """``state`` with its progress (spread across the robots, some arrived, some crossing a
+    waypoint), v, o and some flood ages redrawn."""
+    progress = draw(
+        st.one_of(
+            st.floats(max(0.0, state.progress - 0.3), min(final, state.progress + 0.3)),
+            st.sampled_from([final, math.floor(state.progress) + 1.0 - 1e-3]),
+        )
+    )
+    ages = state.flood.ages.copy()
+    for j, age in draw(
+        st.lists(
+            st.tuples(
+                st.integers(0, len(ages) - 1),
+                st.one_of(st.integers(0, max_age), st.just(consensus.UNKNOWN_AGE)),
+            ),
+            max_size=8,
+        )
+    ):
+        ages[j] = 0 if j == state.robot else age
+    speed = st.floats(0.0, 0.2)
+    level = st.floats(0.0, 1.0)
+    integral = st.floats(-0.5, 0.5)
+    return dataclasses.replace(
+        state,
+        progress=progress,
+        progress_prev=draw(st.sampled_from([progress, max(0.0, progress - draw(speed))])),
+        velocity=consensus.ConsensusState(draw(speed), draw(integral)),
+        overspeed=consensus.ConsensusState(draw(level), draw(integral)),
+        flood=FloodTable(ages, state.flood.values),
+    )
+
+
+@PROPS
+@given(data=st.data())
+def test_perturbed_control_states_agree(mid_mission: Captured, data):
+    """Progress, v, o and flood ages redrawn robot by robot, in the robots' states and,
+    independently, in the messages they heard; some robots held by the operator.  The
+    captured states have one progress for all (pose consensus has converged), so without
+    the spread drawn here a batch pose consensus that ignored the neighbours would pass."""
+    case = mid_mission
+    final = case.mission.trajectory.final
+    max_age = case.mission.params.flood_max_age
+    n = len(case.states)
+    draw = data.draw
+    redrawn = set(draw(st.lists(st.integers(0, n - 1), min_size=1, max_size=n, unique=True)))
+    states = [
+        perturbed(draw, s, final, max_age) if i in redrawn else s
+        for i, s in enumerate(case.states)
+    ]
+    outbox = {
+        j: dataclasses.replace(m, **_message_fields(perturbed(draw, _as_state(m), final, max_age)))
+        if draw(st.booleans())
+        else m
+        for j, m in case.outbox.items()
+    }
+    holds = draw(st.lists(st.booleans(), min_size=n, max_size=n))
+    inboxes = [[outbox[s] for s in senders] for senders in case.hears]
+    args = (states, case.positions, inboxes, case.mission, case.broadcasts, holds)
+    ref, got = PER_ROBOT.many(*args), BATCH_ALL.many(*args)
+    for r, g in zip(ref, got, strict=True):
+        diff = differences(r, g)
+        assert not diff, f"robot {r.state.robot}: {diff[:5]}"
+
+
+def _as_state(m: RobotMessage) -> RobotState:
+    return RobotState(
+        m.sender, 0, m.progress, m.progress, m.velocity, m.overspeed, m.flood,
+        m.region_stamp, m.region_progress, m.region_progress_prev,
+    )  # fmt: skip
+
+
+def _message_fields(s: RobotState) -> dict:
+    return {"progress": s.progress, "velocity": s.velocity, "overspeed": s.overspeed,
+            "flood": s.flood}  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------
