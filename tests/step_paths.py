@@ -29,18 +29,16 @@ Point = tuple[float, float]
 Many = Callable[..., list[StepOutput]]
 
 
-def per_robot(
-    states: Sequence[RobotState],
-    positions: Sequence[Point],
-    inboxes: Sequence[Sequence[RobotMessage]],
-    mission: Mission,
-    broadcasts: Sequence[float | None],
-    holds: Sequence[bool],
-) -> list[StepOutput]:
-    return [
-        controller.step(s, p, inbox, mission, b, h)
-        for s, p, inbox, b, h in zip(states, positions, inboxes, broadcasts, holds, strict=True)
-    ]
+def one_at_a_time(step_one: Callable[..., StepOutput]) -> Many:
+    """A path that steps each robot alone, with ``controller.step``'s arguments."""
+
+    def run(
+        states, positions, inboxes, mission, broadcasts, holds
+    ) -> list[StepOutput]:  # batch_all's arguments
+        rows = zip(states, positions, inboxes, broadcasts, holds, strict=True)
+        return [step_one(s, p, inbox, mission, b, h) for s, p, inbox, b, h in rows]
+
+    return run
 
 
 def batch_all(
@@ -51,6 +49,7 @@ def batch_all(
     broadcasts: Sequence[float | None],
     holds: Sequence[bool],
 ) -> list[StepOutput]:
+    """``controller.step`` of every robot, as one batch."""
     heard = [latest_by_sender(inbox, s.robot) for s, inbox in zip(states, inboxes, strict=True)]
     sent: dict[int, RobotMessage] = {}
     for messages in heard:
@@ -75,18 +74,16 @@ def batch_all(
     return out.step_outputs()
 
 
-def batch_rows(
-    states: Sequence[RobotState],
-    positions: Sequence[Point],
-    inboxes: Sequence[Sequence[RobotMessage]],
+def batch_row(
+    state: RobotState,
+    position: Point,
+    inbox: Sequence[RobotMessage],
     mission: Mission,
-    broadcasts: Sequence[float | None],
-    holds: Sequence[bool],
-) -> list[StepOutput]:
-    return [
-        batch_all([s], [p], [inbox], mission, [b], [h])[0]
-        for s, p, inbox, b, h in zip(states, positions, inboxes, broadcasts, holds, strict=True)
-    ]
+    broadcast: float | None,
+    hold: bool,
+) -> StepOutput:
+    """``controller.step`` as a batch of one row."""
+    return batch_all([state], [position], [inbox], mission, [broadcast], [hold])[0]
 
 
 @dataclass(frozen=True)
@@ -129,8 +126,8 @@ class StepPath:
         return self.run([state], [position], [inbox], mission, [broadcast], [hold])[0]
 
 
-PER_ROBOT = StepPath("per-robot", per_robot)
-BATCH_ROW = StepPath("batch-row", batch_rows)
+PER_ROBOT = StepPath("per-robot", one_at_a_time(controller.step))
+BATCH_ROW = StepPath("batch-row", one_at_a_time(batch_row))
 BATCH_ALL = StepPath("batch-all", batch_all)
 PATHS = (PER_ROBOT, BATCH_ROW, BATCH_ALL)
 

@@ -1,13 +1,11 @@
 """Alg. 2 for every live robot of one simulator step at once: ``agent.core.controller.step``,
 batched.
 
-``batch_step`` computes, for all robots together, what calling ``agent.core.controller.step`` on
-each
-robot computes, to the last bit (``netsim.sim.batch_geometry`` says how: same operations, same
-order, Python's own ``math`` where NumPy differs).  The robots' memories and messages are
-arrays with one row per robot (:class:`BatchState`, :class:`BatchMessages`); conversions to and
-from the per-robot objects (:meth:`BatchState.from_states`, :meth:`BatchOutput.step_outputs`)
-let the tests compare the two paths field by field.
+``batch_step`` computes, for all robots together, what calling ``agent.core.controller.step``
+on each robot computes, to the last bit.  The robots' memories and messages are arrays with
+one row per robot (:class:`BatchState`, :class:`BatchMessages`); conversions to and from the
+per-robot objects (:meth:`BatchState.from_states`, :meth:`BatchOutput.step_outputs`) let the
+tests compare the two paths field by field.
 
 The per-robot function stays the reference, and what a robot's own process runs; this module is
 for the simulator (``SimConfig.vectorised``) and the experiments, where the per-robot Python
@@ -16,17 +14,23 @@ overhead (about 0.1 ms per robot-step) dominates.  The stages of one step:
 1. region estimate Q^i_k and feedforward motion A^_{k+1} per robot (Alg. 1 l.3-6),
 2. Alg. 1 itself: neighbours, re-entry, cell, centroid, target (l.1-2, 7-16),
 3. flooding of n, d, e (Alg. 2 l.2) as an (m, n) table of ages,
-4. overspeed, drag, velocity, the PI average consensus and the pose consensus
-   (Alg. 2 l.3-6).
+4. overspeed, speed limit, drag, velocity, the PI average consensus, the pose consensus and
+   the region advance (Alg. 2 l.3-6, eqs. 1, 2, 4, 5, 6).
+
+Stages 1-3 are geometry and tables, and have a second, vectorised form here and in
+``netsim.sim.batch_geometry`` (same operations, same order, Python's own ``math`` where NumPy
+differs).  Stage 4 has one form: ``agent.core.speed``, ``agent.core.consensus``,
+``agent.core.regulation`` and ``Trajectory.advance`` take floats or rows
+(``agent.core.rows``), and this module only lays out the rows they read.
 
 With the true region given, the same pass also computes the simulator's metrics against it
 (``netsim.sim.metrics``: coverage by disks, CVT residual, coverage by cells), and
 :class:`BatchSwarm` is ``netsim.sim.simulator``'s vectorised engine.
 
-This module mirrors ``agent.core.controller.step`` and ``agent.core.deploy.deploy_step`` line by
-line:
-a change there needs the same change here, and ``tests/netsim/test_batch.py`` fails (naming
-the first field that differs) until it is made.
+A change of the per-robot step needs its twin here; ``tests/netsim/test_batch.py`` (captured
+and perturbed swarms, naming the first field that differs, and the inputs of both
+functions) and ``tests/agent/test_controller.py`` (every behaviour on both paths) fail until
+it is made (docs/batch.md).
 """
 
 from __future__ import annotations
@@ -606,7 +610,7 @@ def _merge_flood(
 
 
 # ------------------------------------------------------------------------------------------
-# 4. overspeed, speed law and consensus (Alg. 2 l.3-6, Def. 4, eqs. 1, 4, 5, 6)
+# 4. the rows that the shared control stages read (Alg. 2 l.3-6: agent.core.regulation)
 
 
 def _leg_lengths(traj: Trajectory, sigma: FloatArray) -> FloatArray:

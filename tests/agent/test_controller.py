@@ -1,8 +1,13 @@
 """Tests of Alg. 1 (agent.core.deploy.deploy_step) and Alg. 2 (agent.core.controller.step): cells
-that
-never overlap (also with re-entry), coincident robots, rigid-motion invariance, inbox order,
-static convergence (one robot, and Lloyd with n = 9), the proposed method on a static region,
-and how [14] and Lloyd receive the region pose."""
+that never overlap (also with re-entry), coincident robots, rigid-motion invariance, inbox
+order, static convergence (one robot, and Lloyd with n = 9), the proposed method on a static
+region, pose consensus, the final pose, the operator's hold, and how [14] and Lloyd receive the
+region pose.
+
+Every behaviour runs on the three paths of tests/step_paths.py (``path``): the per-robot step,
+the batch step of one row, and the batch step of all the robots (netsim.sim.batch), so the
+batch mirror cannot drift from the behaviour unnoticed.  The few tests on one path say why.
+"""
 
 from __future__ import annotations
 
