@@ -137,15 +137,16 @@ def latest_by_sender(inbox: Iterable[RobotMessage], robot: int) -> list[RobotMes
 
 def neighbours(heard: Sequence[RobotMessage]) -> Neighbours:
     """The heard messages as the (K,) arrays of ``agent.core.regulation``, in sender order."""
-    degree = np.array([m.degree for m in heard], dtype=np.int64)
+    rows = np.array(
+        [
+            (m.progress, m.overspeed.x, m.overspeed.z, m.velocity.x, m.velocity.z, m.degree)
+            for m in heard
+        ],
+        dtype=float,
+    ).reshape(len(heard), 6)
+    progress, o_x, o_z, v_x, v_z, degree = rows.T  # degrees are small integers: exact
     return Neighbours(
-        np.array([m.progress for m in heard], dtype=float),
-        np.array([m.overspeed.x for m in heard], dtype=float),
-        np.array([m.overspeed.z for m in heard], dtype=float),
-        np.array([m.velocity.x for m in heard], dtype=float),
-        np.array([m.velocity.z for m in heard], dtype=float),
-        metropolis_weights(len(heard), degree),
-        True,
+        progress, o_x, o_z, v_x, v_z, metropolis_weights(float(len(heard)), degree), True
     )
 
 

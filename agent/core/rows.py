@@ -8,7 +8,8 @@ only choosing and summing need a word:
 
 * ``select`` is Python's conditional for a float, ``np.where`` for an array;
 * ``cumulative_sum`` adds in slot order, exactly as ``acc = 0.0; for t in terms: acc += t``
-  (not ``sum()``: Python 3.12's compensated float sum would change the bits).
+  (that loop for one robot, ``np.add.accumulate`` for rows; not ``sum()``: Python 3.12's
+  compensated float sum would change the bits).
 """
 
 from __future__ import annotations
@@ -36,11 +37,17 @@ def column(x: Any) -> Any:
 
 def cumulative_sum(terms: np.ndarray, axis: int = 0) -> Any:
     """``acc = 0.0; for t in terms: acc += t`` along ``axis``, in that order, for every other
-    index (a NumPy float for a 1-D ``terms``).
+    index; for a 1-D ``terms`` (one robot's neighbours) that loop itself, giving a float.
 
-    Starting from the first term instead of 0.0 changes at most the sign of a zero partial
-    sum (0.0 + -0.0 is +0.0), and so of a zero total: the final + 0.0 restores it.
+    Along an axis, ``np.add.accumulate`` (sequential, unlike ``np.sum``) starts from the first
+    term instead of 0.0, which changes at most the sign of a zero partial sum (0.0 + -0.0 is
+    +0.0), and so of a zero total: the final + 0.0 restores it.
     """
+    if terms.ndim == 1:
+        acc = 0.0
+        for t in terms.tolist():
+            acc += t
+        return acc
     if terms.shape[axis] == 0:
-        return np.zeros(np.delete(terms.shape, axis))[()]
+        return np.zeros(np.delete(terms.shape, axis))
     return np.add.accumulate(terms, axis=axis).take(-1, axis=axis) + 0.0
