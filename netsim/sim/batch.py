@@ -1,13 +1,11 @@
 """Alg. 2 for every live robot of one simulator step at once: ``agent.core.controller.step``,
 batched.
 
-``batch_step`` computes, for all robots together, what calling ``agent.core.controller.step`` on
-each
-robot computes, to the last bit (``netsim.sim.batch_geometry`` says how: same operations, same
-order, Python's own ``math`` where NumPy differs).  The robots' memories and messages are
-arrays with one row per robot (:class:`BatchState`, :class:`BatchMessages`); conversions to and
-from the per-robot objects (:meth:`BatchState.from_states`, :meth:`BatchOutput.step_outputs`)
-let the tests compare the two paths field by field.
+``batch_step`` computes, for all robots together, what calling ``agent.core.controller.step``
+on each robot computes, to the last bit.  The robots' memories and messages are arrays with
+one row per robot (:class:`BatchState`, :class:`BatchMessages`); conversions to and from the
+per-robot objects (:meth:`BatchState.from_states`, :meth:`BatchOutput.step_outputs`) let the
+tests compare the two paths field by field.
 
 The per-robot function stays the reference, and what a robot's own process runs; this module is
 for the simulator (``SimConfig.vectorised``) and the experiments, where the per-robot Python
@@ -16,17 +14,23 @@ overhead (about 0.1 ms per robot-step) dominates.  The stages of one step:
 1. region estimate Q^i_k and feedforward motion A^_{k+1} per robot (Alg. 1 l.3-6),
 2. Alg. 1 itself: neighbours, re-entry, cell, centroid, target (l.1-2, 7-16),
 3. flooding of n, d, e (Alg. 2 l.2) as an (m, n) table of ages,
-4. overspeed, drag, velocity, the PI average consensus and the pose consensus
-   (Alg. 2 l.3-6).
+4. overspeed, speed limit, drag, velocity, the PI average consensus, the pose consensus and
+   the region advance (Alg. 2 l.3-6, eqs. 1, 2, 4, 5, 6).
+
+Stages 1-3 are geometry and tables, and have a second, vectorised form here and in
+``netsim.sim.batch_geometry`` (same operations, same order, Python's own ``math`` where NumPy
+differs).  Stage 4 has one form: ``agent.core.speed``, ``agent.core.consensus``,
+``agent.core.regulation`` and ``Trajectory.advance`` take floats or rows
+(``agent.core.rows``), and this module only lays out the rows they read.
 
 With the true region given, the same pass also computes the simulator's metrics against it
 (``netsim.sim.metrics``: coverage by disks, CVT residual, coverage by cells), and
 :class:`BatchSwarm` is ``netsim.sim.simulator``'s vectorised engine.
 
-This module mirrors ``agent.core.controller.step`` and ``agent.core.deploy.deploy_step`` line by
-line:
-a change there needs the same change here, and ``tests/netsim/test_batch.py`` fails (naming
-the first field that differs) until it is made.
+A change of the per-robot step needs its twin here; ``tests/netsim/test_batch.py`` (captured
+and perturbed swarms, naming the first field that differs, and the inputs of both
+functions) and ``tests/agent/test_controller.py`` (every behaviour on both paths) fail until
+it is made (docs/batch.md).
 """
 
 from __future__ import annotations
@@ -42,12 +46,15 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from agent.core.cell import Cell, polygon_halfplanes
-from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
+from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable, metropolis_weights
 from agent.core.controller import Method, Mission, RobotState, StepOutput, StepReport
 from agent.core.deploy import DeployResult, split_halfplane, toward_within_voronoi
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
 from agent.core.region import RigidMotion, Trajectory, as_points, extrapolate, polygon_area
+from agent.core.regulation import Neighbours, regulate
+from agent.core.rows import column
+from agent.core.speed import limit_velocity, overspeed
 from netsim.sim.batch_geometry import (
     BoolArray,
     CellJob,
@@ -63,7 +70,6 @@ from netsim.sim.batch_geometry import (
     clipped_job,
     closest_boundary_rows,
     contains_rows,
-    cumulative_sum,
     estimate_motions,
     exact_map,
     exact_map_where,
@@ -609,111 +615,28 @@ def _merge_flood(
 
 
 # ------------------------------------------------------------------------------------------
-# 4. overspeed, speed law and consensus (Alg. 2 l.3-6, Def. 4, eqs. 1, 4, 5, 6)
+# 4. the rows that the shared control stages read (Alg. 2 l.3-6: agent.core.regulation)
 
 
-def _sat01(x: FloatArray) -> FloatArray:
-    """``agent.core.speed._sat01``: 0 if x <= 0, 1 if x >= 1, else x."""
-    return np.where(x <= 0.0, 0.0, np.where(x >= 1.0, 1.0, x))
-
-
-def _overspeed(n_min: FloatArray, e_max: FloatArray, p: Params) -> FloatArray:
-    """eq. (1), as ``agent.core.speed.overspeed``."""
-    n_warn, n_alarm = p.n_warning * p.r, p.n_alarm * p.r
-    e_warn, e_alarm = p.e_warning * p.r, p.e_alarm * p.r
-    crowding = _sat01((n_warn - n_min) / (n_warn - n_alarm))
-    lagging = _sat01((e_max - e_warn) / (e_alarm - e_warn))
-    return _sat01(crowding + lagging)
-
-
-def _limit_velocity(traj: Trajectory, sigma: FloatArray, eta: float, r: float) -> FloatArray:
-    """eq. (4), as ``Trajectory.limit_velocity``."""
+def _leg_lengths(traj: Trajectory, sigma: FloatArray) -> FloatArray:
+    """``Trajectory.leg_length`` of every row (the lookup; eq. (4) itself is shared)."""
     lengths = np.array(traj.leg_lengths or (0.0,), dtype=float)
     leg = np.minimum(np.floor(sigma), max(len(traj.waypoints) - 2, 0)).astype(np.int64)
-    length = np.where((sigma >= traj.final) | (not traj.leg_lengths), 0.0, lengths[leg])
-    with np.errstate(divide="ignore"):
-        v = eta * r / length
-    return np.where(length <= 0.0, 0.0, np.where(v < 1.0, v, 1.0))
+    return np.where((sigma >= traj.final) | (not traj.leg_lengths), 0.0, lengths[leg])
 
 
-def _pi_consensus(
-    x: FloatArray,
-    z: FloatArray,
-    reference: FloatArray,
-    their_x: FloatArray,
-    their_z: FloatArray,
-    weights: FloatArray,
-    valid: BoolArray,
-    p: Params,
-) -> tuple[FloatArray, FloatArray]:
-    """``agent.core.consensus.pi_consensus`` for every robot; neighbours summed in sender order."""
-    lx = cumulative_sum(np.where(valid, weights * (x[:, None] - their_x), 0.0), axis=1)
-    lz = cumulative_sum(np.where(valid, weights * (z[:, None] - their_z), 0.0), axis=1)
-    return reference - p.consensus_kp * lx + p.consensus_ki * lz, z - p.consensus_ki * lx
-
-
-def _speed(
-    state: BatchState,
-    heard: Heard,
-    outbox: BatchMessages,
-    o_local: FloatArray,
-    v_lim: FloatArray,
-    p: Params,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The proposed method's o and v (Alg. 2 l.3-5): new (o.x, o.z, v.x, v.z)."""
-    idx, valid = heard.index, heard.valid
-    theirs = outbox.state
-    weights = 1.0 / (1.0 + np.maximum(heard.degree[:, None], outbox.degree[idx]))
-    ox, oz = _pi_consensus(
-        state.overspeed_x,
-        state.overspeed_z,
-        o_local,
+def _neighbours(heard: Heard, outbox: BatchMessages) -> Neighbours:
+    """What each robot heard, as the (m, K) rows of ``agent.core.regulation``."""
+    idx, theirs = heard.index, outbox.state
+    return Neighbours(
+        theirs.progress[idx],
         theirs.overspeed_x[idx],
         theirs.overspeed_z[idx],
-        weights,
-        valid,
-        p,
-    )
-    drag = _sat01(p.kp * (ox + p.td * (ox - state.overspeed_x)))  # eq. (5)
-    v = state.velocity_x + (p.lead_force - drag) / (p.density * p.n)  # eq. (6)
-    v_local = np.where(v <= 0.0, 0.0, np.where(v >= v_lim, v_lim, v))
-    vx, vz = _pi_consensus(
-        state.velocity_x,
-        state.velocity_z,
-        v_local,
         theirs.velocity_x[idx],
         theirs.velocity_z[idx],
-        weights,
-        valid,
-        p,
+        metropolis_weights(column(heard.degree), outbox.degree[idx]),
+        heard.valid,
     )
-    vx = np.where(vx < 0.0, 0.0, vx)  # min(max(v, 0.0), v_lim), Python's argument order
-    vx = np.where(v_lim < vx, v_lim, vx)
-    return ox, oz, vx, vz
-
-
-def _advance(traj: Trajectory, sigma: FloatArray, v: FloatArray) -> FloatArray:
-    """``Trajectory.advance(sigma_i, v_i)`` (eq. 2): sigma + v within the leg, the per-robot
-    method itself for the robots whose step crosses into the next leg."""
-    final = traj.final
-    w = np.minimum(np.floor(sigma), max(len(traj.waypoints) - 2, 0))
-    nxt = sigma + v
-    still = (v <= 0.0) | (sigma >= final)
-    out = np.where(still, sigma, nxt)
-    out = np.where(final < out, final, out)  # min(., final), Python's argument order
-    crossing = ~still & (nxt > w + 1) & (w + 1 < final)
-    for i in np.flatnonzero(crossing):
-        out[i] = traj.advance(float(sigma[i]), float(v[i]))
-    return out
-
-
-def _pose_consensus(state: BatchState, heard: Heard, outbox: BatchMessages) -> FloatArray:
-    """``agent.core.consensus.metropolis_average`` of the progress with the neighbours' (the pose
-    consensus of ``agent.core.controller``): own + sum_j a_ij (sigma_j - own), in sender order."""
-    weights = 1.0 / (1.0 + np.maximum(heard.degree[:, None], outbox.degree[heard.index]))
-    own = state.progress
-    terms = weights * (outbox.state.progress[heard.index] - own[:, None])
-    return own + cumulative_sum(np.where(heard.valid, terms, 0.0), axis=1)
 
 
 # ------------------------------------------------------------------------------------------
@@ -761,6 +684,7 @@ def batch_step(
     outbox: BatchMessages,
     mission: Mission,
     broadcast: FloatArray | None = None,
+    hold: BoolArray | None = None,
     truth: FloatArray | None = None,
     memo: RegionMemo | None = None,
 ) -> BatchOutput:
@@ -768,7 +692,8 @@ def batch_step(
 
     ``positions`` (m, 2) are the robots' own positions p_{i,k}; robot i heard the messages
     ``outbox`` rows ``heard.index[i]`` (its inbox).  ``broadcast`` (m,) is the true pose the
-    operator sends each robot this step, NaN for none (the per-robot ``broadcast=None``).
+    operator sends each robot this step, NaN for none (the per-robot ``broadcast=None``);
+    ``hold`` (m,) which robots the operator holds (``swarm gs pause``; none when None).
 
     ``truth``, the vertices of the true region, also computes the simulator's metrics against
     it (:class:`TruthMetrics`), in the same vectorised pass as the robots' cells; ``positions``
@@ -783,6 +708,7 @@ def batch_step(
     px = np.ascontiguousarray(positions[:, 0], dtype=float)
     py = np.ascontiguousarray(positions[:, 1], dtype=float)
     told = np.full(m, np.nan) if broadcast is None else np.asarray(broadcast, dtype=float)
+    held = np.zeros(m, dtype=bool) if hold is None else np.asarray(hold, dtype=bool)
     memo = RegionMemo(traj) if memo is None else memo
 
     if mission.method is Method.PROPOSED:
@@ -804,18 +730,16 @@ def batch_step(
     known = ages < UNKNOWN_AGE
     n_min = np.where(known, values[0], np.inf).min(axis=1)
     e_max = np.where(known, values[2], -np.inf).max(axis=1)
-    o_local = _overspeed(n_min, e_max, p)  # Alg. 2 l.4, Def. 4
-    v_lim = _limit_velocity(traj, state.progress, p.eta, p.r)  # eq. (4)
+    o_local = overspeed(n_min, e_max, p)  # Alg. 2 l.4, Def. 4
+    v_lim = limit_velocity(_leg_lengths(traj, state.progress), p.eta, p.r, held)  # eq. (4)
 
-    if mission.method is Method.PROPOSED:
-        ox, oz, vx, vz = _speed(state, heard, outbox, o_local, v_lim, p)
-        arrived = state.progress >= traj.final  # the final pose is absorbing (controller)
-        sigma = state.progress
-        if p.pose_consensus:
-            sigma = np.where(arrived, state.progress, _pose_consensus(state, heard, outbox))
-        next_progress = _advance(traj, sigma, vx)  # Alg. 2 l.6, eq. (2)
-        vx = np.where(arrived, state.velocity_x, vx)
-        vz = np.where(arrived, state.velocity_z, vz)
+    if mission.method is Method.PROPOSED:  # Alg. 2 l.3-6, agent.core.controller.step's own
+        out = regulate(
+            state.progress, state.overspeed_x, state.overspeed_z, state.velocity_x,
+            state.velocity_z, o_local, v_lim, _neighbours(heard, outbox), traj, p,
+        )  # fmt: skip
+        ox, oz, vx, vz = out.overspeed_x, out.overspeed_z, out.velocity_x, out.velocity_z
+        next_progress, sigma = out.progress, out.sigma
     else:
         ox, oz = o_local, np.zeros(m)
         vx, vz = state.velocity_x, state.velocity_z
@@ -1037,8 +961,9 @@ class BatchSwarm:
             else:
                 told[self.state.robots == self.mission.leader] = broadcast
         out = batch_step(
-            self.state, positions, heard, self.outbox, self.mission, told, region, self.memo
-        )
+            self.state, positions, heard, self.outbox, self.mission, told,
+            truth=region, memo=self.memo,
+        )  # fmt: skip
         d, truth = out.deploy, out.truth
         assert truth is not None
         return StepView(
