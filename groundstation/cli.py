@@ -9,9 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from agent.core import limits
 from agent.core.controller import Method
 from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
 
@@ -35,8 +36,24 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _int_list(text: str) -> list[int]:
-    return [_positive_int(t) for t in text.split(",") if t.strip()]
+def _bounded(check: Callable[[int, str], int]) -> Callable[[str], int]:
+    """An argparse type: a positive integer within one of agent.core.limits' bounds."""
+
+    def parse(text: str) -> int:
+        try:
+            return check(_positive_int(text), "")
+        except limits.OutOfBounds as exc:
+            raise argparse.ArgumentTypeError(exc.reason) from None
+
+    return parse
+
+
+robot_count = _bounded(limits.check_robots)  #: ``-n``: 1..MAX_ROBOTS
+step_count = _bounded(limits.check_steps)  #: ``--max-steps``: 1..MAX_STEPS
+
+
+def _robot_counts(text: str) -> list[int]:
+    return [robot_count(t) for t in text.split(",") if t.strip()]
 
 
 def _eta(text: str) -> float:
@@ -79,9 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("scenario", help="scenario file, or a shipped scenario's name")
     sim.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
     sim.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
-    sim.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    sim.add_argument("-n", type=robot_count, help="robots (default: the scenario's)")
     sim.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
-    sim.add_argument("--max-steps", type=_positive_int, help="default: the scenario's")
+    sim.add_argument("--max-steps", type=step_count, help="default: the scenario's")
     sim.add_argument("--out", type=Path, default=Path("out"), help="folder for CSV and PNG")
     sim.add_argument("--no-plot", action="store_true", help="skip the PNG")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -95,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp_sub = exp.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
     fig3 = exp_sub.add_parser("fig3", help="Fig. 3: methods x n x seeds, table and PNG")
     fig3.add_argument("--scenario", default="corridor")
-    fig3.add_argument("--n", type=_int_list, default=None, help="comma list, default 10..300")
+    fig3.add_argument("--n", type=_robot_counts, default=None, help="comma list, default 10..300")
     fig3.add_argument("--etas", type=_eta_list, default=None, help="default 0.2,0.4,0.6")
     fig3.add_argument("--seeds", type=_positive_int, default=1, help="seeds per cell")
     fig3.add_argument("--methods", type=_methods, default=list(Method))
@@ -194,12 +211,12 @@ def _load(text: str):
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario)  # first: a bad file is told before the heavy imports
     from tqdm import tqdm
 
     from groundstation.analysis.summary import format_summary
     from netsim.sim.simulator import SimConfig, run, write_metrics_csv
 
-    scenario = _load(args.scenario)
     n = args.n or scenario.n
     eta = args.eta
     overrides = {"eta": eta} if (eta is not None and args.method is Method.PROPOSED) else {}
@@ -241,6 +258,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_fig3(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario)  # first: a bad file is told before the heavy imports
     from tqdm import tqdm
 
     from groundstation.analysis.experiment import (
@@ -254,7 +272,6 @@ def cmd_fig3(args: argparse.Namespace) -> int:
     )
     from groundstation.analysis.plots import fig3_figure
 
-    scenario = _load(args.scenario)
     seeds = [scenario.seed + i for i in range(args.seeds)]
     trials = trials_for(
         args.n or DEFAULT_NS, args.etas or DEFAULT_ETAS, seeds, args.methods, args.lloyd_max_n

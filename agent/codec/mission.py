@@ -19,8 +19,9 @@ trajectory and parameters bit for bit.  Layout (``version`` 1)::
 (:mod:`agent.core.plan`); absent means 0.
 
 :func:`decode_mission` validates everything (unknown or missing keys, types, finite numbers,
-sizes, convex counter-clockwise shapes with the same vertex count, the parameters' own checks)
-and raises :class:`MissionError` naming the field.
+simple convex counter-clockwise shapes with the same vertex count, the parameters' own checks,
+and the bounds of :mod:`agent.core.limits`, which every :class:`MissionSpec` keeps) and raises
+:class:`MissionError` naming the field.
 """
 
 from __future__ import annotations
@@ -34,17 +35,14 @@ from typing import Any
 
 import numpy as np
 
+from agent.core import limits
 from agent.core.controller import Method, Mission
+from agent.core.limits import MAX_MISSION_BYTES, MAX_REVISION, OutOfBounds
 from agent.core.params import Params
-from agent.core.region import Pose, Trajectory, polygon_area
+from agent.core.region import Pose, Trajectory, shape_problem
 
 FORMAT = "cvt-swarm-mission"
 VERSION = 1
-#: largest mission payload accepted [bytes]
-MAX_MISSION_BYTES = 4 * 1024 * 1024
-MAX_WAYPOINTS = 10_000
-MAX_VERTICES = 4_096
-MAX_REVISION = 2**32 - 1
 #: a swarm id is one Zenoh key chunk: no '/', no wildcards
 SWARM_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
@@ -87,6 +85,14 @@ class MissionSpec:
             raise MissionError(f"constant_eta: must be in (0, 1], got {self.constant_eta!r}")
         if not 0 <= self.revision <= MAX_REVISION:
             raise MissionError(f"revision: must be in 0..{MAX_REVISION}, got {self.revision!r}")
+        try:  # the bounds every process of the swarm agrees on (agent.core.limits)
+            limits.check_robots(self.n, "params.n")
+            size = limits.check_trajectory(self.mission.trajectory, "waypoints")
+            limits.check_radius(self.mission.params.r, size, "params.r")
+            limits.check_metres(self.mission.trajectory, self.mission.params.r, self.scale_m,
+                                "scale_m")  # fmt: skip
+        except OutOfBounds as exc:
+            raise MissionError(str(exc)) from None
 
     @property
     def n(self) -> int:
@@ -186,23 +192,17 @@ def _integer(value: Any, where: str) -> int:
     return value
 
 
+def _coordinate(value: Any, where: str) -> float:
+    try:
+        return limits.check_coordinate(_number(value, where), where)
+    except OutOfBounds as exc:
+        raise MissionError(str(exc)) from None
+
+
 def _point(value: Any, where: str) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
         raise _fail(where, "must be [x, y]")
-    return (_number(value[0], f"{where}[0]"), _number(value[1], f"{where}[1]"))
-
-
-def _convex_ccw(shape: np.ndarray) -> str | None:
-    """Why a shape is not a convex counter-clockwise polygon, or None."""
-    if polygon_area(shape) <= 0.0:
-        return "must be counter-clockwise with positive area"
-    edges = np.roll(shape, -1, axis=0) - shape
-    prev = np.roll(edges, 1, axis=0)
-    cross = prev[:, 0] * edges[:, 1] - prev[:, 1] * edges[:, 0]
-    scale = float(np.max(np.hypot(edges[:, 0], edges[:, 1]))) ** 2
-    if bool(np.any(cross < -1e-9 * scale)):
-        return "must be convex"
-    return None
+    return (_coordinate(value[0], f"{where}[0]"), _coordinate(value[1], f"{where}[1]"))
 
 
 def trajectory_from_list(value: Any) -> Trajectory:
@@ -211,27 +211,36 @@ def trajectory_from_list(value: Any) -> Trajectory:
 
 
 def _waypoints(value: Any) -> Trajectory:
+    """Counts first, then each pose, then the bounds on all of them, then the legs: linear."""
     if not isinstance(value, list) or not value:
         raise _fail("waypoints", "must be a non-empty array")
-    if len(value) > MAX_WAYPOINTS:
-        raise _fail("waypoints", f"more than {MAX_WAYPOINTS}")
-    poses = []
-    for w, item in enumerate(value):
-        where = f"waypoints[{w}]"
-        t = _table(item, where, ("center", "angle_rad", "shape"))
-        shape_raw = t["shape"]
-        if not isinstance(shape_raw, list) or not 3 <= len(shape_raw) <= MAX_VERTICES:
-            raise _fail(f"{where}.shape", f"must be an array of 3..{MAX_VERTICES} points")
-        shape = np.array([_point(p, f"{where}.shape[{i}]") for i, p in enumerate(shape_raw)])
-        if poses and len(shape) != len(poses[0].shape):
-            raise _fail(f"{where}.shape", "must have as many vertices as waypoints[0]")
-        problem = _convex_ccw(shape)
-        if problem:
-            raise _fail(f"{where}.shape", problem)
-        poses.append(
-            Pose(_point(t["center"], f"{where}.center"), _number(t["angle_rad"], where), shape)
-        )
-    return Trajectory(tuple(poses))
+    try:
+        limits.check_waypoints(len(value), "waypoints")
+        poses = []
+        for w, item in enumerate(value):
+            where = f"waypoints[{w}]"
+            t = _table(item, where, ("center", "angle_rad", "shape"))
+            shape_raw = t["shape"]
+            if not isinstance(shape_raw, list):
+                raise _fail(f"{where}.shape", "must be an array of points")
+            limits.check_vertices(len(shape_raw), f"{where}.shape")
+            if not poses:
+                limits.check_points(len(value), len(shape_raw), "waypoints")
+            shape = np.array([_point(p, f"{where}.shape[{i}]") for i, p in enumerate(shape_raw)])
+            if poses and len(shape) != len(poses[0].shape):
+                raise _fail(f"{where}.shape", "must have as many vertices as waypoints[0]")
+            problem = shape_problem(shape)
+            if problem:
+                raise _fail(f"{where}.shape", f"polygon {problem}")
+            angle = _number(t["angle_rad"], f"{where}.angle_rad")
+            limits.check_angle_deg(math.degrees(angle), f"{where}.angle_rad")
+            poses.append(Pose(_point(t["center"], f"{where}.center"), angle, shape))
+        size = limits.check_poses(poses, "waypoints")  # before the legs multiply them
+        trajectory = Trajectory(tuple(poses))
+        limits.check_legs(trajectory, size, "waypoints")
+    except OutOfBounds as exc:
+        raise MissionError(str(exc)) from None
+    return trajectory
 
 
 def _params(value: Any) -> Params:
@@ -313,7 +322,7 @@ def decode_mission(payload: bytes) -> MissionSpec:
         raise MissionError(f"payload of {len(payload)} bytes exceeds {MAX_MISSION_BYTES}")
     try:
         data = json.loads(bytes(payload).decode("utf-8"), parse_constant=reject_constant)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, MemoryError) as exc:
         raise MissionError(f"not a JSON document: {exc}") from exc
     return mission_from_dict(data)
 

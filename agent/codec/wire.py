@@ -22,10 +22,10 @@ u16``, all little-endian (flags 0 unless said otherwise below):
 Every float is IEEE float64, so a decoded message equals the encoded one bit for bit (the
 lockstep equivalence with the in-process simulator depends on it).  Flood ages take u16 unless
 an age does not fit.  :func:`decode_message`, :func:`decode_batch` and :func:`decode_tick`
-check the magic, version, kind, every declared count against :data:`MAX_ROBOTS`, the exact
-total length (no truncation, no trailing bytes), the payload size against
-:data:`MAX_PAYLOAD` and the values (finite where the core needs them finite); anything else
-raises :class:`WireError`.
+check the magic, version, kind, every declared count against
+:data:`agent.core.limits.MAX_ROBOTS`, the exact total length (no truncation, no trailing bytes),
+the payload size against :data:`MAX_PAYLOAD` and the values (finite where the core needs them
+finite); anything else raises :class:`WireError`.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ import numpy as np
 
 from agent.codec.mission import reject_constant, trajectory_from_list, waypoints_to_list
 from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
+from agent.core.limits import MAX_ROBOTS  # a flood table, a batch: at most a mission's robots
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
 
@@ -52,8 +53,6 @@ KIND_TICK = 3
 #: header flag of a message that carries a flooded waypoint plan
 FLAG_PLAN = 1
 
-#: most robots a flood table (and a batch) may hold
-MAX_ROBOTS = 65_535
 #: largest payload any decoder accepts, in bytes
 MAX_PAYLOAD = 16 * 1024 * 1024
 

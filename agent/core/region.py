@@ -46,6 +46,49 @@ def polygon_area(vertices: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
+#: |sin| of the turn at a vertex below which two consecutive edges count as collinear
+COLLINEAR_TOL = 1e-9
+
+
+def shape_problem(points: np.ndarray) -> str | None:
+    """Why ``points`` (V x 2) is not a simple, counter-clockwise, convex polygon, or None.
+
+    Consecutive collinear vertices are allowed (a rectangle's sides carry several); an edge
+    that folds back on the previous one is not.  Linear in V: a polygon whose turns all go
+    left and add up to one full turn is convex, hence simple; a sum that is not one full turn
+    either way (a bow tie: 0, a pentagram: 2) is a self-intersection.
+    """
+    pts = np.asarray(points, dtype=float)
+    v = len(pts)
+    if v < 3:
+        return f"has only {v} vertices (needs at least 3)"
+    edges = np.roll(pts, -1, axis=0) - pts  # edge i: vertex i -> i+1
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    scale = float(np.max(np.abs(pts - pts.mean(axis=0)))) or 1.0
+    short = np.flatnonzero(lengths <= 1e-12 * scale)
+    if short.size:
+        i = int(short[0])
+        return f"has vertex {(i + 1) % v} on top of vertex {i}"
+    prev = np.roll(edges, 1, axis=0)  # edge into vertex i
+    cross = prev[:, 0] * edges[:, 1] - prev[:, 1] * edges[:, 0]
+    dot = np.sum(prev * edges, axis=1)
+    turns = round(float(np.sum(np.arctan2(cross, dot))) / (2.0 * math.pi))
+    if turns not in (1, -1):
+        return "is self-intersecting"
+    if turns < 0:
+        return "is clockwise (list the vertices counter-clockwise)"
+    sine = cross / (np.roll(lengths, 1) * lengths)
+    right = sine < -COLLINEAR_TOL
+    bad = np.flatnonzero(right | ((sine <= COLLINEAR_TOL) & (dot < 0.0)))
+    if bad.size:  # the first vertex that turns clockwise or folds back
+        i = int(bad[0])
+        how = "turns clockwise" if right[i] else "folds back"
+        return f"is not convex ({how} at vertex {i})"
+    if polygon_area(pts) <= 0.0:
+        return "has no area"
+    return None
+
+
 def pose_distance(vertices_a: np.ndarray, vertices_b: np.ndarray) -> float:
     """Def. 6: largest displacement of a point from pose a to pose b (vertex correspondence).
 

@@ -292,6 +292,12 @@ class AgentRuntime:
         robot alone) or flooded by a neighbour ("heard from J"): merged by agent.core.plan's
         rule."""
         assert self.orders is not None and self.state is not None and self.spec is not None
+        if plan.revision > self.orders.plan.revision:  # a candidate: within the bounds?
+            try:
+                with_plan(self.spec, plan.revision, plan.trajectory)  # agent.core.limits
+            except MissionError:
+                self.counters.mission_rejected += 1
+                return
         sigma = self.state.progress
         adopted, ack = self.orders.on_plan(plan, sigma, source in ("mission", "teleop"))
         if adopted:

@@ -38,6 +38,7 @@ import numpy as np
 import zenoh
 
 from agent.codec.mission import MissionSpec, TimeMode
+from agent.core import limits
 from agent.core.controller import Method, Mission
 from agent.core.units import to_ned_m, vehicle_roundtrip
 from agent.net import topics
@@ -230,6 +231,10 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     scale_m = args.scale_m if args.scale_m is not None else DEFAULT_RANGE_M / params.r
     if not (scale_m > 0 and math.isfinite(scale_m)):
         raise UsageError(f"--scale-m must be positive, got {scale_m}")
+    try:  # before the deployment takes the vehicles' float32 metres
+        limits.check_metres(scenario.trajectory, params.r, scale_m, "--scale-m")
+    except limits.OutOfBounds as exc:
+        raise UsageError(str(exc)) from None
     seed = scenario.seed if args.seed is None else args.seed
     constant_eta = args.eta if args.eta is not None else 0.1
     sim = SimConfig(
@@ -596,17 +601,17 @@ def _victims(config: UpConfig, live: list[int], leader: int) -> list[int]:
 
 
 def add_arguments(up: argparse.ArgumentParser) -> None:
-    from groundstation.cli import _eta, _positive_int
+    from groundstation.cli import _eta, robot_count, step_count
 
     up.add_argument("scenario", help="scenario file, or a shipped scenario's name")
-    up.add_argument("-n", type=_positive_int, help="robots (default: the scenario's)")
+    up.add_argument("-n", type=robot_count, help="robots (default: the scenario's)")
     mode = up.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", help="clock-driven steps (default)")
     mode.add_argument("--realtime", action="store_true", help="wall-clock period T")
     up.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
     up.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
     up.add_argument("--eta", type=_eta, help="proposed: prudency; baselines: constant speed")
-    up.add_argument("--max-steps", type=_positive_int)
+    up.add_argument("--max-steps", type=step_count)
     up.add_argument("--period-s", type=float, help="T [s] (lockstep 1.0, realtime 0.1)")
     up.add_argument(
         "--scale-m", type=float, help=f"metres per unit (default r = {DEFAULT_RANGE_M:g} m)"

@@ -34,11 +34,13 @@ from agent.codec.mission import (
     mission_to_dict,
     waypoints_to_list,
 )
+from agent.core import limits
 from agent.core.controller import Method, Mission
 from agent.net import topics
 from agent.net.events import Event, WakeQueue, sample_callback
 from agent.net.topics import AgentAck, ControlError, decode_agent_ack
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
+from groundstation.cli import robot_count
 
 OPS = ("mission", "waypoint", "start", "pause", "resume", "abort", "status", "serve")
 
@@ -74,6 +76,22 @@ def _finite(text: str) -> float:
     return value
 
 
+def _coordinate(text: str) -> float:
+    """A waypoint coordinate: within limits.MAX_COORDINATE here; the mission server checks it
+    against the mission's own extent (agent.core.limits, in MissionSpec)."""
+    try:
+        return limits.check_coordinate(_finite(text), "")
+    except limits.OutOfBounds as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
+
+
+def _angle_deg(text: str) -> float:
+    try:
+        return limits.check_angle_deg(_finite(text), "")
+    except limits.OutOfBounds as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
+
+
 def _ids(text: str) -> list[int]:
     try:
         ids = [int(t) for t in text.split(",") if t.strip()]
@@ -91,7 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     msub = mission.add_subparsers(dest="action", required=True, parser_class=_Parser)
     load = msub.add_parser("load", help="load a mission (a scenario file) into the server")
     load.add_argument("file", type=Path, help="scenario file (TOML, scenarios/README.md)")
-    load.add_argument("-n", type=int, help="robots (first mission only; default the file's)")
+    load.add_argument(
+        "-n", type=robot_count, help="robots (first mission only; default the file's)"
+    )
     load.add_argument("--realtime", action="store_true", help="first mission: realtime")
     load.add_argument("--period-s", type=float, help="first mission: T [s]")
     load.add_argument("--scale-m", type=float, help="first mission: metres per unit")
@@ -99,9 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     wp = sub.add_parser("waypoint", help="the waypoint list")
     wsub = wp.add_subparsers(dest="action", required=True, parser_class=_Parser)
     add = wsub.add_parser("add", help="append a waypoint (normalised units, like scenarios)")
-    add.add_argument("x", type=_finite)
-    add.add_argument("y", type=_finite)
-    add.add_argument("theta", type=_finite, nargs="?", help="angle [deg] (default the last's)")
+    add.add_argument("x", type=_coordinate)
+    add.add_argument("y", type=_coordinate)
+    add.add_argument("theta", type=_angle_deg, nargs="?", help="angle [deg] (default the last's)")
     add.add_argument("--scale", type=_finite, help="the last waypoint's shape times this")
     who = add.add_mutually_exclusive_group()
     who.add_argument("--to", type=_ids, metavar="IDS", help="teleoperated: only these robots")
@@ -121,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     _common(status)
     serve = sub.add_parser("serve", help="a mission server alone (no swarm up)")
     serve.add_argument("file", type=Path, nargs="?", help="first mission (else mission load)")
-    serve.add_argument("-n", type=int)
+    serve.add_argument("-n", type=robot_count)
     serve.add_argument("--realtime", action="store_true")
     serve.add_argument("--period-s", type=float)
     serve.add_argument("--scale-m", type=float)

@@ -23,15 +23,13 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from shapely.geometry import LinearRing, Polygon
 
+from agent.core import limits
 from agent.core.params import Params
-from agent.core.region import Pose, Trajectory, polygon_area
+from agent.core.region import Pose, Trajectory, shape_problem
 
 #: values of s sampled per leg when checking that every interpolated shape is convex
 LEG_SAMPLES = 64
-#: |sin| of the turn at a vertex below which two consecutive edges count as collinear
-_COLLINEAR_TOL = 1e-9
 
 DEFAULT_MAX_STEPS = 3000
 DEFAULT_CVT_TOLERANCE = 0.05
@@ -121,6 +119,11 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (a read failure is a ScenarioError too)."""
     source = str(path)
     try:
+        size = Path(path).stat().st_size
+        if size > limits.MAX_MISSION_BYTES:  # tomllib would take seconds, for no mission
+            raise ScenarioError(
+                source, "", f"is {size} bytes, more than {limits.MAX_MISSION_BYTES} (a mission)"
+            )
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(source, "", f"cannot read: {exc.strerror or exc}") from exc
@@ -135,7 +138,19 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, "", f"not valid TOML: {_one_line(str(exc))}") from exc
-    return _Parser(source).scenario(data)
+    except RecursionError:  # tomllib recurses once per nested array or inline table
+        where, line = _deepest(text)
+        raise ScenarioError(
+            source, where, f"arrays or tables nested too deep (line {line})"
+        ) from None
+    except MemoryError:
+        raise ScenarioError(source, "", "too large to parse") from None
+    try:
+        return _Parser(source).scenario(data)
+    except limits.OutOfBounds as exc:
+        raise ScenarioError(source, exc.field, exc.reason) from None
+    except MemoryError:  # a bound should have stopped it first; still one line
+        raise ScenarioError(source, "", "too large to load") from None
 
 
 # ----------------------------------------------------------------------------------------
@@ -174,36 +189,51 @@ def _fmt(x: float) -> str:
     return f"{x:.6g}"
 
 
-def shape_problem(points: np.ndarray) -> str | None:
-    """Why ``points`` (V x 2) is not a simple, counter-clockwise, convex polygon, or None.
-
-    Consecutive collinear vertices are allowed (a rectangle's sides carry several); an edge
-    that folds back on the previous one is not.
-    """
-    pts = np.asarray(points, dtype=float)
-    v = len(pts)
-    if v < 3:
-        return f"has only {v} vertices (needs at least 3)"
-    edges = np.roll(pts, -1, axis=0) - pts  # edge i: vertex i -> i+1
-    lengths = np.hypot(edges[:, 0], edges[:, 1])
-    scale = float(np.max(np.abs(pts - pts.mean(axis=0)))) or 1.0
-    for i in range(v):
-        if lengths[i] <= 1e-12 * scale:
-            return f"has vertex {(i + 1) % v} on top of vertex {i}"
-    if not LinearRing(pts).is_simple or not Polygon(pts).is_valid:
-        return "is self-intersecting"
-    if polygon_area(pts) <= 0.0:
-        return "is clockwise (list the vertices counter-clockwise)"
-    prev = np.roll(edges, 1, axis=0)  # edge into vertex i
-    cross = prev[:, 0] * edges[:, 1] - prev[:, 1] * edges[:, 0]
-    dot = np.sum(prev * edges, axis=1)
-    sine = cross / (np.roll(lengths, 1) * lengths)
-    for i in range(v):
-        if sine[i] < -_COLLINEAR_TOL:
-            return f"is not convex (turns clockwise at vertex {i})"
-        if sine[i] <= _COLLINEAR_TOL and dot[i] < 0.0:
-            return f"is not convex (folds back at vertex {i})"
-    return None
+def _deepest(text: str) -> tuple[str, int]:
+    """The dotted key (``waypoint[0].center``) and the line of the value that nests deepest,
+    by one linear scan (for after tomllib ran out of stack: its RecursionError says neither).
+    Strings and comments are skipped; enough of TOML for naming the place."""
+    depth = best = 0
+    line = best_line = 1
+    header = key = where = ""
+    tables: dict[str, int] = {}  # [[name]] seen so far, for the index
+    i, quote = 0, ""
+    while i < len(text):
+        ch = text[i]
+        if ch == "\n":
+            line += 1
+        if quote:
+            if ch == "\\" and quote == '"':
+                i += 1
+            elif ch == quote:
+                quote = ""
+        elif ch in "\"'":
+            quote = ch
+        elif ch == "#":
+            end = text.find("\n", i)
+            i = len(text) if end < 0 else end
+            continue
+        elif depth == 0 and ch == "[" and not text[text.rfind("\n", 0, i) + 1 : i].strip():
+            end = text.find("\n", i)
+            raw = text[i : len(text) if end < 0 else end].split("#")[0].strip()
+            name = raw.strip("[]").strip()
+            if raw.startswith("[["):
+                tables[name] = tables.get(name, -1) + 1
+                name = f"{name}[{tables[name]}]"
+            header, key = name, ""
+            i = len(text) if end < 0 else end
+            continue
+        elif depth == 0 and ch == "=":
+            key = text[text.rfind("\n", 0, i) + 1 : i].strip()
+        elif ch in "[{":
+            depth += 1
+            if depth > best:
+                best, best_line = depth, line
+                where = _join(header, key) if header and key else header or key
+        elif ch in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return where, best_line
 
 
 def ellipse_vertices(a: float, b: float, vertices: int) -> np.ndarray:
@@ -291,7 +321,12 @@ class _Parser:
                 else _describe(value)
             )
             raise self.fail(where, f"must be an array of 2 numbers [x, y], got {got}")
-        return (self.number(value[0], f"{where}[0]"), self.number(value[1], f"{where}[1]"))
+        return (self.coordinate(value[0], f"{where}[0]"), self.coordinate(value[1], f"{where}[1]"))
+
+    def coordinate(self, value: Any, where: str, *, positive: bool = False) -> float:
+        """A number within limits.MAX_COORDINATE (checked as read: a shape's area multiplies
+        two of them)."""
+        return limits.check_coordinate(self.number(value, where, positive=positive), where)
 
     # -- sections
 
@@ -306,13 +341,15 @@ class _Parser:
         description = self.string(data.get("description", ""), "description")
 
         swarm = self.table(data["swarm"], "swarm", ("n", "seed", "radius"), ("n", "seed"))
-        n = self.integer(swarm["n"], "swarm.n", minimum=1)
+        n = limits.check_robots(self.integer(swarm["n"], "swarm.n", minimum=1), "swarm.n")
         seed = self.integer(swarm["seed"], "swarm.seed", minimum=0)
         radius = None
         if "radius" in swarm:
             radius = self.number(swarm["radius"], "swarm.radius", positive=True)
 
-        trajectory = self.trajectory(data["waypoint"])
+        trajectory, size = self.trajectory(data["waypoint"])
+        if radius is not None:
+            limits.check_radius(radius, size, "swarm.radius")
 
         fault = None
         if "fault" in data:
@@ -321,8 +358,9 @@ class _Parser:
         params = self.params(data.get("params", {}), n, trajectory, radius)
 
         run = self.table(data.get("run", {}), "run", ("max_steps", "cvt_tolerance"))
-        max_steps = self.integer(
-            run.get("max_steps", DEFAULT_MAX_STEPS), "run.max_steps", minimum=1
+        max_steps = limits.check_steps(
+            self.integer(run.get("max_steps", DEFAULT_MAX_STEPS), "run.max_steps", minimum=1),
+            "run.max_steps",
         )
         cvt_tolerance = self.number(
             run.get("cvt_tolerance", DEFAULT_CVT_TOLERANCE), "run.cvt_tolerance", positive=True
@@ -341,20 +379,26 @@ class _Parser:
             source=self.source,
         )
 
-    def trajectory(self, value: Any) -> Trajectory:
+    def trajectory(self, value: Any) -> tuple[Trajectory, float]:
+        """The waypoints and the mission's extent L = sqrt(A) (agent.core.limits)."""
         if isinstance(value, dict):
             raise self.fail("waypoint", "must be an array of tables ([[waypoint]]), got a table")
         if not isinstance(value, list):
             raise self.fail("waypoint", f"must be an array of tables, got {_describe(value)}")
         if not value:
             raise self.fail("waypoint", "needs at least one waypoint")
+        limits.check_waypoints(len(value), "waypoint")
         poses: list[Pose] = []
         for w, item in enumerate(value):
             where = f"waypoint[{w}]"
             wp = self.table(item, where, ("center", "angle_deg", "shape"), ("center", "shape"))
             center = self.point(wp["center"], f"{where}.center")
-            angle = self.number(wp.get("angle_deg", 0.0), f"{where}.angle_deg")
+            angle = limits.check_angle_deg(
+                self.number(wp.get("angle_deg", 0.0), f"{where}.angle_deg"), f"{where}.angle_deg"
+            )
             shape = self.shape(wp["shape"], f"{where}.shape")
+            if not poses:  # the first shape fixes the vertex count of every waypoint
+                limits.check_points(len(value), len(shape), "waypoint")
             if poses and len(shape) != len(poses[0].shape):
                 raise self.fail(
                     f"{where}.shape",
@@ -362,7 +406,9 @@ class _Parser:
                     "every waypoint needs the same count so that vertices correspond",
                 )
             poses.append(Pose(center, math.radians(angle), shape))
+        size = limits.check_poses(poses, "waypoint")  # before the legs multiply them
         trajectory = Trajectory(tuple(poses))
+        limits.check_legs(trajectory, size, "waypoint")
         for w in range(len(poses) - 1):
             leg = f"waypoint[{w}]->waypoint[{w + 1}]"
             if trajectory.leg_lengths[w] <= 1e-12:
@@ -378,7 +424,7 @@ class _Parser:
                         f"the interpolated region at s = {s:.3f} {problem}; "
                         "add a waypoint in between or change the vertex correspondence",
                     )
-        return trajectory
+        return trajectory, size
 
     def shape(self, value: Any, where: str) -> np.ndarray:
         if not isinstance(value, dict):
@@ -394,16 +440,18 @@ class _Parser:
         keys = _SHAPE_KEYS[kind]
         self.table(value, where, keys, keys)
         if kind == "ellipse":
-            a = self.number(value["a"], f"{where}.a", positive=True)
-            b = self.number(value["b"], f"{where}.b", positive=True)
+            a = self.coordinate(value["a"], f"{where}.a", positive=True)
+            b = self.coordinate(value["b"], f"{where}.b", positive=True)
             nv = self.integer(value["vertices"], f"{where}.vertices", minimum=3)
+            limits.check_vertices(nv, f"{where}.vertices")
             pts = ellipse_vertices(a, b, nv)
         elif kind == "rectangle":
-            width = self.number(value["width"], f"{where}.width", positive=True)
-            height = self.number(value["height"], f"{where}.height", positive=True)
+            width = self.coordinate(value["width"], f"{where}.width", positive=True)
+            height = self.coordinate(value["height"], f"{where}.height", positive=True)
             nv = self.integer(value["vertices"], f"{where}.vertices")
             if nv < 8 or nv % 8:
                 raise self.fail(f"{where}.vertices", f"must be a multiple of 8 (>= 8), got {nv}")
+            limits.check_vertices(nv, f"{where}.vertices")
             pts = rectangle_vertices(width, height, nv)
         else:
             raw = value["points"]
@@ -411,6 +459,7 @@ class _Parser:
                 raise self.fail(f"{where}.points", f"must be an array, got {_describe(raw)}")
             if len(raw) < 3:
                 raise self.fail(f"{where}.points", f"needs at least 3 points, got {len(raw)}")
+            limits.check_vertices(len(raw), f"{where}.points")
             pts = np.array([self.point(p, f"{where}.points[{i}]") for i, p in enumerate(raw)])
         problem = shape_problem(pts)
         if problem is not None:

@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from agent.codec.wire import (
     MAX_PAYLOAD,
-    MAX_ROBOTS,
     Tick,
     WireError,
     decode_batch,
@@ -24,6 +23,7 @@ from agent.codec.wire import (
     encode_tick,
 )
 from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
+from agent.core.limits import MAX_ROBOTS
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan, same_pose
 from netsim.scenario.loader import load_scenario

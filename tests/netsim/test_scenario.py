@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from agent.core.params import Params, default_radius
-from agent.core.region import polygon_area
+from agent.core.region import polygon_area, shape_problem
 from netsim.scenario.loader import (
     Fault,
     Scenario,
@@ -20,7 +20,6 @@ from netsim.scenario.loader import (
     load_scenario,
     parse_scenario,
     rectangle_vertices,
-    shape_problem,
 )
 from netsim.scenario.shipped import SCENARIO_DIR
 
