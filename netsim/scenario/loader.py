@@ -26,7 +26,7 @@ import numpy as np
 
 from agent.core import limits
 from agent.core.params import Params
-from agent.core.region import Pose, Trajectory, shape_problem
+from agent.core.region import Pose, Trajectory, first_bad_shape, shape_problem
 
 #: values of s sampled per leg when checking that every interpolated shape is convex
 LEG_SAMPLES = 64
@@ -236,6 +236,20 @@ def _deepest(text: str) -> tuple[str, int]:
     return where, best_line
 
 
+def _leg_samples(a: Pose, b: Pose, s: np.ndarray) -> np.ndarray:
+    """World vertices (len(s) x V x 2) of the region at fractions ``s`` of the leg a -> b, as
+    Trajectory.vertices_at interpolates them (Def. 5), all at once."""
+    t = s[:, None]
+    angle = (1.0 - t) * a.angle + t * b.angle
+    shape = (1.0 - t)[:, :, None] * a.shape + t[:, :, None] * b.shape
+    center = (1.0 - t) * np.asarray(a.center) + t * np.asarray(b.center)
+    c, sn = np.cos(angle), np.sin(angle)
+    out = np.empty_like(shape)
+    out[..., 0] = c * shape[..., 0] - sn * shape[..., 1] + center[:, 0:1]
+    out[..., 1] = sn * shape[..., 0] + c * shape[..., 1] + center[:, 1:2]
+    return out
+
+
 def ellipse_vertices(a: float, b: float, vertices: int) -> np.ndarray:
     """Polygon inscribed in the ellipse: vertex i = (a cos(2 pi i/V), b sin(2 pi i/V))."""
     t = 2.0 * math.pi * np.arange(vertices) / vertices
@@ -409,22 +423,33 @@ class _Parser:
         size = limits.check_poses(poses, "waypoint")  # before the legs multiply them
         trajectory = Trajectory(tuple(poses))
         limits.check_legs(trajectory, size, "waypoint")
-        for w in range(len(poses) - 1):
-            leg = f"waypoint[{w}]->waypoint[{w + 1}]"
-            if trajectory.leg_lengths[w] <= 1e-12:
-                raise self.fail(
-                    leg, "the two waypoints are the same pose (a zero-length leg never ends)"
-                )
-            for k in range(LEG_SAMPLES):
-                s = (k + 1) / (LEG_SAMPLES + 1)  # interior samples; the ends are checked above
-                problem = shape_problem(trajectory.vertices_at(w + s))
-                if problem is not None:
-                    raise self.fail(
-                        leg,
-                        f"the interpolated region at s = {s:.3f} {problem}; "
-                        "add a waypoint in between or change the vertex correspondence",
-                    )
+        self.legs(poses, trajectory.leg_lengths)
         return trajectory, size
+
+    def legs(self, poses: list[Pose], lengths: tuple[float, ...]) -> None:
+        """No zero-length leg, and every interpolated region simple and convex at LEG_SAMPLES
+        interior values of s; the legs in chunks of about 4096 vertices a sample, each chunk's
+        samples checked at once (first_bad_shape), in order."""
+        s = (np.arange(LEG_SAMPLES) + 1.0) / (LEG_SAMPLES + 1)  # the ends are checked already
+        per = max(1, 4096 // len(poses[0].shape))
+        for first in range(0, len(poses) - 1, per):
+            ws = range(first, min(first + per, len(poses) - 1))
+            batch = np.concatenate([_leg_samples(poses[w], poses[w + 1], s) for w in ws])
+            i = first_bad_shape(batch)
+            bad = None if i is None else first + i // LEG_SAMPLES
+            zero = next((w for w in ws if lengths[w] <= 1e-12), None)
+            if zero is not None and (bad is None or zero <= bad):
+                raise self.fail(
+                    f"waypoint[{zero}]->waypoint[{zero + 1}]",
+                    "the two waypoints are the same pose (a zero-length leg never ends)",
+                )
+            if i is not None and bad is not None:
+                problem = shape_problem(batch[i]) or "is not a convex polygon"
+                raise self.fail(
+                    f"waypoint[{bad}]->waypoint[{bad + 1}]",
+                    f"the interpolated region at s = {s[i % LEG_SAMPLES]:.3f} {problem}; "
+                    "add a waypoint in between or change the vertex correspondence",
+                )
 
     def shape(self, value: Any, where: str) -> np.ndarray:
         if not isinstance(value, dict):
