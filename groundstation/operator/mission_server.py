@@ -42,6 +42,7 @@ from agent.codec.mission import (
     mission_from_dict,
     mission_to_dict,
     trajectory_from_list,
+    waypoints_to_list,
     with_plan,
 )
 from agent.core.controller import Method
@@ -273,7 +274,10 @@ class MissionServer:
                 "angle_rad": last.angle if angle is None else angle,
                 "shape": (np.asarray(last.shape) * scale).tolist(),
             }
-            pose: Pose = trajectory_from_list([pose_dict]).waypoints[0]
+            # validated with the waypoints before it: the bounds (agent.core.limits) are
+            # relative to the whole mission's extent, and the error names its index
+            every = trajectory_from_list([*waypoints_to_list(traj), pose_dict])
+            pose: Pose = every.waypoints[-1]
         except MissionError as exc:
             raise RequestError(f"waypoint: {exc}") from exc
         plan = append(Plan(spec.revision, traj), pose)

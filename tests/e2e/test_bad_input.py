@@ -6,6 +6,8 @@ survive and the mission runs.  (Garbage on the MAVLink ports is covered by the v
 from __future__ import annotations
 
 import json
+import re
+import subprocess
 import threading
 from pathlib import Path
 from typing import Any
@@ -242,3 +244,29 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
             assert procs.exit_code(p, 60.0, lambda: put(topics.cmd(SWARM, "stop"), stop)) == 0
         for entity in keep:
             entity.undeclare()
+
+
+def test_waypoint_beyond_the_missions_extent_is_refused_by_the_server(
+    procs: Procs, endpoint: str
+) -> None:
+    """``swarm gs waypoint add`` past 1000 sqrt(A) of the running mission (agent.core.limits):
+    the CLI alone cannot know the extent, the mission server refuses it, exit 2 and one line
+    naming the field (its index in the list); a waypoint within the bounds is taken."""
+    s = "badwp"
+    procs.start("router", swarm("router", "--listen", endpoint))
+    procs.start("serve", swarm("gs", "serve", "corridor", "--swarm", s, "--connect", endpoint))
+
+    def gs(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--timeout", "2"),
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+
+    wait_for(lambda: gs("waypoint", "list").returncode == 0, 60, "the mission server")
+    far = gs("waypoint", "add", "5000", "0")
+    lines = far.stderr.strip().splitlines()
+    assert far.returncode == 2 and len(lines) == 1, far.stderr
+    assert re.search(r"waypoints\[6\]\.center: coordinate 5000 is beyond 1000 sqrt\(A\)", lines[0])
+    near = gs("waypoint", "add", "2.9", "4.2")
+    # taken (revision 1); nobody is there to acknowledge it: exit 1
+    assert near.returncode == 1 and "revision 1 (7 waypoints" in near.stderr, near.stderr
