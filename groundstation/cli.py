@@ -88,7 +88,9 @@ def scenario_path(text: str) -> Path:
     return path
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; ``up``'s flags only when ``command`` is ``up`` or None (they import the
+    whole launcher, scipy included: a second of start-up that ``swarm sim`` need not pay)."""
     parser = _Parser(prog="swarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -120,9 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
     fig3.add_argument("--workers", type=_positive_int, default=None)
     fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
 
-    from groundstation.launch.up import add_arguments as add_up_arguments
+    up = sub.add_parser("up", help="the whole swarm as real processes")
+    if command in (None, "up"):
+        from groundstation.launch.up import add_arguments as add_up_arguments
 
-    add_up_arguments(sub.add_parser("up", help="the whole swarm as real processes"))
+        add_up_arguments(up)
     for name, (_module, text) in PROCESSES.items():  # listed for --help; run by main()
         sub.add_parser(name, help=f"{text} (swarm {name} --help)", add_help=False)
     return parser
@@ -180,7 +184,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 2
             raise
     try:
-        args = build_parser().parse_args(args_list)
+        args = build_parser(args_list[0] if args_list else None).parse_args(args_list)
         if args.command == "sim":
             return cmd_sim(args)
         if args.command == "experiment":

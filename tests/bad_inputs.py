@@ -8,7 +8,11 @@ on the tests' path).
 
 from __future__ import annotations
 
+import re
+import subprocess
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 from agent.core import limits
 
@@ -253,3 +257,27 @@ CASES: tuple[Case, ...] = (
         r"argument x: must be finite",
     ),
 )
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_case(case: Case, folder: Path) -> tuple[subprocess.CompletedProcess[str], str]:
+    """Run one case (its scenario written into ``folder``); returns the process and the regex
+    its stderr line must match."""
+    path = folder / f"{case.name}.toml"
+    if case.text is not None:
+        path.write_text(case.text, encoding="utf-8")
+    argv = [a.replace("{file}", str(path)) for a in case.argv]
+    done = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", *argv, *_offline(argv)],
+        capture_output=True, text=True, timeout=120, cwd=ROOT,
+    )  # fmt: skip
+    want = case.field if case.text is None else re.escape(str(path)) + ": " + case.field
+    return done, want
+
+
+def _offline(argv: list[str]) -> list[str]:
+    """Operator commands: a router nobody listens on, so a case that got through would fail
+    in --timeout instead of finding some server."""
+    return ["--connect", "tcp/127.0.0.1:9", "--timeout", "1"] if argv[0] == "gs" else []
