@@ -27,7 +27,7 @@ from bad_inputs import CASES, _ellipse, run_case, scenario  # noqa: E402
 from agent.codec.mission import MissionSpec, TimeMode, decode_mission, encode_mission  # noqa: E402
 from agent.core import limits  # noqa: E402
 from agent.core.controller import Method, Mission  # noqa: E402
-from netsim.scenario.loader import ScenarioError, parse_scenario  # noqa: E402
+from netsim.scenario.loader import ScenarioError, load_scenario, parse_scenario  # noqa: E402
 
 
 def _best(fn, repeat: int) -> float:
@@ -45,9 +45,9 @@ def _timed(fn) -> tuple[float, float]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def _refuse(text: str) -> None:
+def _refuse(path: Path) -> None:
     try:
-        parse_scenario(text, "bench.toml")
+        load_scenario(path)
     except ScenarioError:
         return
     raise AssertionError("accepted")
@@ -82,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
                 assert done.returncode == 2, (case.name, done.stderr)
 
             wall, cpu = min(_timed(once) for _ in range(args.repeat))
-            inproc = _best(lambda c=case: _refuse(c.text), args.repeat) if case.text else None
+            path = Path(tmp) / f"{case.name}.toml"  # as run_case wrote it
+            inproc = _best(lambda p=path: _refuse(p), args.repeat) if case.text else None
             rows.append((wall, cpu, inproc, case.name))
             shown = "-" if inproc is None else f"{inproc * 1000:7.1f} ms"
             print(f"{case.name:40s} cli {wall:6.3f} s wall {cpu:6.3f} s CPU  validation {shown}")
