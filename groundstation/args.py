@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from pathlib import Path
 
+from agent.core import limits
 from agent.core.controller import Method
 from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
 
@@ -34,6 +36,27 @@ def positive_int(text: str) -> int:
 def int_list(text: str) -> list[int]:
     """Comma-separated :func:`positive_int` s."""
     return [positive_int(t) for t in text.split(",") if t.strip()]
+
+
+def _bounded(check: Callable[[int, str], int]) -> Callable[[str], int]:
+    """An argparse type: a positive integer within one of agent.core.limits' bounds."""
+
+    def parse(text: str) -> int:
+        try:
+            return check(positive_int(text), "")
+        except limits.OutOfBounds as exc:
+            raise argparse.ArgumentTypeError(exc.reason) from None
+
+    return parse
+
+
+robot_count = _bounded(limits.check_robots)  #: ``-n``: 1..MAX_ROBOTS
+step_count = _bounded(limits.check_steps)  #: ``--max-steps``: 1..MAX_STEPS
+
+
+def robot_counts(text: str) -> list[int]:
+    """Comma-separated :data:`robot_count` s."""
+    return [robot_count(t) for t in text.split(",") if t.strip()]
 
 
 def eta(text: str) -> float:
@@ -70,6 +93,23 @@ def finite(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
     return value
+
+
+def coordinate(text: str) -> float:
+    """A waypoint coordinate: within limits.MAX_COORDINATE here; the mission server checks it
+    against the mission's own extent (agent.core.limits, in MissionSpec)."""
+    try:
+        return limits.check_coordinate(finite(text), "")
+    except limits.OutOfBounds as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
+
+
+def angle_deg(text: str) -> float:
+    """An angle in degrees, within limits' bound (so radians stay exact enough)."""
+    try:
+        return limits.check_angle_deg(finite(text), "")
+    except limits.OutOfBounds as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
 
 
 def robot_ids(text: str) -> list[int]:

@@ -19,10 +19,12 @@ from groundstation.args import (
     UsageError,
     eta,
     eta_list,
-    int_list,
     methods,
     positive_int,
+    robot_count,
+    robot_counts,
     scenario_path,
+    step_count,
 )
 
 
@@ -31,7 +33,9 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; ``up``'s flags only when ``command`` is ``up`` or None (they import the
+    whole launcher, scipy included: a second of start-up that ``swarm sim`` need not pay)."""
     parser = _Parser(prog="swarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -39,9 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("scenario", help="scenario file, or a shipped scenario's name")
     sim.add_argument("--method", type=Method, choices=list(Method), default=Method.PROPOSED)
     sim.add_argument("--eta", type=eta, help="proposed: prudency; baselines: constant speed")
-    sim.add_argument("-n", type=positive_int, help="robots (default: the scenario's)")
+    sim.add_argument("-n", type=robot_count, help="robots (default: the scenario's)")
     sim.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
-    sim.add_argument("--max-steps", type=positive_int, help="default: the scenario's")
+    sim.add_argument("--max-steps", type=step_count, help="default: the scenario's")
     sim.add_argument("--out", type=Path, default=Path("out"), help="folder for CSV and PNG")
     sim.add_argument("--no-plot", action="store_true", help="skip the PNG")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -55,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp_sub = exp.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
     fig3 = exp_sub.add_parser("fig3", help="Fig. 3: methods x n x seeds, table and PNG")
     fig3.add_argument("--scenario", default="corridor")
-    fig3.add_argument("--n", type=int_list, default=None, help="comma list, default 10..300")
+    fig3.add_argument("--n", type=robot_counts, default=None, help="comma list, default 10..300")
     fig3.add_argument("--etas", type=eta_list, default=None, help="default 0.2,0.4,0.6")
     fig3.add_argument("--seeds", type=positive_int, default=1, help="seeds per cell")
     fig3.add_argument("--methods", type=methods, default=list(Method))
@@ -63,11 +67,13 @@ def build_parser() -> argparse.ArgumentParser:
     fig3.add_argument("--workers", type=positive_int, default=None)
     fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
 
-    # here, as every sim-only import of this module: the agent's install (no sim extra) runs
-    # ``swarm agent`` through this module, and up needs scipy (tests/deploy/test_install.py)
-    from groundstation.launch.up import add_arguments as add_up_arguments
+    up = sub.add_parser("up", help="the whole swarm as real processes")
+    if command in (None, "up"):
+        # here, as every sim-only import of this module: the agent's install (no sim extra)
+        # runs ``swarm agent`` through this module, and up needs scipy (test_install.py)
+        from groundstation.launch.up import add_arguments as add_up_arguments
 
-    add_up_arguments(sub.add_parser("up", help="the whole swarm as real processes"))
+        add_up_arguments(up)
     for name, (_module, text) in PROCESSES.items():  # listed for --help; run by main()
         sub.add_parser(name, help=f"{text} (swarm {name} --help)", add_help=False)
     return parser
@@ -123,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 2
             raise
     try:
-        args = build_parser().parse_args(args_list)
+        args = build_parser(args_list[0] if args_list else None).parse_args(args_list)
         if args.command == "sim":
             return cmd_sim(args)
         if args.command == "experiment":
@@ -154,11 +160,11 @@ def _load(text: str):
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario)  # first: a bad file is told before the heavy imports
     from tqdm import tqdm  # the sim extra, as the simulator's scipy
 
     from netsim.sim.simulator import SimConfig, run, write_metrics_csv
 
-    scenario = _load(args.scenario)
     n = args.n or scenario.n
     eta = args.eta
     overrides = {"eta": eta} if (eta is not None and args.method is Method.PROPOSED) else {}
@@ -200,6 +206,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_fig3(args: argparse.Namespace) -> int:
+    scenario = _load(args.scenario)  # first: a bad file is told before the heavy imports
     from tqdm import tqdm  # the sim extra, as the experiments' scipy and matplotlib
 
     from groundstation.analysis.experiment import (
@@ -213,7 +220,6 @@ def cmd_fig3(args: argparse.Namespace) -> int:
     )
     from groundstation.analysis.plots import fig3_figure
 
-    scenario = _load(args.scenario)
     seeds = [scenario.seed + i for i in range(args.seeds)]
     trials = trials_for(
         args.n or DEFAULT_NS, args.etas or DEFAULT_ETAS, seeds, args.methods, args.lloyd_max_n

@@ -50,6 +50,75 @@ def polygon_area(vertices: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
+#: |sin| of the turn at a vertex below which two consecutive edges count as collinear
+COLLINEAR_TOL = 1e-9
+
+
+def shape_problem(points: np.ndarray) -> str | None:
+    """Why ``points`` (V x 2) is not a simple, counter-clockwise, convex polygon, or None.
+
+    Consecutive collinear vertices are allowed (a rectangle's sides carry several); an edge
+    that folds back on the previous one is not.  Linear in V: a polygon whose turns all go
+    left and add up to one full turn is convex, hence simple; a sum that is not one full turn
+    either way (a bow tie: 0, a pentagram: 2) is a self-intersection.
+    """
+    pts = np.asarray(points, dtype=float)
+    v = len(pts)
+    if v < 3:
+        return f"has only {v} vertices (needs at least 3)"
+    edges = np.roll(pts, -1, axis=0) - pts  # edge i: vertex i -> i+1
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    scale = float(np.max(np.abs(pts - pts.mean(axis=0)))) or 1.0
+    short = np.flatnonzero(lengths <= 1e-12 * scale)
+    if short.size:
+        i = int(short[0])
+        return f"has vertex {(i + 1) % v} on top of vertex {i}"
+    prev = np.roll(edges, 1, axis=0)  # edge into vertex i
+    cross = prev[:, 0] * edges[:, 1] - prev[:, 1] * edges[:, 0]
+    dot = np.sum(prev * edges, axis=1)
+    turns = round(float(np.sum(np.arctan2(cross, dot))) / (2.0 * math.pi))
+    if turns not in (1, -1):
+        return "is self-intersecting"
+    if turns < 0:
+        return "is clockwise (list the vertices counter-clockwise)"
+    sine = cross / (np.roll(lengths, 1) * lengths)
+    right = sine < -COLLINEAR_TOL
+    bad = np.flatnonzero(right | ((sine <= COLLINEAR_TOL) & (dot < 0.0)))
+    if bad.size:  # the first vertex that turns clockwise or folds back
+        i = int(bad[0])
+        how = "turns clockwise" if right[i] else "folds back"
+        return f"is not convex ({how} at vertex {i})"
+    if polygon_area(pts) <= 0.0:
+        return "has no area"
+    return None
+
+
+def first_bad_shape(shapes: np.ndarray) -> int | None:
+    """Index of the first of ``shapes`` (S x V x 2) that :func:`shape_problem` rejects, or None;
+    the same tests on all of them at once (the scenario loader's samples along a leg)."""
+    pts = np.asarray(shapes, dtype=float)
+    edges = np.roll(pts, -1, axis=1) - pts  # edge i: vertex i -> i+1
+    lengths = np.hypot(edges[..., 0], edges[..., 1])
+    scale = np.max(np.abs(pts - pts.mean(axis=1, keepdims=True)), axis=(1, 2))
+    scale = np.where(scale > 0.0, scale, 1.0)
+    bad = np.any(lengths <= 1e-12 * scale[:, None], axis=1)
+    prev = np.roll(edges, 1, axis=1)  # edge into vertex i
+    cross = prev[..., 0] * edges[..., 1] - prev[..., 1] * edges[..., 0]
+    dot = np.sum(prev * edges, axis=2)
+    turns = np.round(np.sum(np.arctan2(cross, dot), axis=1) / (2.0 * math.pi))
+    with np.errstate(divide="ignore", invalid="ignore"):  # zero edges: already bad
+        sine = cross / (np.roll(lengths, 1, axis=1) * lengths)
+    bad |= turns != 1
+    bad |= np.any((sine < -COLLINEAR_TOL) | ((sine <= COLLINEAR_TOL) & (dot < 0.0)), axis=1)
+    x, y = pts[..., 0], pts[..., 1]
+    area = 0.5 * (
+        np.sum(x * np.roll(y, -1, axis=1), axis=1) - np.sum(np.roll(x, -1, axis=1) * y, axis=1)
+    )
+    bad |= area <= 0.0
+    found = np.flatnonzero(bad)
+    return int(found[0]) if found.size else None
+
+
 def pose_distance(vertices_a: np.ndarray, vertices_b: np.ndarray) -> float:
     """Def. 6: largest displacement of a point from pose a to pose b (vertex correspondence).
 
@@ -153,15 +222,19 @@ class Trajectory:
         dshape = b.shape - a.shape
         if dtheta == 0.0:
             return pose_distance(a.vertices(), b.vertices())  # Def. 6, exact
-        # |dX/ds| = |dtheta J S(s) + dS + R(-theta(s)) dc|, R orthogonal
-        best = 0.0
-        for s in np.linspace(0.0, 1.0, _LEG_SPEED_SAMPLES):
-            shape = (1.0 - s) * a.shape + s * b.shape
-            theta = (1.0 - s) * a.angle + s * b.angle
-            rot_dc = _rotation(-theta) @ dc
-            vel = dtheta * np.column_stack((-shape[:, 1], shape[:, 0])) + dshape + rot_dc
-            best = max(best, float(np.max(np.hypot(vel[:, 0], vel[:, 1]))))
-        return best
+        # |dX/ds| = |dtheta J S(s) + dS + R(-theta(s)) dc|, R orthogonal; every sample at once
+        # (the same float operations as one sample at a time: the same bits, 10 times faster)
+        s = np.linspace(0.0, 1.0, _LEG_SPEED_SAMPLES)
+        shape = (1.0 - s)[:, None, None] * a.shape + s[:, None, None] * b.shape
+        theta = ((1.0 - s) * a.angle + s * b.angle).tolist()
+        cos = np.array([math.cos(-t) for t in theta])  # math, as _rotation: the same bits
+        sin = np.array([math.sin(-t) for t in theta])
+        rot = np.empty((len(s), 2, 2))
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = cos, -sin, sin, cos
+        rot_dc = rot @ dc
+        spin = np.stack((-shape[..., 1], shape[..., 0]), axis=-1)
+        vel = dtheta * spin + dshape + rot_dc[:, None, :]
+        return float(np.max(np.hypot(vel[..., 0], vel[..., 1])))
 
     def leg_length(self, sigma: float) -> float:
         """||Q_{w+1} - Q_w|| of the leg sigma lies on (module docstring); 0 past the end."""

@@ -38,7 +38,15 @@ from agent.net.events import WakeQueue, sample_callback
 from agent.net.topics import AgentAck
 from agent.net.zenoh_config import open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt
-from groundstation.args import UsageError, finite, robot_ids, scenario_path
+from groundstation.args import (
+    UsageError,
+    angle_deg,
+    coordinate,
+    finite,
+    robot_count,
+    robot_ids,
+    scenario_path,
+)
 from groundstation.operator.link import Acks, Link, NoServer, add_link_args
 from groundstation.operator.mission_server import MissionServer, blocking_put
 
@@ -57,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     msub = mission.add_subparsers(dest="action", required=True, parser_class=_Parser)
     load = msub.add_parser("load", help="load a mission (a scenario file) into the server")
     load.add_argument("file", type=Path, help="scenario file (TOML, scenarios/README.md)")
-    load.add_argument("-n", type=int, help="robots (first mission only; default the file's)")
+    load.add_argument(
+        "-n", type=robot_count, help="robots (first mission only; default the file's)"
+    )
     load.add_argument("--realtime", action="store_true", help="first mission: realtime")
     load.add_argument("--period-s", type=float, help="first mission: T [s]")
     load.add_argument("--scale-m", type=float, help="first mission: metres per unit")
@@ -65,9 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     wp = sub.add_parser("waypoint", help="the waypoint list")
     wsub = wp.add_subparsers(dest="action", required=True, parser_class=_Parser)
     add = wsub.add_parser("add", help="append a waypoint (normalised units, like scenarios)")
-    add.add_argument("x", type=finite)
-    add.add_argument("y", type=finite)
-    add.add_argument("theta", type=finite, nargs="?", help="angle [deg] (default the last's)")
+    add.add_argument("x", type=coordinate)
+    add.add_argument("y", type=coordinate)
+    add.add_argument("theta", type=angle_deg, nargs="?", help="angle [deg] (default the last's)")
     add.add_argument("--scale", type=finite, help="the last waypoint's shape times this")
     who = add.add_mutually_exclusive_group()
     who.add_argument("--to", type=robot_ids, metavar="IDS", help="teleoperated: only these robots")
@@ -89,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_link_args(status)
     serve = sub.add_parser("serve", help="a mission server alone (no swarm up)")
     serve.add_argument("file", type=Path, nargs="?", help="first mission (else mission load)")
-    serve.add_argument("-n", type=int)
+    serve.add_argument("-n", type=robot_count)
     serve.add_argument("--realtime", action="store_true")
     serve.add_argument("--period-s", type=float)
     serve.add_argument("--scale-m", type=float)
