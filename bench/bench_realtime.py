@@ -60,7 +60,7 @@ def _role(pid: int) -> str:
     return {
         "agent.main": "agent",
         "netsim.radio.relay": "netsim",
-        "netsim.vehicle.emulator": "vehicles",
+        "netsim.vehicle.main": "vehicles",
         "groundstation.launch.router": "router",
     }.get(argv[2] if len(argv) > 2 else "", "?")
 

@@ -83,7 +83,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 #: ``MODULE.main(...)`` (also runnable as ``python -m MODULE``)
 PROCESSES = {
     "agent": ("agent.main", "one robot: core step + Zenoh links + its MAVLink vehicle"),
-    "vehicles": ("netsim.vehicle.emulator", "the MAVLink vehicle emulator (publishes the truth)"),
+    "vehicles": ("netsim.vehicle.main", "the MAVLink vehicle emulator (publishes the truth)"),
     "netsim": ("netsim.radio.relay", "the range-gated radio relay and the lockstep clock"),
     "router": ("groundstation.launch.router", "an embedded Zenoh router"),
     "gs": (

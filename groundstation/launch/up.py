@@ -373,7 +373,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
         sup.start(
             "vehicles",
             None,
-            [py, "-m", "netsim.vehicle.emulator", "--positions", str(positions_file),
+            [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
              "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
              "--swarm", s, *config.vehicle_args, *zargs],
         )  # fmt: skip

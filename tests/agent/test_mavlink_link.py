@@ -27,7 +27,7 @@ from agent.mavlink.codec import (
 from agent.mavlink.link import VehicleLink, parse_endpoint
 from agent.mavlink.setup import import_mavutil, mavlink
 from netsim.vehicle.autopilot import AutopilotOptions
-from netsim.vehicle.emulator import VehiclesConfig
+from netsim.vehicle.config import VehiclesConfig
 
 T_MS = 100
 

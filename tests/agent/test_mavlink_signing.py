@@ -27,7 +27,7 @@ from agent.mavlink.signing import (
     wall_timestamp,
 )
 from netsim.vehicle.autopilot import AutopilotOptions
-from netsim.vehicle.emulator import VehiclesConfig
+from netsim.vehicle.config import VehiclesConfig
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -290,7 +290,7 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
     key = key_file(tmp_path)
     (port,) = free_udp_ports(1)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "netsim.vehicle.emulator", "--count", "1", "--ports", str(port),
+        [sys.executable, "-m", "netsim.vehicle.main", "--count", "1", "--ports", str(port),
          "--no-zenoh", "--signing-key", str(key), "--start-offboard"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
@@ -310,7 +310,7 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
     counts = json.loads(stopped[0].split("stopped: ", 1)[1])
     assert counts["unsigned"] == 2 and counts["setpoints"] == 1 and counts["bad_signature"] == 0
     bad = subprocess.run(
-        [sys.executable, "-m", "netsim.vehicle.emulator", "--count", "1", "--no-zenoh",
+        [sys.executable, "-m", "netsim.vehicle.main", "--count", "1", "--no-zenoh",
          "--signing-key", str(tmp_path / "none.key")],
         capture_output=True, text=True, timeout=60, cwd=ROOT,
     )  # fmt: skip

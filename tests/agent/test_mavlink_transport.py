@@ -24,7 +24,7 @@ from agent.mavlink.link import VehicleLink
 from agent.mavlink.setup import mavlink
 from agent.mavlink.transport import DEFAULT_BAUD, Endpoint, parse_endpoint
 from netsim.vehicle.autopilot import AutopilotOptions
-from netsim.vehicle.emulator import VehiclesConfig
+from netsim.vehicle.config import VehiclesConfig
 
 T_MS = 100
 

@@ -20,7 +20,7 @@ def test_a_refused_arm_is_reported_and_the_robot_stays_out(procs: Procs, endpoin
     procs.start("router", swarm("router", "--listen", endpoint))
     procs.start(
         "vehicles",
-        [PY, "-m", "netsim.vehicle.emulator", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
+        [PY, "-m", "netsim.vehicle.main", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
          "--lockstep", "--swarm", s, "--not-ready", "0", *zargs],
     )  # fmt: skip
     agent = procs.start(

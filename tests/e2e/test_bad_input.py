@@ -100,7 +100,7 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
         ]
         procs.start(
             "vehicles",
-            [PY, "-m", "netsim.vehicle.emulator", "--positions", str(positions), "--ports",
+            [PY, "-m", "netsim.vehicle.main", "--positions", str(positions), "--ports",
              ",".join(map(str, ports)), "--lockstep", "--swarm", SWARM, *zargs],
         )  # fmt: skip
         relay = procs.start(

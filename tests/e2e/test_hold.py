@@ -27,8 +27,8 @@ from agent.core.controller import initial_message, initial_state
 from agent.mavlink.setup import mavlink
 from agent.net import topics
 from agent.net.topics import Command, encode_command
-from netsim.vehicle.emulator import TimeMode as VehicleTime
-from netsim.vehicle.emulator import VehiclesConfig
+from netsim.vehicle.config import TimeMode as VehicleTime
+from netsim.vehicle.config import VehiclesConfig
 
 SWARM = "hold"
 SCALE_M = 100.0

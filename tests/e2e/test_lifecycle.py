@@ -37,7 +37,7 @@ def test_agent_waits_for_the_router_then_works(procs: Procs, endpoint: str) -> N
     zargs = ["--connect", endpoint]
     procs.start(
         "vehicles",
-        [PY, "-m", "netsim.vehicle.emulator", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
+        [PY, "-m", "netsim.vehicle.main", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
          "--lockstep", "--swarm", s, *zargs],
     )  # fmt: skip
     agent = procs.start(

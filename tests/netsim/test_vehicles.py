@@ -1,4 +1,4 @@
-"""Tests of netsim.vehicle.emulator (the kinematic MAVLink vehicle emulator) and agent.codec.truth.
+"""Tests of netsim.vehicle (the kinematic MAVLink vehicle emulator) and agent.codec.truth.
 
 Real UDP on 127.0.0.1 with ephemeral ports; emulators run on threads (or, once, as a process
 of their own, stopped with SIGTERM); every wait is on a condition with a timeout.
@@ -32,15 +32,10 @@ from agent.mavlink.link import VehicleLink
 from agent.mavlink.setup import import_mavutil, mavlink
 from agent.net import topics
 from netsim.vehicle.autopilot import AutopilotOptions
-from netsim.vehicle.emulator import (
-    PortInUseError,
-    TimeMode,
-    VehicleEmulator,
-    VehiclesConfig,
-    config_from_args,
-    kinematic_step,
-    system_id_for,
-)
+from netsim.vehicle.config import TimeMode, VehiclesConfig, system_id_for
+from netsim.vehicle.emulator import PortInUseError, VehicleEmulator
+from netsim.vehicle.kinematics import kinematic_step
+from netsim.vehicle.main import config_from_args
 
 ROOT = Path(__file__).resolve().parents[2]
 T_MS = 100
@@ -151,7 +146,7 @@ def test_config_rejects_duplicate_and_out_of_range_ports() -> None:
 
 
 def test_cli_positions_are_indexed_by_vehicle(tmp_path: Path) -> None:
-    from netsim.vehicle.emulator import _Parser, add_arguments
+    from netsim.vehicle.main import _Parser, add_arguments
 
     parser = _Parser()
     add_arguments(parser)
@@ -445,7 +440,7 @@ def test_vehicles_process_serves_publishes_and_stops_on_sigterm(zenoh_router: st
         session.declare_subscriber(
             topics.vehicle_stats("t1"), lambda s: stats.put(bytes(s.payload))
         )
-        code = "import sys; from netsim.vehicle.emulator import main; sys.exit(main(sys.argv[1:]))"
+        code = "import sys; from netsim.vehicle.main import main; sys.exit(main(sys.argv[1:]))"
         proc = subprocess.Popen(
             [sys.executable, "-c", code, "--positions", "[[1.0, 2.0], [3.0, 4.0]]",
              "--base-port", "0", "--period-s", "0.1", "--swarm", "t1",
@@ -491,7 +486,7 @@ def test_vehicles_process_reports_a_taken_port_with_exit_2() -> None:
     holder.bind(("127.0.0.1", 0))
     port = holder.getsockname()[1]
     try:
-        code = "import sys; from netsim.vehicle.emulator import main; sys.exit(main(sys.argv[1:]))"
+        code = "import sys; from netsim.vehicle.main import main; sys.exit(main(sys.argv[1:]))"
         done = subprocess.run(
             [sys.executable, "-c", code, "--count", "1", "--ports", str(port), "--no-zenoh"],
             cwd=ROOT, capture_output=True, text=True, timeout=10,

@@ -17,7 +17,8 @@ from agent.mavlink.autopilot import Flavour, Mode, Phase
 from agent.mavlink.link import VehicleLink
 from agent.mavlink.setup import import_mavutil, mavlink
 from netsim.vehicle.autopilot import AutopilotOptions
-from netsim.vehicle.emulator import TimeMode, VehicleEmulator, VehiclesConfig
+from netsim.vehicle.config import TimeMode, VehiclesConfig
+from netsim.vehicle.emulator import VehicleEmulator
 
 T_MS = 100
 
@@ -287,7 +288,7 @@ def test_without_a_position_estimate_no_positions_and_arming_is_temporarily_reje
 
 
 def test_autopilot_flags_and_their_bad_values() -> None:
-    from netsim.vehicle.emulator import UsageError, _Parser, add_arguments, config_from_args
+    from netsim.vehicle.main import UsageError, _Parser, add_arguments, config_from_args
 
     parser = _Parser()
     add_arguments(parser)
