@@ -18,21 +18,18 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import json
 import math
 import os
 import signal
 import socket
-import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -47,6 +44,7 @@ from agent.net.topics import Ack, Command, encode_ack, encode_command
 from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
 from groundstation.args import UsageError, eta, robot_count, scenario_path, step_count
+from groundstation.launch.supervisor import Child, Supervisor
 from groundstation.operator.mission_server import MissionServer, blocking_put
 from groundstation.record.monitor import Monitor
 from netsim.scenario.loader import load_scenario
@@ -58,96 +56,7 @@ DEFAULT_RANGE_M = 100.0
 
 
 # ----------------------------------------------------------------------------------------
-# children
-
-
-def _pdeathsig() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: die with the parent
-    except OSError:
-        pass
-
-
-@dataclass
-class Child:
-    role: str
-    index: int | None
-    popen: subprocess.Popen[bytes]
-    log_path: Path
-    killed: bool = False  #: we SIGKILLed it on purpose (fault injection)
-
-    @property
-    def name(self) -> str:
-        return self.role if self.index is None else f"{self.role} {self.index}"
-
-
-@dataclass
-class Supervisor:
-    """Starts children in their own process groups and makes sure none outlives us."""
-
-    log_dir: Path
-    log: Any
-    children: list[Child] = field(default_factory=list)
-
-    def start(self, role: str, index: int | None, argv: list[str], nice: int = 0) -> Child:
-        name = role if index is None else f"{role}-{index}"
-        log_path = self.log_dir / f"{name}.log"
-        out: IO[bytes] = log_path.open("wb")
-        try:
-            popen = subprocess.Popen(
-                argv,
-                stdin=subprocess.DEVNULL,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,  # its own process group: Ctrl-C reaches only us
-                preexec_fn=_pdeathsig if not nice else lambda: (_pdeathsig(), os.nice(nice)),
-            )
-        finally:
-            out.close()
-        child = Child(role, index, popen, log_path)
-        self.children.append(child)
-        return child
-
-    def crashed(self) -> list[Child]:
-        """Children that exited without being told to."""
-        return [c for c in self.children if not c.killed and c.popen.poll() is not None]
-
-    def kill(self, child: Child, sig: int = signal.SIGKILL) -> None:
-        child.killed = True
-        self._signal(child, sig)
-
-    @staticmethod
-    def _signal(child: Child, sig: int) -> None:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(child.popen.pid, sig)
-
-    def wait(self, children: Sequence[Child], timeout_s: float) -> list[Child]:
-        """Wait until these have exited; returns those still running after the timeout."""
-        deadline = time.monotonic() + timeout_s
-        for c in children:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                c.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
-        return [c for c in children if c.popen.poll() is None]
-
-    def stop_all(self, grace_s: float = 5.0) -> None:
-        """SIGTERM every group (router last), then SIGKILL what is left; reap everything."""
-        order = [c for c in self.children if c.role != "router"] + [
-            c for c in self.children if c.role == "router"
-        ]
-        for group in (order[:-1] if len(order) > 1 else order, order[-1:]):
-            running = [c for c in group if c.popen.poll() is None]
-            for c in running:
-                c.killed = True
-                self._signal(c, signal.SIGTERM)
-            for c in self.wait(running, grace_s):
-                self._signal(c, signal.SIGKILL)
-        for c in self.children:  # also kill any grandchildren left in the groups
-            self._signal(c, signal.SIGKILL)
-            try:
-                c.popen.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self.log(f"{c.name} (pid {c.popen.pid}) would not die")
+# ports
 
 
 def free_tcp_port() -> int:
@@ -328,199 +237,35 @@ class Outcome:
 
 
 def run(config: UpConfig, log: Any) -> Outcome:
+    """The whole run: the ground side, the simulated world, the robots, the supervision loop
+    until the end, the stop; every child and Zenoh entity is gone when it returns or raises."""
     spec = config.spec
-    n = spec.n
-    py = sys.executable
     ep = config.endpoint
     zargs = ["--connect", ep]
     sup = Supervisor(config.log_dir, log)
     session = None
     keep: list[Any] = []
     q = WakeQueue()
-    outcome = Outcome(None)
-    killed: list[int] = []
-    removed_at: int | None = None
-    relay_stats: dict[str, Any] = {}
     try:
-        sup.start("router", None, [py, "-m", "groundstation.launch.router", "--listen", ep])
-        session = open_session(
-            ZenohOptions("client", (ep,)), lambda text: log(f"up: {text}"), give_up_s=30.0
-        )
+        session = _start_router(config, sup, log)
         s = spec.swarm
         recorder = _start_recorder(config, sup, session, s, zargs, log)
-
-        # the authoritative mission: its queryable, the operator's requests (swarm gs ...)
-        server = MissionServer(
-            blocking_put(session), s, lambda text: log(f"up: {text}"), spec, wake=q,
-            held=config.wait_start,
-        )  # fmt: skip
-        server.serve(session)
-        keep += [
-            server,
-            session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
-            session.declare_subscriber(topics.telemetry_all(s), sample_callback(q, "telemetry")),
-            session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
-            session.declare_subscriber(topics.status_all(s), sample_callback(q, "status")),
-            session.liveliness().declare_subscriber(
-                topics.alive_any(s), sample_callback(q, "alive"), history=True
-            ),
-        ]
-        positions_m = [list(to_ned_m(tuple(p), spec.scale_m)) for p in config.start_positions]
-        positions_file = config.log_dir / "positions.json"
-        positions_file.write_text(json.dumps(positions_m))
-        ports = free_udp_ports(n)
-        mode_flag = "--lockstep" if spec.time_mode is TimeMode.LOCKSTEP else "--realtime"
-        sup.start(
-            "vehicles",
-            None,
-            [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
-             "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
-             "--swarm", s, *config.vehicle_args, *zargs],
-        )  # fmt: skip
-        if not config.direct:
-            sup.start(
-                "netsim",
-                None,
-                [py, "-m", "netsim.radio.relay", "--swarm", s, "--step-deadline-s",
-                 repr(config.step_timeout_s), *config.relay_args, *zargs],
-            )  # fmt: skip
-        for i in range(n):
-            sup.start(
-                "agent",
-                i,
-                [py, "-m", "agent.main", "--id", str(i), "--swarm", s,
-                 "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
-                 "--step-timeout-s", repr(config.step_timeout_s), "--arm",
-                 *(["--direct"] if config.direct else []), *zargs],
-                nice=config.agent_nice,
-            )  # fmt: skip
-        agents = {c.index: c for c in sup.children if c.role == "agent"}
+        server = _serve_mission(config, session, q, keep, log)
+        ports = _start_world(config, sup, zargs)
+        agents = _start_agents(config, sup, ports, zargs)
         ack_pub = session.declare_publisher(
             topics.ground_ack(s), congestion_control=zenoh.CongestionControl.BLOCK
         )
         server.announce()  # the mission to every robot (held: at the operator's start)
         log(
-            f"up: {n} agents, {spec.time_mode.value}, swarm {s}, router {ep}, logs {config.log_dir}"
+            f"up: {spec.n} agents, {spec.time_mode.value}, swarm {s}, router {ep}, "
+            f"logs {config.log_dir}"
         )
-        monitor = Monitor(spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0)
-        server.on_change = monitor.set_mission
-        started = time.monotonic()
-        last_progress = started
-        statuses: dict[str, Any] = {}
-
-        def take_events(now: float) -> None:
-            nonlocal relay_stats
-            for event in q.drain():
-                server.on_event(event)
-                if event.kind == "truth":
-                    monitor.on_truth(event.payload)
-                elif event.kind == "telemetry":
-                    monitor.on_telemetry(event.key, event.payload, now)
-                elif event.kind == "alive":
-                    monitor.on_alive(event.key, event.deleted)
-                elif event.kind == "stats":
-                    with contextlib.suppress(ValueError):
-                        relay_stats = json.loads(event.payload)
-                elif event.kind == "status":
-                    robot = topics.agent_of(event.key)
-                    with contextlib.suppress(ValueError):
-                        statuses[str(robot)] = json.loads(event.payload)
-
-        realtime = spec.time_mode is TimeMode.REALTIME
-        next_start_s = 0.0
-        start_at: float | None = None
-
-        def send_start() -> float:
-            """Realtime: once every agent is ready (mission and position), cmd/start with a
-            common step-0 time, repeated while some agent has not started; returns when to
-            look again."""
-            nonlocal start_at
-            now = time.monotonic()
-            phases = [statuses.get(str(i), {}).get("phase") for i in range(n)]
-            if None not in phases and all(p in ("running", "stopped") for p in phases):
-                return math.inf
-            ready = None not in phases and all(p != "waiting_mission" for p in phases)
-            ready = ready and all(p not in ("waiting_vehicle", "arming") for p in phases)
-            if not ready and now - started < config.start_timeout_s / 2:
-                return now + 0.1
-            if start_at is None:
-                start_at = time.time() + 0.3
-                log(f"up: all {n} agents ready; step 0 in 0.3 s")
-            session.put(
-                topics.cmd(s, "start"),
-                encode_command(Command("start", "all ready", at_unix_s=start_at)),
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
-            return now + 1.0
-
-        while not monitor.done():
-            crashed = sup.crashed()
-            if crashed:
-                outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
-                                   for c in crashed]  # fmt: skip
-                outcome.failure = "crashed: " + "; ".join(outcome.crashed)
-                break
-            take_events(time.monotonic())
-            server.poll()
-            if server.ended():
-                outcome.failure = "aborted by the operator"
-                break
-            if server.held:  # --wait-start: the start deadline runs from the operator's start
-                started = last_progress = time.monotonic()
-            if realtime and time.monotonic() >= next_start_s:
-                next_start_s = send_start()
-            rows = monitor.poll(time.monotonic())
-            if rows:
-                last_progress = time.monotonic()
-            for row in rows:
-                gone: list[int] = []
-                if removed_at is None and _fault_due(config, row.step, row.true_sigma):
-                    gone = killed = _victims(config, list(row.live), spec.mission.leader)
-                    removed_at = row.step
-                    for i in killed:
-                        sup.kill(agents[i])
-                    monitor.mark_dead(killed)
-                    log(f"up: step {row.step}: SIGKILLed agents {killed}")
-                if not row.at_cvt:  # paced lockstep: the relay may forward this step now
-                    ack_pub.put(encode_ack(Ack(row.step, tuple(gone))))
-            if not monitor.result.metrics["step"]:
-                if time.monotonic() - started > config.start_timeout_s:
-                    outcome.failure = f"no step within {config.start_timeout_s} s of the start"
-                    break
-            elif time.monotonic() - last_progress > config.stall_s:
-                outcome.failure = f"stalled: no step for {config.stall_s} s"
-                break
-            q.wait(0.2)
-        session.put(
-            topics.cmd(s, "stop"),
-            encode_command(Command("stop", "mission ended")),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
-        # the agents and the relay stop on the command; their last counters come in meanwhile
-        stopping = [c for c in sup.children if c.role in ("agent", "netsim") and not c.killed]
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and any(c.popen.poll() is None for c in stopping):
-            q.wait(0.05)
-            take_events(time.monotonic())
-        time.sleep(0.05)
-        take_events(time.monotonic())
-        if recorder is not None:  # SIGINT: it finishes the file (index, footer) and exits
-            sup.kill(recorder, signal.SIGINT)
-            if sup.wait([recorder], 20.0):
-                log("up: the recorder did not finish its file within 20 s")
-        outcome.result = monitor.finish(killed, removed_at, outcome.failure)
-        outcome.report = {
-            "agent_status": statuses,
-            **monitor.report(),
-            "killed": killed,
-            "removed_at": removed_at,
-            "crashed": outcome.crashed,
-            "relay": relay_stats,
-            "log_dir": str(config.log_dir),
-            "wall_s": time.monotonic() - started,
-            "exit_codes": {c.name: c.popen.poll() for c in sup.children},
-        }
-        return outcome
+        watch = _Supervision(config, log, sup, session, server, q, agents, ack_pub)
+        while not watch.monitor.done() and watch.step():
+            pass
+        watch.stop_mission(recorder)
+        return watch.outcome()
     finally:
         _ignore_signals()  # a second Ctrl-C must not interrupt the cleanup
         for entity in keep:
@@ -530,6 +275,254 @@ def run(config: UpConfig, log: Any) -> Outcome:
             session.close()
         sup.stop_all()
         q.close()
+
+
+def _start_router(config: UpConfig, sup: Supervisor, log: Any) -> zenoh.Session:
+    """The embedded Zenoh router as a child, and this process's session to it."""
+    ep = config.endpoint
+    sup.start("router", None, [sys.executable, "-m", "groundstation.launch.router", "--listen", ep])
+    return open_session(
+        ZenohOptions("client", (ep,)), lambda text: log(f"up: {text}"), give_up_s=30.0
+    )
+
+
+def _serve_mission(
+    config: UpConfig, session: zenoh.Session, q: WakeQueue, keep: list[Any], log: Any
+) -> MissionServer:
+    """The authoritative mission: its queryable, the operator's requests (swarm gs ...), and
+    the subscriptions the supervision loop reads (into ``q``; ``keep`` closes them)."""
+    s = config.spec.swarm
+    server = MissionServer(
+        blocking_put(session), s, lambda text: log(f"up: {text}"), config.spec, wake=q,
+        held=config.wait_start,
+    )  # fmt: skip
+    server.serve(session)
+    keep += [
+        server,
+        session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
+        session.declare_subscriber(topics.telemetry_all(s), sample_callback(q, "telemetry")),
+        session.declare_subscriber(topics.relay_stats(s), sample_callback(q, "stats")),
+        session.declare_subscriber(topics.status_all(s), sample_callback(q, "status")),
+        session.liveliness().declare_subscriber(
+            topics.alive_any(s), sample_callback(q, "alive"), history=True
+        ),
+    ]
+    return server
+
+
+def _start_world(config: UpConfig, sup: Supervisor, zargs: list[str]) -> list[int]:
+    """The simulated world: the vehicle emulator (at the deployment's positions) and, unless
+    ``--direct``, the relay.  Returns the vehicles' UDP ports, by robot index."""
+    spec = config.spec
+    py = sys.executable
+    s = spec.swarm
+    positions_m = [list(to_ned_m(tuple(p), spec.scale_m)) for p in config.start_positions]
+    positions_file = config.log_dir / "positions.json"
+    positions_file.write_text(json.dumps(positions_m))
+    ports = free_udp_ports(spec.n)
+    mode_flag = "--lockstep" if spec.time_mode is TimeMode.LOCKSTEP else "--realtime"
+    sup.start(
+        "vehicles",
+        None,
+        [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
+         "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
+         "--swarm", s, *config.vehicle_args, *zargs],
+    )  # fmt: skip
+    if not config.direct:
+        sup.start(
+            "netsim",
+            None,
+            [py, "-m", "netsim.radio.relay", "--swarm", s, "--step-deadline-s",
+             repr(config.step_timeout_s), *config.relay_args, *zargs],
+        )  # fmt: skip
+    return ports
+
+
+def _start_agents(
+    config: UpConfig, sup: Supervisor, ports: list[int], zargs: list[str]
+) -> dict[int, Child]:
+    """The N robots, agent i on vehicle port ``ports[i]``; returns them by index."""
+    py = sys.executable
+    s = config.spec.swarm
+    for i in range(config.spec.n):
+        sup.start(
+            "agent",
+            i,
+            [py, "-m", "agent.main", "--id", str(i), "--swarm", s,
+             "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
+             "--step-timeout-s", repr(config.step_timeout_s), "--arm",
+             *(["--direct"] if config.direct else []), *zargs],
+            nice=config.agent_nice,
+        )  # fmt: skip
+    return {c.index: c for c in sup.children if c.role == "agent" and c.index is not None}
+
+
+class _Supervision:
+    """The running swarm as ``swarm up`` watches it: the monitor, the agents' statuses, the
+    relay's counters, the fault injected; :meth:`step` is one round of the loop."""
+
+    def __init__(
+        self,
+        config: UpConfig,
+        log: Any,
+        sup: Supervisor,
+        session: zenoh.Session,
+        server: MissionServer,
+        q: WakeQueue,
+        agents: dict[int, Child],
+        ack_pub: zenoh.Publisher,
+    ) -> None:
+        self.config = config
+        self.log = log
+        self.sup = sup
+        self.session = session
+        self.server = server
+        self.q = q
+        self.agents = agents
+        self.ack_pub = ack_pub
+        self.monitor = Monitor(
+            config.spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0
+        )
+        server.on_change = self.monitor.set_mission
+        self.started = time.monotonic()
+        self.last_progress = self.started
+        self.statuses: dict[str, Any] = {}
+        self.relay_stats: dict[str, Any] = {}
+        self.result = Outcome(None)
+        self.killed: list[int] = []
+        self.removed_at: int | None = None
+        self.realtime = config.spec.time_mode is TimeMode.REALTIME
+        self.next_start_s = 0.0
+        self.start_at: float | None = None
+
+    def take_events(self, now: float) -> None:
+        """Everything the subscriptions queued: to the mission server, then to the monitor,
+        the relay's counters or the agents' statuses."""
+        for event in self.q.drain():
+            self.server.on_event(event)
+            if event.kind == "truth":
+                self.monitor.on_truth(event.payload)
+            elif event.kind == "telemetry":
+                self.monitor.on_telemetry(event.key, event.payload, now)
+            elif event.kind == "alive":
+                self.monitor.on_alive(event.key, event.deleted)
+            elif event.kind == "stats":
+                with contextlib.suppress(ValueError):
+                    self.relay_stats = json.loads(event.payload)
+            elif event.kind == "status":
+                robot = topics.agent_of(event.key)
+                with contextlib.suppress(ValueError):
+                    self.statuses[str(robot)] = json.loads(event.payload)
+
+    def send_start(self) -> float:
+        """Realtime: once every agent is ready (mission and position), cmd/start with a
+        common step-0 time, repeated while some agent has not started; returns when to
+        look again."""
+        n = self.config.spec.n
+        now = time.monotonic()
+        phases = [self.statuses.get(str(i), {}).get("phase") for i in range(n)]
+        if None not in phases and all(p in ("running", "stopped") for p in phases):
+            return math.inf
+        ready = None not in phases and all(p != "waiting_mission" for p in phases)
+        ready = ready and all(p not in ("waiting_vehicle", "arming") for p in phases)
+        if not ready and now - self.started < self.config.start_timeout_s / 2:
+            return now + 0.1
+        if self.start_at is None:
+            self.start_at = time.time() + 0.3
+            self.log(f"up: all {n} agents ready; step 0 in 0.3 s")
+        self.session.put(
+            topics.cmd(self.config.spec.swarm, "start"),
+            encode_command(Command("start", "all ready", at_unix_s=self.start_at)),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        return now + 1.0
+
+    def step(self) -> bool:
+        """One round of the supervision loop; False when the run must end now (a crash, the
+        operator's abort, no start, a stall: the reason is in the outcome)."""
+        config, outcome, monitor, server = self.config, self.result, self.monitor, self.server
+        crashed = self.sup.crashed()
+        if crashed:
+            outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
+                               for c in crashed]  # fmt: skip
+            outcome.failure = "crashed: " + "; ".join(outcome.crashed)
+            return False
+        self.take_events(time.monotonic())
+        server.poll()
+        if server.ended():
+            outcome.failure = "aborted by the operator"
+            return False
+        if server.held:  # --wait-start: the start deadline runs from the operator's start
+            self.started = self.last_progress = time.monotonic()
+        if self.realtime and time.monotonic() >= self.next_start_s:
+            self.next_start_s = self.send_start()
+        rows = monitor.poll(time.monotonic())
+        if rows:
+            self.last_progress = time.monotonic()
+        for row in rows:
+            gone = self.inject_fault(row.step, row.true_sigma, list(row.live))
+            if not row.at_cvt:  # paced lockstep: the relay may forward this step now
+                self.ack_pub.put(encode_ack(Ack(row.step, tuple(gone))))
+        if not monitor.result.metrics["step"]:
+            if time.monotonic() - self.started > config.start_timeout_s:
+                outcome.failure = f"no step within {config.start_timeout_s} s of the start"
+                return False
+        elif time.monotonic() - self.last_progress > config.stall_s:
+            outcome.failure = f"stalled: no step for {config.stall_s} s"
+            return False
+        self.q.wait(0.2)
+        return True
+
+    def inject_fault(self, step: int, true_sigma: float, live: list[int]) -> list[int]:
+        """The fault, once, when due at this row: SIGKILL the victims; returns them (or [])."""
+        if self.removed_at is not None or not _fault_due(self.config, step, true_sigma):
+            return []
+        self.killed = _victims(self.config, live, self.config.spec.mission.leader)
+        self.removed_at = step
+        for i in self.killed:
+            self.sup.kill(self.agents[i])
+        self.monitor.mark_dead(self.killed)
+        self.log(f"up: step {step}: SIGKILLed agents {self.killed}")
+        return self.killed
+
+    def stop_mission(self, recorder: Child | None) -> None:
+        """cmd/stop to every robot; their last counters come in while the agents and the relay
+        stop; the recorder finishes its file."""
+        self.session.put(
+            topics.cmd(self.config.spec.swarm, "stop"),
+            encode_command(Command("stop", "mission ended")),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        # the agents and the relay stop on the command; their last counters come in meanwhile
+        sup = self.sup
+        stopping = [c for c in sup.children if c.role in ("agent", "netsim") and not c.killed]
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and any(c.popen.poll() is None for c in stopping):
+            self.q.wait(0.05)
+            self.take_events(time.monotonic())
+        time.sleep(0.05)
+        self.take_events(time.monotonic())
+        if recorder is not None:  # SIGINT: it finishes the file (index, footer) and exits
+            sup.kill(recorder, signal.SIGINT)
+            if sup.wait([recorder], 20.0):
+                self.log("up: the recorder did not finish its file within 20 s")
+
+    def outcome(self) -> Outcome:
+        """The run's result (as ``swarm sim`` gives it) and its report."""
+        outcome = self.result
+        outcome.result = self.monitor.finish(self.killed, self.removed_at, outcome.failure)
+        outcome.report = {
+            "agent_status": self.statuses,
+            **self.monitor.report(),
+            "killed": self.killed,
+            "removed_at": self.removed_at,
+            "crashed": outcome.crashed,
+            "relay": self.relay_stats,
+            "log_dir": str(self.config.log_dir),
+            "wall_s": time.monotonic() - self.started,
+            "exit_codes": {c.name: c.popen.poll() for c in self.sup.children},
+        }
+        return outcome
 
 
 def _start_recorder(

@@ -1,0 +1,106 @@
+"""The process supervisor of ``swarm up``: children in their own process groups, their logs, their
+crashes, and a stop that leaves none behind (PR_SET_PDEATHSIG covers our own death)."""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+__all__ = ["Child", "Supervisor"]
+
+
+def _pdeathsig() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: die with the parent
+    except OSError:
+        pass
+
+
+@dataclass
+class Child:
+    role: str
+    index: int | None
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    killed: bool = False  #: we SIGKILLed it on purpose (fault injection)
+
+    @property
+    def name(self) -> str:
+        return self.role if self.index is None else f"{self.role} {self.index}"
+
+
+@dataclass
+class Supervisor:
+    """Starts children in their own process groups and makes sure none outlives us."""
+
+    log_dir: Path
+    log: Any
+    children: list[Child] = field(default_factory=list)
+
+    def start(self, role: str, index: int | None, argv: list[str], nice: int = 0) -> Child:
+        name = role if index is None else f"{role}-{index}"
+        log_path = self.log_dir / f"{name}.log"
+        out: IO[bytes] = log_path.open("wb")
+        try:
+            popen = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,  # its own process group: Ctrl-C reaches only us
+                preexec_fn=_pdeathsig if not nice else lambda: (_pdeathsig(), os.nice(nice)),
+            )
+        finally:
+            out.close()
+        child = Child(role, index, popen, log_path)
+        self.children.append(child)
+        return child
+
+    def crashed(self) -> list[Child]:
+        """Children that exited without being told to."""
+        return [c for c in self.children if not c.killed and c.popen.poll() is not None]
+
+    def kill(self, child: Child, sig: int = signal.SIGKILL) -> None:
+        child.killed = True
+        self._signal(child, sig)
+
+    @staticmethod
+    def _signal(child: Child, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(child.popen.pid, sig)
+
+    def wait(self, children: Sequence[Child], timeout_s: float) -> list[Child]:
+        """Wait until these have exited; returns those still running after the timeout."""
+        deadline = time.monotonic() + timeout_s
+        for c in children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+        return [c for c in children if c.popen.poll() is None]
+
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        """SIGTERM every group (router last), then SIGKILL what is left; reap everything."""
+        order = [c for c in self.children if c.role != "router"] + [
+            c for c in self.children if c.role == "router"
+        ]
+        for group in (order[:-1] if len(order) > 1 else order, order[-1:]):
+            running = [c for c in group if c.popen.poll() is None]
+            for c in running:
+                c.killed = True
+                self._signal(c, signal.SIGTERM)
+            for c in self.wait(running, grace_s):
+                self._signal(c, signal.SIGKILL)
+        for c in self.children:  # also kill any grandchildren left in the groups
+            self._signal(c, signal.SIGKILL)
+            try:
+                c.popen.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self.log(f"{c.name} (pid {c.popen.pid}) would not die")
