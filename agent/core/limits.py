@@ -147,11 +147,11 @@ def check_poses(poses: Sequence[Pose], field: str) -> float:
     centers = np.abs(np.array([p.center for p in poses], dtype=float))
     shapes = np.abs(np.stack([p.shape for p in poses]))
     for name, values in (("center", centers.max(axis=1)), ("shape", shapes.max(axis=(1, 2)))):
-        w = _first_beyond(values, reach)
-        if w is not None:
+        far = _first_beyond(values, reach)
+        if far is not None:
             raise OutOfBounds(
-                f"{field}[{w}].{name}",
-                f"coordinate {_g(values[w])} is beyond {EXTENT_MULTIPLE:g} sqrt(A) = "
+                f"{field}[{far}].{name}",
+                f"coordinate {_g(values[far])} is beyond {EXTENT_MULTIPLE:g} sqrt(A) = "
                 f"{_g(reach)} (A = {_g(size**2)}, the largest waypoint area)",
             )
     return size

@@ -16,9 +16,16 @@ import select
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import zenoh
+
+
+class Declared(Protocol):
+    """A declared Zenoh entity (subscriber, liveliness token or subscriber, queryable) that a
+    process keeps alive until it undeclares it on the way out."""
+
+    def undeclare(self) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)

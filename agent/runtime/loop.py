@@ -23,7 +23,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from typing import Protocol
 
 import zenoh
 
@@ -64,7 +64,7 @@ from agent.core.safety import (
 from agent.core.units import from_ned_m, to_ned_m
 from agent.net import topics
 from agent.net.counters import Counters
-from agent.net.events import Event, WakeQueue, reply_callback, sample_callback
+from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
 from agent.net.inbox import INBOX_SOURCES, Heard, InboxMode
 from agent.net.topics import AgentAck, decode_command, encode_agent_ack
 from agent.net.zenoh_config import ZenohOptions
@@ -201,7 +201,7 @@ class AgentRuntime:
         self._early_commands: list[topics.Command] = []  #: taken once the mission is there
         self._latencies_ms: list[float] = []
         self._next_initial_s = 0.0
-        self._keep: list[Any] = []  # declared Zenoh entities, alive as long as the loop
+        self._keep: list[Declared] = []  # Zenoh entities, alive as long as the loop
         self.fence: Fence | None = None  #: normalised, from the mission (agent.core.safety)
         self.max_step = math.inf  #: normalised
         self.hold: Hold | None = None

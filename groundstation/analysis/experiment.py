@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -205,13 +206,34 @@ def label(method: Method, eta: float) -> str:
     )
 
 
-def table_rows(outcomes: Sequence[Outcome]) -> list[dict[str, object]]:
+class TableRow(TypedDict):
+    """One (method, eta, n) of Fig. 3: over its seeds, the mean of each figure (``steps`` over
+    the successful seeds, None when none succeeded), the worst n_min and e_max."""
+
+    method: str
+    label: str
+    eta: float
+    n: int
+    seeds: int
+    succeeded: int
+    success: bool
+    steps: int | None
+    coverage_mean: float
+    coverage_sd: float
+    coverage_disk_mean: float
+    n_min: float
+    e_max: float
+    speed: float
+    trials_run: int
+
+
+def table_rows(outcomes: Sequence[Outcome]) -> list[TableRow]:
     """One row per (method, eta, n): means over seeds."""
     groups: dict[tuple[Method, float, int], list[Outcome]] = {}
     for o in outcomes:
         groups.setdefault((o.trial.method, o.trial.eta, o.trial.n), []).append(o)
     order = {Method.LLOYD: 0, Method.FF14: 1, Method.PROPOSED: 2}
-    rows = []
+    rows: list[TableRow] = []
     for (method, eta, n), group in sorted(
         groups.items(), key=lambda kv: (order[kv[0][0]], kv[0][1], kv[0][2])
     ):
@@ -238,34 +260,34 @@ def table_rows(outcomes: Sequence[Outcome]) -> list[dict[str, object]]:
     return rows
 
 
-def write_csv(rows: Sequence[dict[str, object]], path: Path) -> None:
+def write_csv(rows: Sequence[TableRow], path: Path) -> None:
     with path.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
 
 
-def markdown_table(rows: Sequence[dict[str, object]]) -> str:
+def markdown_table(rows: Sequence[TableRow]) -> str:
     """The table as Markdown: one line per method, one column per n (steps, coverage)."""
-    ns = sorted({int(r["n"]) for r in rows})  # type: ignore[arg-type]
+    ns = sorted({r["n"] for r in rows})
     labels: list[str] = []
     for r in rows:
         if r["label"] not in labels:
-            labels.append(str(r["label"]))
-    cell = {(str(r["label"]), int(r["n"])): r for r in rows}  # type: ignore[arg-type]
+            labels.append(r["label"])
+    cell = {(r["label"], r["n"]): r for r in rows}
     out = ["| method | " + " | ".join(f"n={n}" for n in ns) + " |", "|---|" + "---|" * len(ns)]
     for lab in labels:
         parts = []
         for n in ns:
-            r = cell.get((lab, n))
-            if r is None:
+            row = cell.get((lab, n))
+            if row is None:
                 parts.append("")
                 continue
-            steps = "fail" if r["steps"] is None else f"{r['steps']} steps"
-            extra = f", v={r['speed']:.3g}" if r["method"] != "proposed" else ""
+            steps = "fail" if row["steps"] is None else f"{row['steps']} steps"
+            extra = f", v={row['speed']:.3g}" if row["method"] != "proposed" else ""
             parts.append(
-                f"{steps}, {100 * float(r['coverage_mean']):.1f}% "  # type: ignore[arg-type]
-                f"({r['succeeded']}/{r['seeds']} ok{extra})"
+                f"{steps}, {100 * row['coverage_mean']:.1f}% "
+                f"({row['succeeded']}/{row['seeds']} ok{extra})"
             )
         out.append(f"| {lab} | " + " | ".join(parts) + " |")
     return "\n".join(out)

@@ -2,22 +2,30 @@
 
 from __future__ import annotations
 
+from netsim.sim.evaluation import Summary
 
-def format_summary(summary: dict[str, object]) -> str:
+
+def format_summary(summary: Summary) -> str:
     """The human-readable summary table of one mission."""
-    pct = lambda key: f"{100 * float(summary[key]):.1f}%"  # noqa: E731
+
+    def pct(fraction: float) -> str:
+        return f"{100 * fraction:.1f}%"
+
     lines = [
         f"success            {'yes' if summary['success'] else 'NO: ' + str(summary['failure'])}",
         f"steps              {summary['steps']}",
-        f"coverage (cells)   mean {pct('coverage_mean')}, min {pct('coverage_min')}",
-        f"coverage (disks)   mean {pct('coverage_disk_mean')}, min {pct('coverage_disk_min')}",
-        f"n_min / r          {float(summary['n_min']):.3f}",  # type: ignore[arg-type]
-        f"e_max / r          {float(summary['e_max']):.3f}",  # type: ignore[arg-type]
+        f"coverage (cells)   mean {pct(summary['coverage_mean'])}, "
+        f"min {pct(summary['coverage_min'])}",
+        f"coverage (disks)   mean {pct(summary['coverage_disk_mean'])}, "
+        f"min {pct(summary['coverage_disk_min'])}",
+        f"n_min / r          {float(summary['n_min']):.3f}",
+        f"e_max / r          {float(summary['e_max']):.3f}",
         f"disconnected steps {summary['disconnected_steps']}",
         f"collisions         {summary['collisions']}",
         f"robots             {summary['robots_start']} -> {summary['robots_end']}",
     ]
-    for key in ("csv", "png"):
-        if key in summary:
-            lines.append(f"{key:<18} {summary[key]}")
+    if "csv" in summary:
+        lines.append(f"{'csv':<18} {summary['csv']}")
+    if "png" in summary:
+        lines.append(f"{'png':<18} {summary['png']}")
     return "\n".join(lines)

@@ -69,6 +69,11 @@ def _pdeathsig() -> None:  # runs in the child between fork and exec
         pass
 
 
+def _pdeathsig_niced(nice: int) -> None:  # the same, then a lower priority
+    _pdeathsig()
+    os.nice(nice)
+
+
 @dataclass
 class Child:
     role: str
@@ -101,7 +106,7 @@ class Supervisor:
                 stdout=out,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # its own process group: Ctrl-C reaches only us
-                preexec_fn=_pdeathsig if not nice else lambda: (_pdeathsig(), os.nice(nice)),
+                preexec_fn=_pdeathsig if not nice else lambda: _pdeathsig_niced(nice),
             )
         finally:
             out.close()

@@ -16,7 +16,7 @@ import contextlib
 import json
 import sys
 import time
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -31,6 +31,24 @@ from agent.net.events import Event
 from groundstation.args import UsageError
 from groundstation.operator.link import Link, NoServer
 from netsim.sim.metrics import cell_coverage
+
+
+class RobotRow(TypedDict):
+    """One robot's line of the table (None: not heard from yet)."""
+
+    robot: int
+    alive: bool
+    phase: Any  #: as the robot's status said it (a string), None before any status
+    step: int | None
+    waypoint: int | None
+    v: float | None
+    o: float | None
+    n_i: Any  #: from the telemetry as sent (a float, or None)
+    e_i: float | None
+    revision: int  #: the highest waypoint-list revision it acknowledged
+    cmd_id: int | None  #: the last operator command it acknowledged
+    delivered: int
+    lost: int
 
 
 class Watch:
@@ -81,7 +99,7 @@ class Watch:
                 _j, i, d, loss, cut = row
                 delivered[i] = delivered.get(i, 0) + d
                 lost[i] = lost.get(i, 0) + loss + cut
-        robots = []
+        robots: list[RobotRow] = []
         for i in sorted(set(range(spec.n)) | set(self.telemetry) | set(self.status)):
             t = self.telemetry.get(i)
             st = self.status.get(i, {})

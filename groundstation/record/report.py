@@ -23,7 +23,6 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata
@@ -32,6 +31,7 @@ from agent.net.topics import TELEMETRY
 from groundstation.analysis.summary import format_summary
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.recorder import UsageError, _Parser, mcap_records, open_mcap
+from netsim.sim.evaluation import Summary
 from netsim.sim.simulator import SimResult, write_metrics_csv
 
 RUN_METADATA = "run"  #: the MCAP metadata record with the run's settings (``RunInfo``)
@@ -149,7 +149,7 @@ def _pct(x: object) -> str:
     return f"{100 * float(x):.1f}%"  # type: ignore[arg-type]
 
 
-def markdown(report: Report, summary: dict[str, Any], source: Path, files: dict[str, Path]) -> str:
+def markdown(report: Report, summary: Summary, source: Path, files: dict[str, Path]) -> str:
     """The short Markdown report; links are relative to the report's folder."""
     r = report.result
     cfg = r.config
@@ -168,7 +168,7 @@ def markdown(report: Report, summary: dict[str, Any], source: Path, files: dict[
     rows = [
         ("scenario", run.scenario or "(not recorded)"),
         ("robots", f"{summary['robots_start']} -> {summary['robots_end']}"),
-        ("method", f"{summary['method']}, eta = {float(summary['eta']):g}"),  # type: ignore[arg-type]
+        ("method", f"{summary['method']}, eta = {float(summary['eta']):g}"),
         ("seed", str(run.seed) if run.seed is not None else "(not recorded)"),
         ("success", success),
         ("steps", str(summary["steps"])),
@@ -176,8 +176,8 @@ def markdown(report: Report, summary: dict[str, Any], source: Path, files: dict[
                              f"min {_pct(summary['coverage_min'])}"),
         ("coverage (disks)", f"mean {_pct(summary['coverage_disk_mean'])}, "
                              f"min {_pct(summary['coverage_disk_min'])}"),
-        ("n_min / r", f"{float(summary['n_min']):.3f}"),  # type: ignore[arg-type]
-        ("e_max / r", f"{float(summary['e_max']):.3f}"),  # type: ignore[arg-type]
+        ("n_min / r", f"{float(summary['n_min']):.3f}"),
+        ("e_max / r", f"{float(summary['e_max']):.3f}"),
         ("v (leg / step)", f"mean {float(np.mean(v)):.4f}, max {float(np.max(v)):.4f}"),
         ("disconnected steps", str(summary["disconnected_steps"])),
         ("collisions", str(summary["collisions"])),
@@ -201,7 +201,7 @@ def markdown(report: Report, summary: dict[str, Any], source: Path, files: dict[
     return "\n".join(lines)
 
 
-def write_report(report: Report, source: Path, out: Path, plot: bool = True) -> dict[str, Any]:
+def write_report(report: Report, source: Path, out: Path, plot: bool = True) -> Summary:
     """CSV, PNG and Markdown into ``out``; the summary (as ``swarm sim --json``) with their
     paths, and ``note`` when there is one."""
     out.mkdir(parents=True, exist_ok=True)
@@ -221,7 +221,10 @@ def write_report(report: Report, source: Path, out: Path, plot: bool = True) -> 
     md = out / f"{stem}.md"
     md.write_text(markdown(report, summary, source, files))
     files["md"] = md
-    summary.update({k: str(p) for k, p in files.items()})
+    summary["csv"] = str(files["csv"])
+    if "png" in files:
+        summary["png"] = str(files["png"])
+    summary["md"] = str(md)
     if report.note:
         summary["note"] = report.note
     return summary

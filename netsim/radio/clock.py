@@ -23,7 +23,7 @@ from agent.codec.mission import MissionError, MissionSpec, TimeMode, decode_miss
 from agent.codec.wire import Tick, encode_tick
 from agent.core.controller import Method
 from agent.net import topics
-from agent.net.events import WakeQueue, reply_callback, sample_callback
+from agent.net.events import Declared, WakeQueue, reply_callback, sample_callback
 from agent.net.topics import decode_done
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
@@ -70,7 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     q = WakeQueue()
     session = open_session(options_from_args(args), log)
     s = args.swarm
-    keep = [
+    keep: list[Declared] = [
         session.declare_subscriber(topics.mission(s), sample_callback(q, "mission")),
         session.declare_subscriber(topics.relay_done(s), sample_callback(q, "done")),
         session.liveliness().declare_token(topics.alive(s, "clock", 0)),

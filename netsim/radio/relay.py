@@ -50,7 +50,7 @@ from agent.codec.truth import decode_truth
 from agent.codec.wire import WireError, decode_message, encode_batch
 from agent.core.units import from_ned_m
 from agent.net import topics
-from agent.net.events import Event, WakeQueue, reply_callback, sample_callback
+from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
 from agent.net.topics import decode_ack, decode_command, encode_done
 from agent.net.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
@@ -475,7 +475,7 @@ def run(config: RelayConfig, log: Log) -> int:
     q = WakeQueue()
     session = open_session(config.zenoh, log)
     s = config.swarm
-    keep = [
+    keep: list[Declared] = [
         session.declare_subscriber(topics.tx_all(s), sample_callback(q, "tx")),
         session.declare_subscriber(topics.truth(s), sample_callback(q, "truth")),
         session.declare_subscriber(topics.mission(s), sample_callback(q, "mission")),

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NotRequired, TypedDict
 
 import numpy as np
 
@@ -44,6 +45,35 @@ METRIC_COLUMNS = (
 #: one row of the table: column -> value (``connected`` a bool, ``step``, ``alive`` and
 #: ``collisions`` ints, the rest floats)
 MetricRow = dict[str, float | int | bool]
+
+
+class Summary(TypedDict):
+    """A run's outcome (``SimResult.summary``, ``swarm sim --json``): distances / r, coverage
+    as fractions; the commands that write files add their paths."""
+
+    method: str
+    success: bool
+    steps: int
+    failure: str
+    coverage_mean: float
+    coverage_min: float
+    coverage_sd: float
+    coverage_disk_mean: float
+    coverage_disk_min: float
+    n_min: float
+    e_max: float
+    d_max: float
+    disconnected_steps: int
+    collisions: int
+    robots_start: int
+    robots_end: int
+    r: float
+    eta: float
+    seed: int
+    csv: NotRequired[str]  #: the per-step metrics
+    png: NotRequired[str]  #: the mission figure
+    md: NotRequired[str]  #: the Markdown report (``swarm gs report``)
+    note: NotRequired[str]  #: what the recording could not tell (``swarm gs report``)
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,7 +184,7 @@ def metric_row(
 def append_row(metrics: dict[str, list[float]], row: MetricRow) -> None:
     """Add ``row`` to a table held as one list per column."""
     for column in METRIC_COLUMNS:
-        metrics[column].append(row[column])  # type: ignore[arg-type]
+        metrics[column].append(row[column])
 
 
 def step_failure(step: int, stats: PairStats) -> str:

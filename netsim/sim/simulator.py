@@ -40,6 +40,7 @@ from netsim.sim import batch
 from netsim.sim.evaluation import (
     METRIC_COLUMNS,
     StepView,
+    Summary,
     append_row,
     at_final_cvt,
     central_leader,
@@ -117,7 +118,7 @@ class SimResult:
     failure: str = ""
     deploy_iterations: int = 0
 
-    def summary(self) -> dict[str, object]:
+    def summary(self) -> Summary:
         """The keys ``swarm sim --json`` promises, plus a few more."""
         m = self.metrics
         cov = np.asarray(m["coverage_cell"])

@@ -40,6 +40,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import TypeAlias
 
 from agent.mavlink.autopilot import (
     Flavour,
@@ -213,7 +214,8 @@ def total_counters(autopilots: Iterable[Autopilot]) -> AutopilotCounters:
     return total
 
 
-Message = mavlink.MAVLink_message
+#: pymavlink has no types, so this is Any to mypy; at run time the pymavlink class
+Message: TypeAlias = mavlink.MAVLink_message
 
 
 @dataclass(slots=True)
