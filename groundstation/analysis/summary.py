@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from netsim.sim.evaluation import Summary
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # for the annotation only: at run time the CLI must not need scipy
+    from netsim.sim.evaluation import Summary
 
 
 def format_summary(summary: Summary) -> str:
