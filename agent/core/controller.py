@@ -22,7 +22,7 @@ says they do (Sec. V, Fig. 3):
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
@@ -30,6 +30,14 @@ import numpy as np
 from agent.core.cell import polygon_halfplanes
 from agent.core.consensus import ConsensusState, FloodTable, merge_flood, metropolis_weights
 from agent.core.deploy import DeployResult, deploy_step
+from agent.core.hearing import (
+    aged_flood,
+    extrapolated_progress,
+    hear,
+    neighbourhood,
+    staleness,
+    with_staleness,
+)
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
 from agent.core.region import Trajectory, as_points, estimate_motion, extrapolate
@@ -71,6 +79,8 @@ class RobotState:
     region_stamp: int = 0  #: ff14: step of the most recent true pose it knows
     region_progress: float = 0.0  #: ff14: that pose
     region_progress_prev: float = 0.0  #: ff14: the pose one step before it
+    #: age-aware neighbours (Params.max_age >= 1): the newest message of each, by sender
+    heard: tuple[RobotMessage, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +90,7 @@ class StepReport:
     deploy: DeployResult
     overspeed_local: float  #: o from this robot's own flood table (Def. 4)
     v_lim: float  #: eq. (4) on the robot's current leg
+    staleness: float = 0.0  #: u_i of agent.core.hearing (0 without age-aware neighbours)
 
 
 @dataclass(frozen=True, slots=True)
@@ -169,8 +180,16 @@ def step(
     """
     p = mission.params
     traj = mission.trajectory
-    heard = latest_by_sender(inbox, state.robot)
     k = state.step
+    remembered = None  # age-aware (agent.core.hearing): every neighbour known, for the cell
+    ages: list[int] | None = None  # of ``heard``: None is Assumption 3 (all fresh)
+    if p.max_age:
+        remembered = hear(state.heard, inbox, state.robot, k, p.max_age)
+        known, known_ages, fresh = remembered
+        heard = [m for m, f in zip(known, fresh, strict=True) if f]
+        ages = [a for a, f in zip(known_ages, fresh, strict=True) if f]
+    else:  # Assumption 3: what is heard this step is current
+        heard = latest_by_sender(inbox, state.robot)
 
     # Region estimate Q^i_k and feedforward A^_{k+1} (Alg. 1 l.3-6)
     stamp, stamp_progress, stamp_prev = (
@@ -213,15 +232,21 @@ def step(
         else:
             region_pts, region_hps = known.points, known.halfplanes
 
+    travel: list[float] | None = None
+    if remembered is None:
+        near = [(m.sender, m.position) for m in heard]
+    else:
+        near, travel = neighbourhood(*remembered, motion, position, p.r)
     deploy = deploy_step(
         state.robot,
         position,
-        [(m.sender, m.position) for m in heard],
+        near,
         region_pts,
         region_hps,
         motion,
         p.r,
         p.cell_margin * p.r,
+        None if travel is None else [p.stale_shrink * x for x in travel],
     )
 
     # Alg. 2 l.2: flooding of n, d, e
@@ -229,17 +254,32 @@ def step(
         state.flood,
         state.robot,
         (deploy.n_i, deploy.d_i, deploy.e_i),
-        [m.flood for m in heard],
+        [m.flood for m in heard]
+        if ages is None
+        else [aged_flood(m.flood, a) for m, a in zip(heard, ages, strict=True)],
         p.flood_max_age,
     )
     o_local = overspeed(flood.n_min(), flood.e_max(), p)  # Alg. 2 l.4, Def. 4
+    u = 0.0
+    if travel is not None:  # eq. (1)'s staleness term (docs/radio.md)
+        u = staleness(position, near, travel, p.r)
+        o_local = with_staleness(o_local, u, p)
     v_lim = limit_velocity(traj.leg_length(state.progress), p.eta, p.r, hold)  # eq. (4)
 
     if mission.method is Method.PROPOSED:
+        told = neighbours(heard)
+        if ages is not None:  # a neighbour's pose as of now (agent.core.hearing)
+            told = replace(
+                told,
+                progress=np.array(
+                    [extrapolated_progress(traj, m, a) for m, a in zip(heard, ages, strict=True)],
+                    dtype=float,
+                ),
+            )
         # Alg. 2 l.3-6, the same function as the simulator's batch of every robot
         out = regulate(
             state.progress, state.overspeed.x, state.overspeed.z, state.velocity.x,
-            state.velocity.z, o_local, v_lim, neighbours(heard), traj, p,
+            state.velocity.z, o_local, v_lim, told, traj, p,
         )  # fmt: skip
         o_state = ConsensusState(float(out.overspeed_x), float(out.overspeed_z))
         v_state = ConsensusState(float(out.velocity_x), float(out.velocity_z))
@@ -267,6 +307,7 @@ def step(
         region_stamp=stamp,
         region_progress=stamp_progress,
         region_progress_prev=stamp_prev,
+        heard=() if remembered is None else tuple(remembered[0]),
     )
     message = RobotMessage(
         sender=state.robot,
@@ -281,4 +322,4 @@ def step(
         region_progress=stamp_progress,
         region_progress_prev=stamp_prev,
     )
-    return StepOutput(new_state, message, deploy.target, StepReport(deploy, o_local, v_lim))
+    return StepOutput(new_state, message, deploy.target, StepReport(deploy, o_local, v_lim, u))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from agent.core.cell import (
@@ -100,6 +100,7 @@ def deploy_step(
     motion: RigidMotion | None,
     r: float,
     margin: float = 0.0,
+    travel: Sequence[float] | None = None,
 ) -> DeployResult:
     """Alg. 1 for robot ``robot`` on the region estimate ``region`` (CCW convex vertices and
     their half-planes).
@@ -116,12 +117,21 @@ def deploy_step(
     for every robot outside near a vertex, and a partition built on such coincident points
     sends them all to one centroid, a collision that never undoes itself.  The real
     positions are distinct, so their partition keeps the cells disjoint.
+
+    ``travel`` (age-aware neighbours, :mod:`agent.core.hearing`): per heard robot, in the
+    order of ``heard``, how far it may be from the position given for it (rho_j): its
+    half-plane is shrunk by rho_j more (ref. [19]'s shrunk cells, grown by the uncertainty).
+    None, or all zeros, is the paper's.
     """
     px, py = position
     r2 = r * r
-    neighbours = [(j, q) for j, q in heard if (q[0] - px) ** 2 + (q[1] - py) ** 2 <= r2]  # l.1
+    if travel is None:
+        heard = [(j, q, 0.0) for j, q in heard]
+    else:
+        heard = [(j, q, rho) for (j, q), rho in zip(heard, travel, strict=True)]
+    neighbours = [(j, q, rho) for j, q, rho in heard if (q[0] - px) ** 2 + (q[1] - py) ** 2 <= r2]
     n_i = math.sqrt(
-        min(((q[0] - px) ** 2 + (q[1] - py) ** 2 for _, q in neighbours), default=math.inf)
+        min(((q[0] - px) ** 2 + (q[1] - py) ** 2 for _, q, _ in neighbours), default=math.inf)
     )  # l.2
     anchor = position
     e_i = 0.0
@@ -133,9 +143,10 @@ def deploy_step(
     # cells, which a full r/2 disk around the re-entry point would allow.
     disk_radius = max(0.5 * r - e_i, 0.0)
     halfplanes = list(region_halfplanes)
-    for j, q in neighbours:
-        h = bisector_halfplane(position, q, margin)
-        halfplanes.append(h if h is not None else split_halfplane(robot, j, position, margin))
+    for j, q, rho in neighbours:
+        shrink = margin + rho if rho else margin
+        h = bisector_halfplane(position, q, shrink)
+        halfplanes.append(h if h is not None else split_halfplane(robot, j, position, shrink))
     cell = cell_of(anchor, disk_radius, halfplanes)  # l.11-14
     if cell.centroid is not None:
         feedback = cell.centroid

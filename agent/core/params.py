@@ -33,6 +33,17 @@ class Params:
     #: average the region pose (progress) with the neighbours before eq. (2) (module
     #: agent.core.controller); False runs Alg. 2 l.6 literally, each robot integrating its own v
     pose_consensus: bool = True
+    #: age-aware neighbours (agent.core.hearing): remember each neighbour's newest message for
+    #: up to this many steps of age and use it with its age; 0 is the paper's Assumption 3
+    #: (what is heard is current, nothing is remembered: a message is used as if it were fresh)
+    max_age: int = 0
+    #: staleness alarm (eq. 1, third term; docs/radio.md): warning and alarming value / r of
+    #: the mean distance the neighbours may have moved since their messages
+    stale_warning: float = 0.0
+    stale_alarm: float = 0.03
+    #: age-aware cells: a neighbour's Voronoi half-plane is shrunk by this fraction of the
+    #: distance it may have rearranged since its message (agent.core.hearing, ref. [19])
+    stale_shrink: float = 0.25
 
     def __post_init__(self) -> None:
         if self.n < 1:
@@ -47,6 +58,12 @@ class Params:
             raise ValueError("n_alarm must be below n_warning")
         if not self.e_warning < self.e_alarm:
             raise ValueError("e_warning must be below e_alarm")
+        if not 0.0 <= self.stale_warning < self.stale_alarm:
+            raise ValueError("stale_warning must be >= 0 and below stale_alarm")
+        if not 0.0 <= self.stale_shrink <= 1.0:
+            raise ValueError(f"stale_shrink must be in [0, 1], got {self.stale_shrink}")
+        if self.max_age < 0:
+            raise ValueError(f"max_age must be >= 0, got {self.max_age}")
         if self.cell_margin < 0 or self.cell_margin >= 0.5:
             raise ValueError(f"cell_margin must be in [0, 0.5), got {self.cell_margin}")
         if math.isnan(self.kp):

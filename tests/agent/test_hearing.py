@@ -1,0 +1,210 @@
+"""Tests of age-aware neighbours (agent.core.hearing): ages, the age-aware cell (exact), the
+memory that reordering cannot rewind, the staleness alarm of eq. (1), and that with zero ages
+everything is what the paper's step computes, bit for bit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agent.core.cell import cell_of, polygon_halfplanes
+from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
+from agent.core.controller import Method, Mission, initial_message, initial_state, step
+from agent.core.deploy import deploy_step
+from agent.core.hearing import (
+    aged_flood,
+    extrapolated_progress,
+    hear,
+    message_age,
+    neighbourhood,
+    predicted,
+    rearrangement,
+    stale_term,
+    staleness,
+    with_staleness,
+)
+from agent.core.messages import RobotMessage
+from agent.core.params import Params
+from agent.core.region import Pose, RigidMotion, Trajectory
+
+N = 4
+BIG = [(-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)]
+
+
+def message(sender: int, step: int, position=(0.0, 0.0), d: float = 0.0, **kw) -> RobotMessage:
+    values = np.zeros((N, 3))
+    values[sender] = (1.0, d, 0.0)
+    ages = np.full(N, UNKNOWN_AGE, dtype=np.int32)
+    ages[sender] = 0
+    return RobotMessage(
+        sender=sender,
+        step=step,
+        position=position,
+        degree=1,
+        progress=kw.get("progress", 0.0),
+        overspeed=ConsensusState(),
+        velocity=ConsensusState(kw.get("v", 0.0), 0.0),
+        flood=FloodTable(ages, values),
+    )
+
+
+def test_age_is_steps_since_the_announced_position() -> None:
+    # a message of step m announces the position for step m+1: fresh at step m+1
+    assert message_age(5, message(1, 4)) == 0
+    assert message_age(7, message(1, 4)) == 2
+    assert message_age(3, message(1, 4)) == 0  # from a robot ahead: no negative age
+
+
+def test_age_aware_cell_is_shrunk_by_a_share_of_the_travel_exactly() -> None:
+    """Robot 0 at the origin, r = 1; robot 1 announced (0.6, 0) two steps ago and moved 0.1
+    in its last step, no feedforward: rho = 2 * 0.1 = 0.2; with stale_shrink 0.25 the bisector
+    x <= 0.3 becomes x <= 0.25 and the cell is disk(0, 0.5) cut there."""
+    m = message(1, 2, (0.6, 0.0), d=0.1)
+    heard, ages, fresh = hear((), [m], 0, 5, 4)
+    assert ages == [2] and fresh == [True]
+    neighbours, rho = neighbourhood(heard, ages, fresh, None, (0.0, 0.0), 1.0)
+    assert neighbours == [(1, (0.6, 0.0))] and rho == [0.2]
+    hps = polygon_halfplanes(BIG)
+    shrink = Params(n=N, r=1.0).stale_shrink * 0.2
+    got = deploy_step(0, (0.0, 0.0), neighbours, BIG, hps, None, 1.0, 0.0, [shrink])
+    want = cell_of((0.0, 0.0), 0.5, [*hps, (1.0, 0.0, 0.3 - 0.05)])
+    assert shrink == 0.05 and got.cell == want
+    assert got.n_i == 0.6  # l.2 on the presumed position
+
+
+def test_neighbour_is_presumed_moved_by_the_feedforward() -> None:
+    motion = RigidMotion(shift=(0.125, 0.0))
+    m = message(1, 2, (0.5, 0.0), d=0.15)
+    assert predicted(m, 2, motion) == (0.75, 0.0)
+    assert math.isclose(rearrangement(m, motion), 0.025)
+    assert rearrangement(m, None) == 0.15
+    assert predicted(m, 0, motion) == (0.5, 0.0)
+
+
+def test_zero_travel_changes_no_bit_of_the_cell() -> None:
+    hps = polygon_halfplanes(BIG)
+    heard = [(1, (0.6, 0.1)), (2, (-0.3, 0.4)), (3, (0.2, -0.7))]
+    plain = deploy_step(0, (0.0, 0.0), heard, BIG, hps, None, 1.0, 0.01)
+    aware = deploy_step(0, (0.0, 0.0), heard, BIG, hps, None, 1.0, 0.01, [0.0, 0.0, 0.0])
+    assert plain == aware
+
+
+def test_a_reordered_older_message_never_replaces_a_newer_one() -> None:
+    newer = message(1, 8, (0.5, 0.0))
+    older = message(1, 6, (0.1, 0.0))
+    heard, ages, fresh = hear([newer], [older], 0, 9, 4)
+    assert heard == [newer] and ages == [0] and fresh == [True]
+    heard, _, _ = hear([older], [newer], 0, 9, 4)
+    assert heard == [newer]
+
+
+@settings(max_examples=60, database=None, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 3), st.integers(0, 20)), max_size=12), st.randoms())
+def test_memory_holds_the_newest_message_whatever_the_order_of_arrival(sent, rnd) -> None:
+    """Messages delivered in any order over several steps: the memory ends with the newest of
+    each sender (those within max_age)."""
+    msgs = [message(j, m, (0.1 * j, 0.01 * m)) for j, m in set(sent)]
+    rnd.shuffle(msgs)
+    memory: list[RobotMessage] = []
+    for chunk in range(0, len(msgs), 3):
+        memory, _, _ = hear(memory, msgs[chunk : chunk + 3], 0, 21, 100)
+    want = {}
+    for m in msgs:
+        if m.sender not in want or m.step > want[m.sender].step:
+            want[m.sender] = m
+    assert memory == [want[s] for s in sorted(want)]
+
+
+def test_messages_older_than_the_bound_are_dropped() -> None:
+    heard, ages, _ = hear([message(1, 2), message(2, 5)], [], 0, 8, 3)
+    assert [m.sender for m in heard] == [2] and ages == [2]
+
+
+def test_remembered_neighbour_is_kept_only_while_it_cannot_have_left_the_range() -> None:
+    m_near = message(1, 2, (0.5, 0.0), d=0.125)  # age 2: rho 0.25, 0.5 + 0.25 <= 1: kept
+    m_edge = message(2, 2, (0.0, 0.8), d=0.125)  # 0.8 + 0.25 > 1: may have left: forgotten
+    heard, ages, fresh = hear([m_near, m_edge], [], 0, 5, 4)
+    neighbours, rho = neighbourhood(heard, ages, fresh, None, (0.0, 0.0), 1.0)
+    assert neighbours == [(1, (0.5, 0.0))] and rho == [0.25]
+    # heard this step, the same message counts (the relay gated it by range)
+    heard, ages, fresh = hear([], [m_edge], 0, 5, 4)
+    assert neighbourhood(heard, ages, fresh, None, (0.0, 0.0), 1.0)[0] == [(2, (0.0, 0.8))]
+
+
+def test_an_old_flood_table_counts_its_age_in_hops() -> None:
+    m = message(2, 0)
+    aged = aged_flood(m.flood, 3)
+    assert aged.ages.tolist() == [UNKNOWN_AGE, UNKNOWN_AGE, 3, UNKNOWN_AGE]
+    assert aged_flood(m.flood, 0) is m.flood
+
+
+def test_neighbour_progress_is_advanced_at_its_velocity() -> None:
+    square = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+    traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((10.0, 0.0), 0.0, square)))
+    m = message(1, 3, progress=0.2, v=0.05)
+    assert extrapolated_progress(traj, m, 0) == 0.2
+    assert extrapolated_progress(traj, m, 2) == traj.advance(traj.advance(0.2, 0.05), 0.05)
+
+
+# ----------------------------------------------------------------------------------------
+# the staleness alarm (eq. 1, third term)
+
+P = Params(n=10, r=1.0, stale_warning=0.1, stale_alarm=0.3)
+
+
+def test_stale_term_exact() -> None:
+    assert stale_term(0.0, P) == 0.0
+    assert stale_term(0.1, P) == 0.0
+    assert math.isclose(stale_term(0.2, P), 0.5)
+    assert stale_term(0.3, P) == 1.0
+    assert stale_term(5.0, P) == 1.0
+
+
+@settings(max_examples=200, database=None, deadline=None)
+@given(st.floats(0.0, 1.0), st.floats(0.0, 2.0), st.floats(0.0, 2.0))
+def test_staleness_only_adds_alarm_and_saturates(o, u1, u2) -> None:
+    lo, hi = sorted((u1, u2))
+    assert with_staleness(o, 0.0, P) == o  # no staleness: the paper's o, bit for bit
+    assert o <= with_staleness(o, lo, P) <= with_staleness(o, hi, P) <= 1.0  # monotone
+    if hi >= P.stale_alarm * P.r:
+        assert with_staleness(o, hi, P) == 1.0
+
+
+def test_staleness_is_the_mean_uncertainty_of_the_neighbours_within_r() -> None:
+    neighbours = [(1, (0.5, 0.0)), (2, (0.0, 0.8)), (3, (3.0, 0.0))]
+    assert math.isclose(staleness((0.0, 0.0), neighbours, [0.1, 0.3, 9.0], 1.0), 0.2)
+    assert staleness((0.0, 0.0), [], [], 1.0) == 0.0
+
+
+# ----------------------------------------------------------------------------------------
+# the controller: with fresh messages, age-awareness changes no bit
+
+
+def _mission(max_age: int) -> Mission:
+    square = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+    traj = Trajectory((Pose((0.5, 0.5), 0.0, square), Pose((3.0, 0.5), 0.3, square)))
+    return Mission(traj, Params(n=N, r=0.8, max_age=max_age), Method.PROPOSED)
+
+
+def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
+    """Every robot hears every other one each step (no impairment, all within r): the ages
+    are 0, the memory adds nobody, and every output equals max_age = 0's."""
+    positions = [(0.3, 0.3), (0.7, 0.3), (0.7, 0.7), (0.3, 0.7)]
+    runs = []
+    for max_age in (0, 3):
+        mission = _mission(max_age)
+        states = [initial_state(i, mission) for i in range(N)]
+        pos = list(positions)
+        outbox = [initial_message(s, p) for s, p in zip(states, pos, strict=True)]
+        trace = []
+        for _ in range(12):
+            outs = [step(states[i], pos[i], outbox, mission) for i in range(N)]
+            states = [o.state for o in outs]
+            pos = [o.target for o in outs]
+            outbox = [o.message for o in outs]
+            trace.append((pos, [o.state.progress for o in outs], [o.message for o in outs]))
+        runs.append(trace)
+    assert runs[0] == runs[1]
