@@ -3,8 +3,10 @@
 It hears every robot's ``.../agent/<j>/tx`` and the vehicles' ``.../truth``, and hands robot i,
 on ``.../agent/<i>/rx``, only what robots within r of i (by where the vehicles really are,
 never by what a message claims) sent.  On top of range it can lose messages (probability per
-message and link), delay them (steps in lockstep, milliseconds in realtime) and cut the swarm
-into partitions (groups of ids, or a line across the plane).  Counters of what was delivered
+message and link), delay them (steps in lockstep, milliseconds in realtime), jitter the delay
+per message and link (which reorders them), all drawn by :mod:`netsim.radio.impairment` exactly
+as the in-process simulator draws them, and cut the swarm into partitions (groups of ids, or
+a line across the plane).  Counters of what was delivered
 and dropped, per link, go out on ``.../relay/stats``.
 
 Lockstep (docs/runtime.md): for the messages of step k-1 it waits until every live robot has
@@ -55,6 +57,7 @@ from agent.net.topics import decode_ack, decode_command, encode_done
 from agent.net.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
 from netsim.radio.clock import Clock
+from netsim.radio.impairment import Impairment, LinkDraws
 
 Log = Callable[[str], None]
 Point = tuple[float, float]
@@ -98,9 +101,8 @@ class Partition:
 @dataclass(frozen=True)
 class RelayConfig:
     swarm: str = "default"
-    loss: float = 0.0  #: probability that one message is lost on one link
-    latency_steps: int = 0  #: lockstep: extra steps a message takes
-    latency_ms: float = 0.0  #: realtime: delay of every delivery
+    #: loss, latency and jitter per link (netsim.radio.impairment, shared with the simulator)
+    radio: Impairment = field(default_factory=Impairment)
     partition: Partition | None = None
     seed: int = 0
     step_deadline_s: float = 5.0  #: lockstep: wait this long for late robots
@@ -140,7 +142,7 @@ class Relay:
         self.log = log
         self.spec: MissionSpec | None = None
         self.mission_bytes: bytes | None = None
-        self.rng = np.random.default_rng([config.seed, 7])
+        self.draws = LinkDraws(config.radio, config.seed)
         self.alive: set[int] = set()
         self.removed: set[int] = set()  #: robots the ground station took out
         self.acked = -1  #: paced: the last step the ground station acknowledged
@@ -286,11 +288,12 @@ class Relay:
         return 0 <= i < len(self.truth_stamp) and self.truth_stamp[i] >= 0
 
     def _gate(
-        self, senders: Sequence[int], receivers: Sequence[int], step: int
-    ) -> list[tuple[int, int]]:
-        """(sender, receiver) links that deliver now: within r by true position, not cut by a
-        partition, not lost; ordered by receiver, then sender.  The distance of a pair is
-        ``hypot(p_i - p_j)``, the very expression of ``netsim.sim.metrics.pair_stats``."""
+        self, senders: Sequence[int], receivers: Sequence[int], step: int, realtime: bool = False
+    ) -> list[tuple[int, int, float]]:
+        """(sender, receiver, delay) of the links that deliver: within r by true position, not
+        cut by a partition, not lost; ordered by receiver, then sender; the delay in steps
+        (lockstep) or seconds (realtime), drawn by :class:`LinkDraws`.  The distance of a pair
+        is ``hypot(p_i - p_j)``, the very expression of ``netsim.sim.metrics.pair_stats``."""
         send = np.array([j for j in sorted(senders) if self._has_truth(j)], dtype=np.int64)
         recv = np.array([i for i in sorted(receivers) if self._has_truth(i)], dtype=np.int64)
         if not send.size or not recv.size:
@@ -309,13 +312,13 @@ class Relay:
                 cut |= side[recv][:, None] != side[send][None, :]
             np.add.at(self.dropped_partition, (send[None, :], recv[:, None]), ok & cut)
             ok &= ~cut
-        if self.config.loss > 0.0:
-            lost = ok & (self.rng.random(ok.shape) < self.config.loss)
+        lost, delay = self.draws.realtime(ok) if realtime else self.draws.lockstep(ok)
+        if self.config.radio.loss > 0.0:
             np.add.at(self.dropped_loss, (send[None, :], recv[:, None]), lost)
             ok &= ~lost
         np.add.at(self.delivered, (send[None, :], recv[:, None]), ok)
         ri, si = np.nonzero(ok)
-        return list(zip(send[si].tolist(), recv[ri].tolist(), strict=True))
+        return list(zip(send[si].tolist(), recv[ri].tolist(), delay[ri, si].tolist(), strict=True))
 
     # -- realtime
 
@@ -323,10 +326,9 @@ class Relay:
         if not self._has_truth(sender):
             return
         receivers = [i for i in self.alive if i != sender]
-        due = now_s + self.config.latency_ms / 1000.0
-        for _, i in self._gate([sender], receivers, 0):
+        for _, i, delay_s in self._gate([sender], receivers, 0, realtime=True):
             self._seq += 1
-            heapq.heappush(self.outbox, (due, self._seq, i, payload, sent_ns))
+            heapq.heappush(self.outbox, (now_s + delay_s, self._seq, i, payload, sent_ns))
 
     def _flush_realtime(self, now_s: float) -> list[Publish]:
         if self.outbox and self.first_forward_s is None:
@@ -387,9 +389,8 @@ class Relay:
         for i in late:
             self.late_total[i] += 1
         receivers = sorted(i for i in self.alive if self._has_truth(i))
-        deliver_at = s + self.config.latency_steps
-        for j, i in self._gate(included, receivers, s + 1):
-            self.delayed[deliver_at][i].append(have[j])
+        for j, i, delay in self._gate(included, receivers, s + 1):
+            self.delayed[s + int(delay)][i].append(have[j])
         due = self.delayed.pop(s, {})
         out = []
         for i in receivers:
@@ -591,11 +592,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loss", type=float, default=0.0, help="message loss probability per link")
     p.add_argument("--latency-steps", type=int, default=0, help="lockstep: delay in steps")
     p.add_argument("--latency-ms", type=float, default=0.0, help="realtime: delay in ms")
+    p.add_argument("--jitter-steps", type=int, default=0, help="lockstep: up to this many more")
+    p.add_argument("--jitter-ms", type=float, default=0.0, help="realtime: up to this much more")
     p.add_argument("--partition", type=_groups, help="id groups that cannot hear each other")
     p.add_argument("--cut-line", type=_line, help="x0,y0,x1,y1: no link crosses this line")
     p.add_argument("--partition-from", type=int, default=0, help="first step of the partition")
     p.add_argument("--partition-until", type=int, help="step the partition heals at")
-    p.add_argument("--seed", type=int, default=0, help="seed of the loss draws")
+    p.add_argument("--seed", type=int, default=0, help="seed of the loss and jitter draws")
     p.add_argument("--step-deadline-s", type=float, default=5.0)
     p.add_argument("--start-deadline-s", type=float, default=120.0)
     p.add_argument("--stats-period-s", type=float, default=1.0)
@@ -611,10 +614,12 @@ def build_parser() -> argparse.ArgumentParser:
 def config_from_args(args: argparse.Namespace) -> RelayConfig:
     if not SWARM_ID.fullmatch(args.swarm):
         raise UsageError(f"--swarm {args.swarm!r} is not a valid swarm id")
-    if not 0.0 <= args.loss <= 1.0:
-        raise UsageError(f"--loss must be in [0, 1], got {args.loss}")
-    if args.latency_steps < 0 or not args.latency_ms >= 0:
-        raise UsageError("latencies must be >= 0")
+    try:
+        radio = Impairment(
+            args.loss, args.latency_steps, args.jitter_steps, args.latency_ms, args.jitter_ms
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     for name in ("step_deadline_s", "start_deadline_s", "stats_period_s"):
         if not getattr(args, name) > 0:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0")
@@ -625,9 +630,7 @@ def config_from_args(args: argparse.Namespace) -> RelayConfig:
         )
     return RelayConfig(
         swarm=args.swarm,
-        loss=args.loss,
-        latency_steps=args.latency_steps,
-        latency_ms=args.latency_ms,
+        radio=radio,
         partition=partition,
         seed=args.seed,
         step_deadline_s=args.step_deadline_s,

@@ -12,6 +12,7 @@ from agent.codec.wire import decode_batch, decode_tick, encode_message
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.net import topics
 from agent.net.topics import Ack, decode_done, encode_ack
+from netsim.radio.impairment import Impairment
 from netsim.radio.relay import Partition, Relay, RelayConfig
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
@@ -142,7 +143,7 @@ def test_partitions_and_loss_are_counted_per_link() -> None:
     assert line.cuts(0, 2, TRUE[0], TRUE[2]) and not line.cuts(0, 1, TRUE[0], TRUE[1])
     assert not line.active(4) and line.active(5)
 
-    relay, spec = _relay(RelayConfig(swarm=S, loss=1.0))
+    relay, spec = _relay(RelayConfig(swarm=S, radio=Impairment(loss=1.0)))
     _truth(relay, 0)
     for i in range(4):
         _tx(relay, spec, i, -1)
@@ -172,7 +173,9 @@ def test_bad_payloads_are_counted() -> None:
 
 @pytest.mark.parametrize("latency_ms", [0.0, 50.0])
 def test_realtime_forwards_on_arrival_after_the_latency(latency_ms: float) -> None:
-    relay, spec = _relay(RelayConfig(swarm=S, latency_ms=latency_ms), time_mode=TimeMode.REALTIME)
+    relay, spec = _relay(
+        RelayConfig(swarm=S, radio=Impairment(latency_ms=latency_ms)), time_mode=TimeMode.REALTIME
+    )
     _truth(relay, 123)
     relay.on_tx(topics.tx(S, 2), _encoded(spec, 2), (7).to_bytes(8, "little"), 10.0)
     if latency_ms:
