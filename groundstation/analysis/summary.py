@@ -26,7 +26,10 @@ def format_summary(summary: Summary) -> str:
         f"disconnected steps {summary['disconnected_steps']}",
         f"collisions         {summary['collisions']}",
         f"robots             {summary['robots_start']} -> {summary['robots_end']}",
+        f"admissible         {'yes' if summary['admissible'] else 'NO: a move beyond r'}",
     ]
+    if not summary["success"]:
+        lines.append(f"figures up to step {summary['until_step']}")
     if "csv" in summary:
         lines.append(f"{'csv':<18} {summary['csv']}")
     if "png" in summary:

@@ -32,6 +32,7 @@ from agent.net import topics
 from netsim.sim.evaluation import (
     append_row,
     at_final_cvt,
+    inadmissible_move,
     measured_view,
     metric_row,
     outcome,
@@ -261,7 +262,7 @@ class Monitor:
             self.cvt_reached_at,
             len(r.metrics["step"]),
             r.metrics["coverage_cell"],
-            r.failure or failure,
+            r.failure or failure or inadmissible_move(r.metrics),
             self.config.max_steps,
             self.config.min_coverage_mean,
         )

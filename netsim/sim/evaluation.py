@@ -65,6 +65,8 @@ class Summary(TypedDict):
     d_max: float
     disconnected_steps: int
     collisions: int
+    admissible: bool  #: no robot moved more than r in one step (:func:`inadmissible_move`)
+    until_step: int  #: the last step the figures cover (the failed one, after a failure)
     robots_start: int
     robots_end: int
     r: float
@@ -195,6 +197,31 @@ def step_failure(step: int, stats: PairStats) -> str:
     if stats.collisions:
         return f"collision at step {step}"
     return ""
+
+
+#: a robot that moves farther than this (in r) in one step makes a move the paper calls not
+#: admissible in practice (Sec. IV-B, the tuning of eta)
+INADMISSIBLE_STEP_R = 1.0
+
+
+def inadmissible_move(metrics: dict[str, list[float]]) -> str:
+    """Why the run is not admissible ("" when it is): the first step in which some robot moved
+    more than r; such a run is no success, whatever else it did."""
+    for k, d in zip(metrics["step"], metrics["d_max"], strict=True):
+        if d > INADMISSIBLE_STEP_R:
+            return f"inadmissible: a robot moved {d:.3g} r in one step at step {k}"
+    return ""
+
+
+def failed_row(metrics: dict[str, list[float]]) -> int | None:
+    """The row of the first disconnected or colliding step (:func:`step_failure`), or None:
+    a failed run's summary gives its figures up to that row."""
+    for row, (connected, collisions) in enumerate(
+        zip(metrics["connected"], metrics["collisions"], strict=True)
+    ):
+        if not connected or collisions:
+            return row
+    return None
 
 
 @dataclass(frozen=True, slots=True)

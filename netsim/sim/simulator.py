@@ -3,7 +3,10 @@
 The world it simulates (Sec. II, V):
 * a radio that delivers a robot's message only to robots within r of its TRUE position, one
   hop per step: what robot j broadcast at the end of step k-1 reaches robot i at step k when
-  ||p_j,k - p_i,k|| <= r (after both moved, Assumption 3: no delay but the hop);
+  ||p_j,k - p_i,k|| <= r (after both moved, Assumption 3: no delay but the hop); optionally
+  impaired (``SimConfig.radio``): loss, latency and jitter per link, drawn by
+  :mod:`netsim.radio.impairment` in the relay's order, so that ``swarm up`` with the same
+  impairment and seed reproduces the run bit for bit;
 * vehicles that reach their targets within the step (Assumption 5);
 * an operator who, for the baselines, gives the true region pose each step (to everyone for
   Lloyd, to the leader for [14]) and moves the region at a constant speed;
@@ -36,6 +39,7 @@ from agent.core.messages import RobotMessage
 from agent.core.params import Params
 from agent.core.region import Trajectory, as_points
 from agent.core.units import vehicle_roundtrip
+from netsim.radio.impairment import Impairment, LinkDraws
 from netsim.sim import batch
 from netsim.sim.evaluation import (
     METRIC_COLUMNS,
@@ -44,8 +48,10 @@ from netsim.sim.evaluation import (
     append_row,
     at_final_cvt,
     central_leader,
+    failed_row,
     fault_due,
     fault_victims,
+    inadmissible_move,
     measured_view,
     metric_row,
     outcome,
@@ -101,6 +107,14 @@ class SimConfig:
     #: run all robots of a step at once (``netsim.sim.batch``: the same numbers, several times
     #: faster); False runs ``agent.core.controller.step`` per robot, the reference
     vectorised: bool = False
+    #: the radio's loss, latency and jitter (lockstep fields; seeded with ``seed``)
+    radio: Impairment = field(default_factory=Impairment)
+
+    @property
+    def per_robot(self) -> bool:
+        """Whether the run needs the per-robot path: ``netsim.sim.batch`` models neither an
+        impaired radio nor age-aware neighbours (yet)."""
+        return not self.vectorised or self.radio.lockstep_active or self.params.max_age > 0
 
 
 @dataclass
@@ -119,8 +133,12 @@ class SimResult:
     deploy_iterations: int = 0
 
     def summary(self) -> Summary:
-        """The keys ``swarm sim --json`` promises, plus a few more."""
+        """The keys ``swarm sim --json`` promises, plus a few more.  After a disconnection or
+        a collision the figures are those up to that step (``until_step``)."""
         m = self.metrics
+        failed = failed_row(m)
+        if failed is not None:
+            m = {c: values[: failed + 1] for c, values in m.items()}
         cov = np.asarray(m["coverage_cell"])
         cov_disk = np.asarray(m["coverage_disk"])
         return {
@@ -138,6 +156,8 @@ class SimResult:
             "d_max": float(np.max(m["d_max"])) if m["d_max"] else 0.0,
             "disconnected_steps": int(sum(1 for c in m["connected"] if not c)),
             "collisions": int(sum(m["collisions"])),
+            "admissible": not inadmissible_move(self.metrics),
+            "until_step": int(m["step"][-1]) if m["step"] else 0,
             "robots_start": self.config.params.n,
             "robots_end": self.config.params.n - len(self.removed),
             "r": self.config.params.r,
@@ -212,9 +232,20 @@ def constant_speed_schedule(
 class RobotSwarm:
     """The live robots, each running ``agent.core.controller.step`` itself (the reference path)."""
 
-    def __init__(self, mission: Mission, positions: np.ndarray, scale_m: float | None) -> None:
+    def __init__(
+        self,
+        mission: Mission,
+        positions: np.ndarray,
+        scale_m: float | None,
+        radio: LinkDraws | None = None,
+    ) -> None:
         self.mission = mission
         self.scale_m = scale_m
+        self.radio = radio
+        #: impaired radio: messages in flight, by the relay step they are delivered with, then
+        #: by receiver (netsim.radio.relay's ``delayed``)
+        self.in_flight: dict[int, dict[int, list[RobotMessage]]] = {}
+        self.k = 0  #: the step being simulated
         n = mission.params.n
         self.states: dict[int, RobotState] = {i: initial_state(i, mission) for i in range(n)}
         self.pos: dict[int, tuple[float, float]] = {
@@ -251,8 +282,12 @@ class RobotSwarm:
         live = self.robots()
         mission = self.mission
         outs = {}
+        due = self._deliver(live, neighbours) if self.radio is not None else {}
         for row, i in enumerate(live):
-            inbox = [self.outbox[live[j]] for j in neighbours[row]]
+            if self.radio is None:
+                inbox = [self.outbox[live[j]] for j in neighbours[row]]
+            else:
+                inbox = due.get(i, [])
             told = None
             if broadcast is not None and (mission.method is Method.LLOYD or i == mission.leader):
                 told = broadcast
@@ -271,6 +306,24 @@ class RobotSwarm:
             outs,
         )
 
+    def _deliver(
+        self, live: list[int], neighbours: list[np.ndarray]
+    ) -> dict[int, list[RobotMessage]]:
+        """The impaired radio of ``netsim.radio.relay`` (lockstep): the messages of step k-1,
+        gated on the positions of step k, go in flight with their drawn delays; what is due
+        with the relay's batch of step k-1 is handed over."""
+        assert self.radio is not None
+        s = self.k - 1
+        ok = np.zeros((len(live), len(live)), dtype=bool)  # (receivers, senders), by id
+        for row, js in enumerate(neighbours):
+            ok[row, js] = True
+        lost, delay = self.radio.lockstep(ok)
+        ok &= ~lost
+        for ri, si in zip(*np.nonzero(ok), strict=True):
+            slot = self.in_flight.setdefault(s + int(delay[ri, si]), {})
+            slot.setdefault(live[ri], []).append(self.outbox[live[si]])
+        return self.in_flight.pop(s, {})
+
     def advance(self, view: StepView) -> None:
         """Vehicles reach their targets, messages go on air."""
         outs = view.outputs
@@ -282,6 +335,7 @@ class RobotSwarm:
                 target = vehicle_roundtrip(target, self.scale_m)
             self.pos[i] = target
             self.outbox[i] = out.message
+        self.k += 1
 
     def remove(self, gone: list[int]) -> None:
         for i in gone:
@@ -313,10 +367,11 @@ def run(
         )
 
     mission = Mission(traj, p, config.method, leader=central_leader(positions, q0))
+    radio = LinkDraws(config.radio, config.seed) if config.radio.lockstep_active else None
     swarm: RobotSwarm | batch.BatchSwarm = (
         batch.BatchSwarm(mission, positions, config.vehicle_scale_m)
-        if config.vectorised
-        else RobotSwarm(mission, positions, config.vehicle_scale_m)
+        if not config.per_robot
+        else RobotSwarm(mission, positions, config.vehicle_scale_m, radio)
     )
     schedule = (
         constant_speed_schedule(traj, config.constant_eta, p.r, config.max_steps + 1)
@@ -378,7 +433,7 @@ def run(
         cvt_reached_at,
         len(result.metrics["step"]),
         result.metrics["coverage_cell"],
-        result.failure,
+        result.failure or inadmissible_move(result.metrics),
         config.max_steps,
         config.min_coverage_mean,
     )
