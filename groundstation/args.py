@@ -11,10 +11,14 @@ import argparse
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from agent.core import limits
 from agent.core.controller import Method
 from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
+
+if TYPE_CHECKING:
+    from netsim.radio.impairment import Impairment
 
 
 class UsageError(ValueError):
@@ -131,3 +135,39 @@ def scenario_path(text: str) -> Path:
     if not path.is_file():
         raise UsageError(f"{text}: no such scenario file")
     return path
+
+
+def add_radio_arguments(parser: argparse.ArgumentParser, realtime: bool) -> None:
+    """The radio's impairments (netsim.radio.impairment) and the robots' age-awareness
+    (``Params.max_age``), the same flags for ``swarm sim`` and ``swarm up``."""
+    parser.add_argument("--loss", type=float, default=0.0, help="radio: loss probability")
+    parser.add_argument("--latency-steps", type=int, default=0, help="radio: delay in steps")
+    parser.add_argument("--jitter-steps", type=int, default=0, help="radio: up to this more")
+    if realtime:
+        parser.add_argument("--latency-ms", type=float, default=0.0, help="realtime: delay")
+        parser.add_argument("--jitter-ms", type=float, default=0.0, help="realtime: up to more")
+    parser.add_argument(
+        "--max-age",
+        type=int,
+        help="robots: use neighbours' messages up to this many steps old, with their age "
+        "(agent.core.hearing; 0: as if fresh, the paper; default the scenario's)",
+    )
+
+
+def radio_from_args(args: argparse.Namespace) -> tuple[Impairment, dict[str, int]]:
+    """The impairment and the Params overrides the radio flags ask for (raises UsageError)."""
+    from netsim.radio.impairment import Impairment
+
+    try:
+        radio = Impairment(
+            args.loss,
+            args.latency_steps,
+            args.jitter_steps,
+            getattr(args, "latency_ms", 0.0),
+            getattr(args, "jitter_ms", 0.0),
+        )
+    except ValueError as exc:
+        raise UsageError(f"radio: {exc}") from None
+    if args.max_age is not None and args.max_age < 0:
+        raise UsageError(f"--max-age must be >= 0, got {args.max_age}")
+    return radio, ({} if args.max_age is None else {"max_age": args.max_age})

@@ -18,10 +18,12 @@ from agent.core.controller import Method
 from groundstation.analysis.summary import format_summary
 from groundstation.args import (
     UsageError,
+    add_radio_arguments,
     eta,
     eta_list,
     methods,
     positive_int,
+    radio_from_args,
     robot_count,
     robot_counts,
     scenario_path,
@@ -53,8 +55,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sim.add_argument(
         "--vectorised",
         action="store_true",
-        help="step all robots at once (netsim.sim.batch: same result as per robot, faster)",
+        help="step all robots at once (netsim.sim.batch: same result as per robot, faster; "
+        "not with an impaired radio or age-aware neighbours)",
     )
+    add_radio_arguments(sim, realtime=False)
 
     exp = sub.add_parser("experiment", help="the paper's experiments")
     exp_sub = exp.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
@@ -67,6 +71,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     fig3.add_argument("--lloyd-max-n", type=int, default=50, help="Lloyd only up to this n")
     fig3.add_argument("--workers", type=positive_int, default=None)
     fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
+    radio = exp_sub.add_parser("radio", help="loss x latency: methods on an impaired radio")
+    radio.add_argument("--quick", action="store_true", help="loss 0,30,50% x latency 0..2")
+    radio.add_argument("--scenarios", default="corridor,two_rooms", help="comma list")
+    radio.add_argument("--n", type=robot_counts, default=None, help="comma list, default 20,50")
+    radio.add_argument("--seeds", type=positive_int, default=2, help="seeds per cell")
+    radio.add_argument(
+        "--methods", type=methods, default=[Method.PROPOSED, Method.FF14], help="comma list"
+    )
+    radio.add_argument("--workers", type=positive_int, default=None)
+    radio.add_argument("--out", type=Path, default=Path("out/radio"))
 
     up = sub.add_parser("up", help="the whole swarm as real processes")
     if command in (None, "up"):
@@ -134,7 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "sim":
             return cmd_sim(args)
         if args.command == "experiment":
-            return cmd_fig3(args)
+            return cmd_radio(args) if args.experiment == "radio" else cmd_fig3(args)
         if args.command == "up":
             from groundstation.launch.up import cmd_up  # the sim extra (see build_parser)
 
@@ -169,7 +183,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     n = args.n or scenario.n
     eta = args.eta
     overrides = {"eta": eta} if (eta is not None and args.method is Method.PROPOSED) else {}
-    params = scenario.mission_params(n=n, **overrides)
+    radio, radio_overrides = radio_from_args(args)
+    params = scenario.mission_params(n=n, **overrides, **radio_overrides)
     config = SimConfig(
         trajectory=scenario.trajectory,
         params=params,
@@ -180,6 +195,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         max_steps=args.max_steps or scenario.max_steps,
         cvt_tolerance=scenario.cvt_tolerance,
         vectorised=args.vectorised,
+        radio=radio,
     )
     with tqdm(
         total=config.max_steps,
@@ -235,6 +251,33 @@ def cmd_fig3(args: argparse.Namespace) -> int:
     fig3_figure(rows, args.out / "fig3.png")
     print(table)
     print(f"\nwrote {args.out / 'fig3.csv'}, {args.out / 'fig3.md'}, {args.out / 'fig3.png'}")
+    return 0
+
+
+def cmd_radio(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from groundstation.analysis import radio_sweep as rs
+    from groundstation.analysis.experiment import write_csv
+
+    names = [t.strip() for t in args.scenarios.split(",") if t.strip()]
+    for name in names:
+        scenario_path(name)  # a scenario that does not exist: one line, exit code 2
+    losses, lats = (
+        (rs.QUICK_LOSSES, rs.QUICK_LATENCIES) if args.quick else (rs.LOSSES, rs.LATENCIES)
+    )
+    trials = rs.trials_for(names, args.methods, args.n or rs.NS, args.seeds, losses, lats)
+    with tqdm(total=len(trials), desc="radio", unit="run", disable=None, file=sys.stderr) as bar:
+        outcomes = rs.run_sweep(trials, args.workers, on_done=lambda _o: bar.update(1))
+    rows = rs.table_rows(outcomes)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, args.out / "radio.csv")
+    write_csv(rs.outcome_dicts(outcomes), args.out / "radio-runs.csv")
+    table = rs.markdown_table(rows)
+    (args.out / "radio.md").write_text(table + "\n")
+    rs.radio_figure(rows, args.out / "radio.png")
+    print(table)
+    print(f"wrote {args.out / 'radio.csv'}, {args.out / 'radio.md'}, {args.out / 'radio.png'}")
     return 0
 
 

@@ -43,7 +43,15 @@ from agent.net.events import WakeQueue, sample_callback
 from agent.net.topics import Ack, Command, encode_ack, encode_command
 from agent.net.zenoh_config import ZenohOptions, open_session
 from groundstation.analysis.summary import format_summary
-from groundstation.args import UsageError, eta, robot_count, scenario_path, step_count
+from groundstation.args import (
+    UsageError,
+    add_radio_arguments,
+    eta,
+    radio_from_args,
+    robot_count,
+    scenario_path,
+    step_count,
+)
 from groundstation.launch.supervisor import Child, Supervisor
 from groundstation.operator.mission_server import MissionServer, blocking_put
 from groundstation.record.monitor import Monitor
@@ -117,7 +125,8 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     overrides = (
         {"eta": args.eta} if (args.eta is not None and args.method is Method.PROPOSED) else {}
     )
-    params = scenario.mission_params(n=n, **overrides)
+    radio, radio_overrides = radio_from_args(args)
+    params = scenario.mission_params(n=n, **overrides, **radio_overrides)
     time_mode = TimeMode.REALTIME if args.realtime else TimeMode.LOCKSTEP
     if time_mode is TimeMode.REALTIME and args.method is not Method.PROPOSED:
         raise UsageError("--realtime runs the proposed method only (baselines need the clock)")
@@ -147,6 +156,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         max_steps=args.max_steps or scenario.max_steps,
         cvt_tolerance=scenario.cvt_tolerance,
         vehicle_scale_m=scale_m,
+        radio=radio,
     )
     deployed, _ = initial_deployment(sim)
     start = np.array([vehicle_roundtrip(tuple(q), scale_m) for q in deployed])
@@ -173,12 +183,17 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     relay_args: list[str] = [] if args.unpaced else ["--paced"]
-    if args.loss:
-        relay_args += ["--loss", str(args.loss)]
-    if args.latency_steps:
-        relay_args += ["--latency-steps", str(args.latency_steps)]
-    if args.latency_ms:
-        relay_args += ["--latency-ms", str(args.latency_ms)]
+    # the relay draws what the simulator draws: same impairment, same seed
+    relay_args += ["--seed", str(seed)]
+    for flag, value in (
+        ("--loss", radio.loss),
+        ("--latency-steps", radio.latency_steps),
+        ("--jitter-steps", radio.jitter_steps),
+        ("--latency-ms", radio.latency_ms),
+        ("--jitter-ms", radio.jitter_ms),
+    ):
+        if value:
+            relay_args += [flag, repr(value)]
     vehicle_args: list[str] = []
     if time_mode is TimeMode.REALTIME:
         speed = args.max_speed_mps or 2.0 * params.r * scale_m / period_s
@@ -602,9 +617,7 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--kill-at", type=int, metavar="STEP", help="SIGKILL agents at this step")
     up.add_argument("--kill-fraction", type=float, default=0.1)
     up.add_argument("--no-fault", action="store_true", help="ignore the scenario's [fault]")
-    up.add_argument("--loss", type=float, default=0.0, help="relay: loss probability")
-    up.add_argument("--latency-steps", type=int, default=0)
-    up.add_argument("--latency-ms", type=float, default=0.0)
+    add_radio_arguments(up, realtime=True)
     up.add_argument("--direct", action="store_true", help="realtime: agents hear tx directly")
     up.add_argument(
         "--unpaced",
