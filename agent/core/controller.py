@@ -79,8 +79,6 @@ class RobotState:
     region_stamp: int = 0  #: ff14: step of the most recent true pose it knows
     region_progress: float = 0.0  #: ff14: that pose
     region_progress_prev: float = 0.0  #: ff14: the pose one step before it
-    #: age-aware neighbours (Params.max_age >= 1): the newest message of each, by sender
-    heard: tuple[RobotMessage, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,6 +97,9 @@ class StepOutput:
     message: RobotMessage  #: to broadcast now
     target: Point  #: to send to the vehicle: p_{i,k+1}
     report: StepReport
+    #: age-aware neighbours (Params.max_age >= 1, agent.core.hearing): the newest message of
+    #: each, by sender, to hand to the next step as its ``memory`` (() otherwise)
+    memory: tuple[RobotMessage, ...] = ()
 
 
 def initial_state(robot: int, mission: Mission) -> RobotState:
@@ -168,6 +169,7 @@ def step(
     mission: Mission,
     broadcast: float | None = None,
     hold: bool = False,
+    memory: Sequence[RobotMessage] = (),
 ) -> StepOutput:
     """Alg. 2 for robot ``state.robot`` at step k = ``state.step``.
 
@@ -177,6 +179,8 @@ def step(
     ``proposed``, whose whole point is that nobody has to.  ``hold`` is the operator's pause
     (``swarm gs pause``): eq. (4)'s speed limit becomes 0, so the region stops advancing while
     the robots keep deploying on it (proposed method; the baselines follow ``broadcast``).
+    ``memory`` is the previous step's ``StepOutput.memory`` (age-aware neighbours: what the
+    robot remembers of them besides ``state``, so that ``RobotState`` stays the paper's).
     """
     p = mission.params
     traj = mission.trajectory
@@ -184,7 +188,7 @@ def step(
     remembered = None  # age-aware (agent.core.hearing): every neighbour known, for the cell
     ages: list[int] | None = None  # of ``heard``: None is Assumption 3 (all fresh)
     if p.max_age:
-        remembered = hear(state.heard, inbox, state.robot, k, p.max_age)
+        remembered = hear(memory, inbox, state.robot, k, p.max_age)
         known, known_ages, fresh = remembered
         heard = [m for m, f in zip(known, fresh, strict=True) if f]
         ages = [a for a, f in zip(known_ages, fresh, strict=True) if f]
@@ -307,7 +311,6 @@ def step(
         region_stamp=stamp,
         region_progress=stamp_progress,
         region_progress_prev=stamp_prev,
-        heard=() if remembered is None else tuple(remembered[0]),
     )
     message = RobotMessage(
         sender=state.robot,
@@ -322,4 +325,7 @@ def step(
         region_progress=stamp_progress,
         region_progress_prev=stamp_prev,
     )
-    return StepOutput(new_state, message, deploy.target, StepReport(deploy, o_local, v_lim, u))
+    memory_out = () if remembered is None else tuple(remembered[0])
+    return StepOutput(
+        new_state, message, deploy.target, StepReport(deploy, o_local, v_lim, u), memory_out
+    )

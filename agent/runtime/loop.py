@@ -194,6 +194,8 @@ class AgentRuntime:
         self.spec: MissionSpec | None = None
         self.mission_bytes: bytes | None = None
         self.state: RobotState | None = None
+        #: age-aware neighbours: what the core remembers of them (``StepOutput.memory``)
+        self.memory: tuple[RobotMessage, ...] = ()
         self.pacer: LockstepPacer | RealtimePacer | None = None
         self.stop_reason: str | None = None
         # the operator's pause / abort / plan (agent.runtime.orders)
@@ -450,7 +452,7 @@ class AgentRuntime:
         ):
             broadcast = plan.broadcast
         hold = self.orders is not None and self.orders.paused
-        out = step(state, position, plan.inbox, mission, broadcast, hold)
+        out = step(state, position, plan.inbox, mission, broadcast, hold, self.memory)
         setpoint = self._safe_setpoint(out.target, position)
         north_m, east_m = to_ned_m(setpoint, spec.scale_m)
         down = self.link.down_m()
@@ -464,6 +466,7 @@ class AgentRuntime:
             c.deadline_missed += 1
         self.telemetry_pub.put(self._telemetry(plan, position, state, out, done_s - now_s))
         self.state = out.state
+        self.memory = out.memory
 
     def _telemetry(
         self, plan: StepPlan, position: Point, state: RobotState, out: StepOutput, took_s: float

@@ -246,6 +246,8 @@ class RobotSwarm:
         #: by receiver (netsim.radio.relay's ``delayed``)
         self.in_flight: dict[int, dict[int, list[RobotMessage]]] = {}
         self.k = 0  #: the step being simulated
+        #: age-aware neighbours: what each robot remembers (``StepOutput.memory``)
+        self.memory: dict[int, tuple[RobotMessage, ...]] = {}
         n = mission.params.n
         self.states: dict[int, RobotState] = {i: initial_state(i, mission) for i in range(n)}
         self.pos: dict[int, tuple[float, float]] = {
@@ -291,7 +293,9 @@ class RobotSwarm:
             told = None
             if broadcast is not None and (mission.method is Method.LLOYD or i == mission.leader):
                 told = broadcast
-            outs[i] = step(self.states[i], self.pos[i], inbox, mission, told)
+            outs[i] = step(
+                self.states[i], self.pos[i], inbox, mission, told, memory=self.memory.get(i, ())
+            )
         col = lambda f: [f(outs[i]) for i in live]  # noqa: E731
         return measured_view(
             positions,
@@ -335,6 +339,7 @@ class RobotSwarm:
                 target = vehicle_roundtrip(target, self.scale_m)
             self.pos[i] = target
             self.outbox[i] = out.message
+            self.memory[i] = out.memory
         self.k += 1
 
     def remove(self, gone: list[int]) -> None:

@@ -199,10 +199,12 @@ def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
         states = [initial_state(i, mission) for i in range(N)]
         pos = list(positions)
         outbox = [initial_message(s, p) for s, p in zip(states, pos, strict=True)]
+        memory: list[tuple] = [()] * N
         trace = []
         for _ in range(12):
-            outs = [step(states[i], pos[i], outbox, mission) for i in range(N)]
+            outs = [step(states[i], pos[i], outbox, mission, memory=memory[i]) for i in range(N)]
             states = [o.state for o in outs]
+            memory = [o.memory for o in outs]
             pos = [o.target for o in outs]
             outbox = [o.message for o in outs]
             trace.append((pos, [o.state.progress for o in outs], [o.message for o in outs]))
