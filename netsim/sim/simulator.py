@@ -34,6 +34,7 @@ from agent.core.controller import (
     initial_message,
     initial_state,
     step,
+    step_remembering,
 )
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
@@ -247,8 +248,8 @@ class RobotSwarm:
         self.in_flight: dict[int, dict[int, list[RobotMessage]]] = {}
         self.k = 0  #: the step being simulated
         #: age-aware neighbours: what each robot remembers (``StepOutput.memory``)
-        self.memory: dict[int, tuple[RobotMessage, ...]] = {}
         n = mission.params.n
+        self.memory: dict[int, tuple[RobotMessage, ...]] = {i: () for i in range(n)}
         self.states: dict[int, RobotState] = {i: initial_state(i, mission) for i in range(n)}
         self.pos: dict[int, tuple[float, float]] = {
             i: (float(x), float(y)) for i, (x, y) in enumerate(positions)
@@ -293,9 +294,12 @@ class RobotSwarm:
             told = None
             if broadcast is not None and (mission.method is Method.LLOYD or i == mission.leader):
                 told = broadcast
-            outs[i] = step(
-                self.states[i], self.pos[i], inbox, mission, told, memory=self.memory.get(i, ())
-            )
+            if mission.params.max_age:  # age-aware neighbours remember (agent.core.hearing)
+                outs[i] = step_remembering(
+                    self.states[i], self.pos[i], inbox, mission, told, False, self.memory[i]
+                )
+            else:
+                outs[i] = step(self.states[i], self.pos[i], inbox, mission, told)
         col = lambda f: [f(outs[i]) for i in live]  # noqa: E731
         return measured_view(
             positions,
@@ -344,7 +348,7 @@ class RobotSwarm:
 
     def remove(self, gone: list[int]) -> None:
         for i in gone:
-            del self.states[i], self.pos[i], self.outbox[i]
+            del self.states[i], self.pos[i], self.outbox[i], self.memory[i]
 
 
 def run(

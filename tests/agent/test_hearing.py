@@ -12,7 +12,13 @@ from hypothesis import strategies as st
 
 from agent.core.cell import cell_of, polygon_halfplanes
 from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
-from agent.core.controller import Method, Mission, initial_message, initial_state, step
+from agent.core.controller import (
+    Method,
+    Mission,
+    initial_message,
+    initial_state,
+    step_remembering,
+)
 from agent.core.deploy import deploy_step
 from agent.core.hearing import (
     aged_flood,
@@ -202,7 +208,10 @@ def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
         memory: list[tuple] = [()] * N
         trace = []
         for _ in range(12):
-            outs = [step(states[i], pos[i], outbox, mission, memory=memory[i]) for i in range(N)]
+            outs = [
+                step_remembering(states[i], pos[i], outbox, mission, None, False, memory[i])
+                for i in range(N)
+            ]
             states = [o.state for o in outs]
             memory = [o.memory for o in outs]
             pos = [o.target for o in outs]
