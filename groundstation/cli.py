@@ -258,7 +258,6 @@ def cmd_radio(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from groundstation.analysis import radio_sweep as rs
-    from groundstation.analysis.experiment import write_csv
 
     names = [t.strip() for t in args.scenarios.split(",") if t.strip()]
     for name in names:
@@ -271,8 +270,8 @@ def cmd_radio(args: argparse.Namespace) -> int:
         outcomes = rs.run_sweep(trials, args.workers, on_done=lambda _o: bar.update(1))
     rows = rs.table_rows(outcomes)
     args.out.mkdir(parents=True, exist_ok=True)
-    write_csv(rows, args.out / "radio.csv")
-    write_csv(rs.outcome_dicts(outcomes), args.out / "radio-runs.csv")
+    rs.write_csv(rows, args.out / "radio.csv")
+    rs.write_csv(rs.outcome_dicts(outcomes), args.out / "radio-runs.csv")
     table = rs.markdown_table(rows)
     (args.out / "radio.md").write_text(table + "\n")
     rs.radio_figure(rows, args.out / "radio.png")

@@ -203,9 +203,9 @@ def step_remembering(
     ages: list[int] | None = None  # of ``heard``: None is Assumption 3 (all fresh)
     if p.max_age:
         remembered = hear(memory, inbox, state.robot, k, p.max_age)
-        known, known_ages, fresh = remembered
-        heard = [m for m, f in zip(known, fresh, strict=True) if f]
-        ages = [a for a, f in zip(known_ages, fresh, strict=True) if f]
+        kept, kept_ages, fresh = remembered
+        heard = [m for m, f in zip(kept, fresh, strict=True) if f]
+        ages = [a for a, f in zip(kept_ages, fresh, strict=True) if f]
     else:  # Assumption 3: what is heard this step is current
         heard = latest_by_sender(inbox, state.robot)
 

@@ -125,11 +125,12 @@ def deploy_step(
     """
     px, py = position
     r2 = r * r
-    if travel is None:
-        heard = [(j, q, 0.0) for j, q in heard]
-    else:
-        heard = [(j, q, rho) for (j, q), rho in zip(heard, travel, strict=True)]
-    neighbours = [(j, q, rho) for j, q, rho in heard if (q[0] - px) ** 2 + (q[1] - py) ** 2 <= r2]
+    entries: list[tuple[int, Point, float]] = (
+        [(j, q, 0.0) for j, q in heard]
+        if travel is None
+        else [(j, q, rho) for (j, q), rho in zip(heard, travel, strict=True)]
+    )
+    neighbours = [(j, q, x) for j, q, x in entries if (q[0] - px) ** 2 + (q[1] - py) ** 2 <= r2]
     n_i = math.sqrt(
         min(((q[0] - px) ** 2 + (q[1] - py) ** 2 for _, q, _ in neighbours), default=math.inf)
     )  # l.2

@@ -13,6 +13,7 @@ reported as stalled, with the region speed it had slowed to.
 
 from __future__ import annotations
 
+import csv
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -211,6 +212,15 @@ def markdown_table(rows: Sequence[dict[str, object]]) -> str:
     return "\n".join(out)
 
 
+def write_csv(rows: Sequence[dict[str, object]], path: Path) -> Path:
+    """The rows as CSV, one column per key of the first."""
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
 def outcome_dicts(outcomes: Sequence[RadioOutcome]) -> list[dict[str, object]]:
     """The raw outcomes, one per run, for the CSV next to the table."""
     out = []
@@ -258,8 +268,8 @@ def radio_figure(rows: Sequence[dict[str, object]], path: Path) -> Path:
                 colour = _COLOURS[str(r["verdict"])]
                 ax.add_patch(Rectangle((xi - 0.5, yi - 0.5), 1, 1, color=colour))
                 top = str(r["steps"]) if r["steps"] is not None else str(r["verdict"])
-                ax.text(xi, yi, f"{top}\n{float(r['n_min']):.3f}", ha="center", va="center",
-                        fontsize=7)  # fmt: skip
+                n_min = float(r["n_min"])  # type: ignore[arg-type]
+                ax.text(xi, yi, f"{top}\n{n_min:.3f}", ha="center", va="center", fontsize=7)
         ax.set_xlim(-0.5, len(lats) - 0.5)
         ax.set_ylim(-0.5, len(losses) - 0.5)
         ax.set_xticks(range(len(lats)), [str(k) for k in lats])

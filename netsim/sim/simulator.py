@@ -376,11 +376,11 @@ def run(
         )
 
     mission = Mission(traj, p, config.method, leader=central_leader(positions, q0))
-    radio = LinkDraws(config.radio, config.seed) if config.radio.lockstep_active else None
+    draws = LinkDraws(config.radio, config.seed) if config.radio.lockstep_active else None
     swarm: RobotSwarm | batch.BatchSwarm = (
         batch.BatchSwarm(mission, positions, config.vehicle_scale_m)
         if not config.per_robot
-        else RobotSwarm(mission, positions, config.vehicle_scale_m, radio)
+        else RobotSwarm(mission, positions, config.vehicle_scale_m, draws)
     )
     schedule = (
         constant_speed_schedule(traj, config.constant_eta, p.r, config.max_steps + 1)
