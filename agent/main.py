@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 from agent.codec.mission import SWARM_ID
 from agent.net.inbox import InboxMode
-from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
+from agent.net.zenoh_config import ZenohSetupError, add_zenoh_args, open_session, options_from_args
 from agent.runtime.config_file import ConfigFileError, apply_config_file
 from agent.runtime.loop import AgentConfig, AgentRuntime, SessionPublishers
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
@@ -160,7 +160,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = config_from_args(parse_args(argv))
-    except UsageError as exc:
+    except (UsageError, ZenohSetupError) as exc:
         print(f"swarm agent: {exc}", file=sys.stderr)
         return 2
     sigterm_as_interrupt()

@@ -34,7 +34,9 @@ def swarm(*args: str) -> list[str]:
 
 
 def gs(s: str, endpoint: str, *args: str) -> subprocess.CompletedProcess:
-    argv = swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--timeout", "60")
+    argv = swarm(
+        "gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp", "--timeout", "60"
+    )
     return subprocess.run(argv, capture_output=True, text=True, cwd=ROOT)
 
 
@@ -47,7 +49,7 @@ def main() -> int:
     s = "benchflood"
     up = subprocess.Popen(
         swarm("up", "corridor", "-n", str(args.n), "--no-fault", "--wait-start", "--swarm", s,
-              "--endpoint", endpoint, "--log-dir", str(tmp / "logs")),
+              "--endpoint", endpoint, "--insecure-plain-tcp", "--log-dir", str(tmp / "logs")),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
     )  # fmt: skip
     try:

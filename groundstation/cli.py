@@ -87,6 +87,7 @@ PROCESSES = {
     "vehicles": ("netsim.vehicle.main", "the MAVLink vehicle emulator (publishes the truth)"),
     "netsim": ("netsim.radio.relay", "the range-gated radio relay and the lockstep clock"),
     "router": ("groundstation.launch.router", "an embedded Zenoh router"),
+    "keys": ("groundstation.keys", "the keystore: a CA, an identity per process, access control"),
     "gs": (
         "groundstation.gs",
         "ground station: mission, waypoint, start/pause/resume/abort, status, serve, record, "
@@ -97,7 +98,9 @@ PROCESSES = {
 
 #: the modules of the ``sim`` extra (pyproject.toml): a plain ``pip install .`` is the agent's
 #: install and lacks them
-SIM_MODULES = frozenset({"shapely", "scipy", "matplotlib", "tqdm", "mcap", "foxglove"})
+SIM_MODULES = frozenset(
+    {"shapely", "scipy", "matplotlib", "tqdm", "mcap", "foxglove", "cryptography"}
+)
 
 
 def _missing_extra(exc: ModuleNotFoundError) -> bool:

@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 
-from agent.net.zenoh_config import ZenohOptions, open_session
+from agent.net.zenoh_config import TlsFiles, ZenohOptions, open_session
 from groundstation.launch.up import free_tcp_port, free_udp_ports
 from netsim.scenario.shipped import SCENARIO_DIR
 
@@ -175,9 +175,11 @@ class Procs:
 
 
 @contextlib.contextmanager
-def client(endpoint: str) -> Iterator[Any]:
-    """A Zenoh client session of the test itself."""
-    session = open_session(ZenohOptions("client", (endpoint,)), lambda _t: None, give_up_s=30.0)
+def client(endpoint: str, tls: TlsFiles | None = None) -> Iterator[Any]:
+    """A Zenoh client session of the test itself: with the identity ``tls`` (a tls/
+    endpoint), or over plain TCP (a tcp/ endpoint, the router started --insecure-plain-tcp)."""
+    options = ZenohOptions("client", (endpoint,), tls=tls, insecure_plain_tcp=tls is None)
+    session = open_session(options, lambda _t: None, give_up_s=30.0)
     try:
         yield session
     finally:

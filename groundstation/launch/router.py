@@ -15,7 +15,7 @@ import threading
 from collections.abc import Sequence
 from types import FrameType
 
-from agent.net.zenoh_config import add_zenoh_args, options_from_args
+from agent.net.zenoh_config import ZenohSetupError, add_zenoh_args, options_from_args
 
 
 class _Parser(argparse.ArgumentParser):
@@ -35,7 +35,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"swarm router: {exc}", file=sys.stderr)
         return 2
-    options = options_from_args(args)
+    try:
+        options = options_from_args(args)
+    except ZenohSetupError as exc:
+        print(f"swarm router: {exc}", file=sys.stderr)
+        return 2
     if options.mode != "router":
         print("swarm router: --zenoh-mode must be router", file=sys.stderr)
         return 2

@@ -36,7 +36,7 @@ from agent.core.controller import Method, Mission
 from agent.net import topics
 from agent.net.events import WakeQueue, sample_callback
 from agent.net.topics import AgentAck
-from agent.net.zenoh_config import open_session, options_from_args
+from agent.net.zenoh_config import ZenohSetupError, open_session, options_from_args
 from agent.runtime.process import sigterm_as_interrupt
 from groundstation.args import (
     UsageError,
@@ -291,7 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
         return run_op(args)
-    except UsageError as exc:
+    except (UsageError, ZenohSetupError) as exc:
         _say(f"swarm gs: {exc}")
         return 2
     except (NoServer, ConnectionError) as exc:

@@ -68,7 +68,12 @@ from agent.codec.mission import SWARM_ID
 from agent.core.consensus import UNKNOWN_AGE
 from agent.net import topics
 from agent.net.events import WakeQueue, sample_callback
-from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
+from agent.net.zenoh_config import (
+    ZenohSetupError,
+    add_zenoh_args,
+    open_session,
+    options_from_args,
+)
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.live import LiveError, LiveView
 from netsim.sim.evaluation import METRIC_COLUMNS
@@ -686,7 +691,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError("--live serves the derived channels: not with --no-derived")
         live = None if args.live is None else (args.live_host, args.live)
         return _run_record(args.file, args.swarm, options, not args.no_derived, meta, live)
-    except UsageError as exc:
+    except (UsageError, ZenohSetupError) as exc:
         print(f"swarm gs: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -25,7 +25,12 @@ from agent.core.controller import Method
 from agent.net import topics
 from agent.net.events import Declared, WakeQueue, reply_callback, sample_callback
 from agent.net.topics import decode_done
-from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
+from agent.net.zenoh_config import (
+    ZenohSetupError,
+    add_zenoh_args,
+    open_session,
+    options_from_args,
+)
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
 from netsim.sim.simulator import constant_speed_schedule
 
@@ -62,13 +67,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_zenoh_args(parser)
     try:
         args = parser.parse_args(argv)
+        options = options_from_args(args)
     except SystemExit as exc:
         return int(exc.code or 0) and 2
+    except ZenohSetupError as exc:
+        print(f"clock: {exc}", file=sys.stderr)
+        return 2
 
     log = stderr_log("clock")
     sigterm_as_interrupt()
     q = WakeQueue()
-    session = open_session(options_from_args(args), log)
+    session = open_session(options, log)
     s = args.swarm
     keep: list[Declared] = [
         session.declare_subscriber(topics.mission(s), sample_callback(q, "mission")),

@@ -52,7 +52,13 @@ from agent.core.units import from_ned_m
 from agent.net import topics
 from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
 from agent.net.topics import decode_ack, decode_command, encode_done
-from agent.net.zenoh_config import ZenohOptions, add_zenoh_args, open_session, options_from_args
+from agent.net.zenoh_config import (
+    ZenohOptions,
+    ZenohSetupError,
+    add_zenoh_args,
+    open_session,
+    options_from_args,
+)
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
 from netsim.radio.clock import Clock
 
@@ -643,7 +649,7 @@ def config_from_args(args: argparse.Namespace) -> RelayConfig:
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = config_from_args(build_parser().parse_args(argv))
-    except UsageError as exc:
+    except (UsageError, ZenohSetupError) as exc:
         print(f"swarm netsim: {exc}", file=sys.stderr)
         return 2
     sigterm_as_interrupt()

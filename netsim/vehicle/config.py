@@ -51,7 +51,8 @@ class VehiclesConfig:
     swarm: str = "default"
     stats_period_s: float = 1.0
     zenoh: ZenohOptions | None = field(default_factory=ZenohOptions)  #: None: no Zenoh
-    signing_key: bytes | None = field(default=None, repr=False)  #: require MAVLink 2 signing
+    #: require MAVLink 2 signing: one key for every vehicle here, or one per vehicle (in order)
+    signing_keys: tuple[bytes, ...] | None = field(default=None, repr=False)
     autopilot: AutopilotOptions = field(default_factory=AutopilotOptions)
 
     def __post_init__(self) -> None:

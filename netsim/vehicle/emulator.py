@@ -209,7 +209,9 @@ class VehicleEmulator:
                 step_ms = config.period_ms if config.time_mode is TimeMode.LOCKSTEP else 0
                 autopilot = Autopilot(config.autopilot.config_for(index, step_ms))
                 autopilot.has_estimate = config.autopilot.estimate_delay_s == 0
-                vehicle = _Vehicle(index, slot, sock, autopilot, config.signing_key)
+                keys = config.signing_keys
+                key = None if keys is None else keys[slot if len(keys) > 1 else 0]
+                vehicle = _Vehicle(index, slot, sock, autopilot, key)
                 vehicle.home = home_message(GEODETIC_ORIGIN, tuple(self._pos[slot]))
                 self.vehicles.append(vehicle)
                 self._selector.register(sock, selectors.EVENT_READ, vehicle)

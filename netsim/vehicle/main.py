@@ -80,7 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--signing-key",
         metavar="FILE",
         help="require MAVLink 2 signing with the key in FILE (64 hex digits or 32 raw bytes, "
-        "mode 0600); unsigned and wrongly signed frames are rejected and counted",
+        "mode 0600); a {i} in FILE is each vehicle's index: a key per vehicle. Unsigned and "
+        "wrongly signed frames are rejected and counted",
     )
     add_autopilot_arguments(parser)
     add_zenoh_args(parser)
@@ -132,10 +133,16 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             ports = tuple(int(p) for p in args.ports.split(",") if p.strip())
         except ValueError:
             raise UsageError(f"--ports: not a list of integers: {args.ports!r}") from None
-    signing_key = None
+    signing_keys = None
     if args.signing_key is not None:
+        template: str = args.signing_key
+        files = (
+            [template.replace("{i}", str(first + k)) for k in range(len(initial))]
+            if "{i}" in template
+            else [template]
+        )
         try:
-            signing_key = load_key(args.signing_key)
+            signing_keys = tuple(load_key(f) for f in files)
         except SigningError as exc:
             raise UsageError(str(exc)) from None
     period_ms = args.period_s * 1000.0
@@ -160,7 +167,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             swarm=args.swarm,
             stats_period_s=args.stats_period_s,
             zenoh=None if args.no_zenoh else options_from_args(args),
-            signing_key=signing_key,
+            signing_keys=signing_keys,
             autopilot=autopilot_options_from_args(args),
         )
     except ValueError as exc:
@@ -245,7 +252,7 @@ def run(config: VehiclesConfig, log: Log | None = None) -> int:
             f"ready: {config.count} vehicle(s) {config.first_index}.."
             f"{config.first_index + config.count - 1}, {mode}, {config.rate_hz:g} Hz, "
             f"udp {config.host} ports={json.dumps(emulator.ports)}"
-            + (", signing required" if config.signing_key is not None else "")
+            + (", signing required" if config.signing_keys is not None else "")
         )
         emulator.run()
     except _Shutdown:

@@ -160,7 +160,7 @@ def test_after_a_crash_the_periodic_value_is_ahead_of_everything_sent(tmp_path: 
 
 def signed_config(**kwargs: object) -> VehiclesConfig:
     return VehiclesConfig(
-        initial_m=((1.0, 2.0),), base_port=0, period_ms=T_MS, zenoh=None, signing_key=KEY,
+        initial_m=((1.0, 2.0),), base_port=0, period_ms=T_MS, zenoh=None, signing_keys=(KEY,),
         autopilot=AutopilotOptions(start_engaged=True), **kwargs,
     )  # type: ignore[arg-type]  # fmt: skip
 
@@ -245,7 +245,7 @@ def test_restarted_agent_process_is_not_taken_for_a_replay(tmp_path: Path) -> No
             proc = subprocess.Popen(
                 swarm("agent", "--id", "0", "--vehicle", f"udpout:127.0.0.1:{port}",
                       "--signing-key", str(key), "--signing-state", str(state),
-                      "--connect", f"tcp/127.0.0.1:{zenoh_port}"),
+                      "--connect", f"tcp/127.0.0.1:{zenoh_port}", "--insecure-plain-tcp"),
                 cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 start_new_session=True,
             )  # fmt: skip

@@ -282,7 +282,8 @@ def test_agent_process_reaches_its_vehicle_over_tcp(emulator_behind_tcp) -> None
     emu, router = emulator_behind_tcp
     proc = subprocess.Popen(
         swarm("agent", "--id", "0", "--vehicle", f"tcp:127.0.0.1:{router.port}",
-              "--connect", f"tcp/127.0.0.1:{free_tcp_port()}"),  # no router: it waits for one
+              # no router: it waits for one
+              "--connect", f"tcp/127.0.0.1:{free_tcp_port()}", "--insecure-plain-tcp"),
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
     )  # fmt: skip

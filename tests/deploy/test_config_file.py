@@ -17,8 +17,28 @@ EXAMPLE = ROOT / "deploy" / "agent.toml"
 UNIT = ROOT / "deploy" / "cvt-swarm-agent.service"
 
 
-def test_the_example_config_parses_to_its_settings() -> None:
-    config = config_from_args(parse_args(["--config", str(EXAMPLE)]))
+def _identity(tmp_path: Path) -> list[str]:
+    """Flags naming identity files that exist (the example's are on a companion computer)."""
+    flags = []
+    for flag in ("--tls-ca", "--tls-certificate", "--tls-key"):
+        path = tmp_path / flag[2:]
+        path.write_text("PEM")
+        path.chmod(0o600)
+        flags += [flag, str(path)]
+    return flags
+
+
+def test_the_example_config_names_its_identity() -> None:
+    args = parse_args(["--config", str(EXAMPLE)])
+    assert args.tls_ca == "/etc/cvt-swarm/ca.pem"
+    assert (args.tls_certificate, args.tls_key) == (
+        "/etc/cvt-swarm/robot3.pem", "/etc/cvt-swarm/robot3.key",
+    )  # fmt: skip
+    assert not args.insecure_plain_tcp
+
+
+def test_the_example_config_parses_to_its_settings(tmp_path: Path) -> None:
+    config = config_from_args(parse_args(["--config", str(EXAMPLE), *_identity(tmp_path)]))
     assert (config.robot, config.swarm, config.system_id) == (3, "field", 1)
     assert config.vehicle_url == "serial:/dev/ttyACM0:921600"
     assert config.inbox is InboxMode.DIRECT
@@ -27,14 +47,18 @@ def test_the_example_config_parses_to_its_settings() -> None:
     assert (config.geofence_margin_m, config.max_step_m) == (20.0, 15.0)
     assert (config.zenoh_timeout_s, config.vehicle_timeout_s) == (5.0, 3.0)
     assert config.zenoh.mode == "client"
-    assert config.zenoh.connect == ("tcp/192.168.1.10:7447",)
+    assert config.zenoh.connect == ("tls/192.168.1.10:7448",)
+    assert config.zenoh.tls is not None and not config.zenoh.insecure_plain_tcp
 
 
-def test_flags_win_over_the_file() -> None:
-    config = config_from_args(parse_args(["--config", str(EXAMPLE), "--id", "7", "--sysid", "8"]))
+def test_flags_win_over_the_file(tmp_path: Path) -> None:
+    ids = _identity(tmp_path)
+    config = config_from_args(
+        parse_args(["--config", str(EXAMPLE), "--id", "7", "--sysid", "8", *ids])
+    )
     assert (config.robot, config.system_id, config.swarm) == (7, 8, "field")
-    more = config_from_args(parse_args(["--config", str(EXAMPLE), "--connect", "tcp/h:1"]))
-    assert more.zenoh.connect == ("tcp/192.168.1.10:7447", "tcp/h:1")  # a list grows
+    more = config_from_args(parse_args(["--config", str(EXAMPLE), "--connect", "tls/h:1", *ids]))
+    assert more.zenoh.connect == ("tls/192.168.1.10:7448", "tls/h:1")  # a list grows
 
 
 def test_the_unit_starts_the_agent_on_the_example_config_path() -> None:

@@ -16,8 +16,8 @@ from agent.net import topics
 def test_a_refused_arm_is_reported_and_the_robot_stays_out(procs: Procs, endpoint: str) -> None:
     s = "refuse"
     port = free_udp_ports(1)[0]
-    zargs = ["--connect", endpoint]
-    procs.start("router", swarm("router", "--listen", endpoint))
+    zargs = ["--connect", endpoint, "--insecure-plain-tcp"]
+    procs.start("router", swarm("router", "--listen", endpoint, "--insecure-plain-tcp"))
     procs.start(
         "vehicles",
         [PY, "-m", "netsim.vehicle.main", "--positions", "[[10.0, 20.0]]", "--ports", str(port),

@@ -79,8 +79,8 @@ def test_garbage_everywhere_is_dropped_counted_and_survived(
     positions = tmp_path / "positions.json"
     positions.write_text(json.dumps([list(to_ned_m(tuple(p), scale_m)) for p in start]))
     ports = free_udp_ports(N)
-    zargs = ["--connect", endpoint]
-    procs.start("router", swarm("router", "--listen", endpoint))
+    zargs = ["--connect", endpoint, "--insecure-plain-tcp"]
+    procs.start("router", swarm("router", "--listen", endpoint, "--insecure-plain-tcp"))
     with client(endpoint) as session:
         status, stats, telemetry = Latest(), Latest(), Latest()
         alive: set[str] = set()

@@ -125,7 +125,7 @@ def test_agent_holds_position_when_the_vehicle_or_zenoh_goes_silent(
     spec = _mission()
     payload = encode_mission(spec)
     neighbour = initial_message(initial_state(1, spec.mission), (0.05, 0.05))
-    router = procs.start("router", swarm("router", "--listen", endpoint))
+    router = procs.start("router", swarm("router", "--listen", endpoint, "--insecure-plain-tcp"))
     vehicles = VehiclesConfig(initial_m=((0.0, 0.0),), base_port=0, zenoh=None,
                               time_mode=VehicleTime.REALTIME, rate_hz=20.0)  # fmt: skip
     with emulator_thread(vehicles) as emu, client(endpoint) as session:
@@ -152,6 +152,7 @@ def test_agent_holds_position_when_the_vehicle_or_zenoh_goes_silent(
         try:
             procs.start("agent", swarm(
                 "agent", "--id", "0", "--swarm", SWARM, "--direct", "--connect", endpoint,
+                "--insecure-plain-tcp",
                 "--vehicle", f"udpout:127.0.0.1:{proxy.port}",
                 "--zenoh-timeout-s", "1.0", "--vehicle-timeout-s", "1.0", "--arm",
             ))  # fmt: skip

@@ -34,7 +34,7 @@ from netsim.scenario.shipped import SCENARIO_DIR
 def test_agent_waits_for_the_router_then_works(procs: Procs, endpoint: str) -> None:
     s = "late"
     port = free_udp_ports(1)[0]
-    zargs = ["--connect", endpoint]
+    zargs = ["--connect", endpoint, "--insecure-plain-tcp"]
     procs.start(
         "vehicles",
         [PY, "-m", "netsim.vehicle.main", "--positions", "[[10.0, 20.0]]", "--ports", str(port),
@@ -46,7 +46,7 @@ def test_agent_waits_for_the_router_then_works(procs: Procs, endpoint: str) -> N
     )  # fmt: skip
     wait_for(lambda: "retrying with backoff" in procs.log("agent"), 30, "the agent's retry line")
     assert agent.poll() is None
-    procs.start("router", swarm("router", "--listen", endpoint))
+    procs.start("router", swarm("router", "--listen", endpoint, "--insecure-plain-tcp"))
     wait_for(lambda: "zenoh: connected" in procs.log("agent"), 30, "the agent to connect")
     assert procs.log("agent").count("retrying") == 1  # one line, not one per attempt
 
@@ -82,7 +82,8 @@ def _up_long(procs: Procs, endpoint: str, s: str, tmp_path: Path):
     up = procs.start(
         "up",
         swarm("up", "corridor", "-n", "10", "--realtime", "--period-s", "0.5", "--no-fault",
-              "--swarm", s, "--endpoint", endpoint, "--log-dir", str(tmp_path / "logs")),
+              "--swarm", s, "--endpoint", endpoint, "--insecure-plain-tcp",
+              "--log-dir", str(tmp_path / "logs")),
     )  # fmt: skip
     alive_keys: set[str] = set()
 

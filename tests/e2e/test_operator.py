@@ -26,7 +26,7 @@ CORRIDOR = SCENARIO_DIR / "corridor.toml"
 
 def _gs(s: str, endpoint: str, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run(
-        swarm("gs", *args, "--swarm", s, "--connect", endpoint),
+        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
         capture_output=True, text=True, timeout=timeout_s, cwd=ROOT,
     )  # fmt: skip
 
@@ -37,7 +37,8 @@ def _up(
     return procs.start(
         "up",
         swarm("up", str(CORRIDOR), "-n", str(n), "--no-fault", "--wait-start", "--json",
-              "--swarm", s, "--endpoint", endpoint, "--log-dir", str(tmp_path / "logs"),
+              "--swarm", s, "--endpoint", endpoint, "--insecure-plain-tcp",
+              "--log-dir", str(tmp_path / "logs"),
               "--positions-out", str(tmp_path / "positions.npy"), *args),
     )  # fmt: skip
 
@@ -245,8 +246,10 @@ def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
     ``mission load``; an agent that joins after ``start`` and ``pause`` gets the mission, its
     revision and the commands in force from the mission queryable, and acknowledges them."""
     s = "ops4"
-    procs.start("router", swarm("router", "--listen", endpoint))
-    procs.start("serve", swarm("gs", "serve", "--swarm", s, "--connect", endpoint))
+    procs.start("router", swarm("router", "--listen", endpoint, "--insecure-plain-tcp"))
+    procs.start(
+        "serve", swarm("gs", "serve", "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp")
+    )
     none = wait_for(
         lambda: (d := _gs(s, endpoint, "waypoint", "list", "--timeout", "2")).returncode == 2 and d,
         60,
@@ -273,12 +276,12 @@ def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
     procs.start(
         "vehicles",
         swarm("vehicles", "--positions", "[[10.0, 20.0]]", "--ports", str(port), "--realtime",
-              "--swarm", s, "--connect", endpoint),
+              "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
     )  # fmt: skip
     procs.start(
         "agent",
         swarm("agent", "--id", "0", "--swarm", s, "--vehicle", f"udpout:127.0.0.1:{port}",
-              "--connect", endpoint),
+              "--connect", endpoint, "--insecure-plain-tcp"),
     )  # fmt: skip
     table = wait_for(
         lambda: (t := _status(s, endpoint))["per_robot"][0]["phase"] == "paused" and t,

@@ -42,11 +42,14 @@ def test_live_server_advertises_and_serves_a_step(tmp_path: Path) -> None:
     procs = Procs(tmp_path)
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     try:
-        procs.start("router", [PY, "-m", "groundstation.launch.router", "--listen", ep])
+        procs.start(
+            "router",
+            [PY, "-m", "groundstation.launch.router", "--listen", ep, "--insecure-plain-tcp"],
+        )
         rec = procs.start(
             "recorder",
             [PY, "-m", "groundstation.record.recorder", "record", str(tmp_path / "live.mcap"),
-             "--swarm", SWARM, "--connect", ep, "--live", "0"],
+             "--swarm", SWARM, "--connect", ep, "--insecure-plain-tcp", "--live", "0"],
         )  # fmt: skip
         url = wait_for(
             lambda: re.search(r"live view on (ws://\S+)", procs.log("recorder")), 30.0, "live"
@@ -103,7 +106,7 @@ def test_a_taken_port_is_one_line_and_exit_2(tmp_path: Path) -> None:
         port = taken.getsockname()[1]
         done = subprocess.run(
             [PY, "-m", "groundstation.record.recorder", "record", str(tmp_path / "x.mcap"),
-             "--connect", "tcp/127.0.0.1:1", "--live", str(port)],
+             "--connect", "tcp/127.0.0.1:1", "--insecure-plain-tcp", "--live", str(port)],
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip
     assert done.returncode == 2

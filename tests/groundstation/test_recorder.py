@@ -42,8 +42,12 @@ def swarm_net(tmp_path: Path) -> Iterator[tuple[Procs, str, zenoh.Session]]:
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     session = None
     try:
-        procs.start("router", [PY, "-m", "groundstation.launch.router", "--listen", ep])
-        session = open_session(ZenohOptions("client", (ep,)), lambda _t: None, give_up_s=30.0)
+        procs.start(
+            "router",
+            [PY, "-m", "groundstation.launch.router", "--listen", ep, "--insecure-plain-tcp"],
+        )
+        options = ZenohOptions("client", (ep,), insecure_plain_tcp=True)
+        session = open_session(options, lambda _t: None, give_up_s=30.0)
         yield procs, ep, session
     finally:
         if session is not None:
@@ -64,6 +68,7 @@ def _start_recorder(procs: Procs, ep: str, session: zenoh.Session, path: Path) -
             SWARM,
             "--connect",
             ep,
+            "--insecure-plain-tcp",
         ],
     )
     assert wait_ready(session, SWARM, 30.0), procs.log("recorder")

@@ -444,7 +444,8 @@ def test_vehicles_process_serves_publishes_and_stops_on_sigterm(zenoh_router: st
         proc = subprocess.Popen(
             [sys.executable, "-c", code, "--positions", "[[1.0, 2.0], [3.0, 4.0]]",
              "--base-port", "0", "--period-s", "0.1", "--swarm", "t1",
-             "--stats-period-s", "0.2", "--start-offboard", "--connect", zenoh_router],
+             "--stats-period-s", "0.2", "--start-offboard", "--connect", zenoh_router,
+             "--insecure-plain-tcp"],
             cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
             start_new_session=True,
         )  # fmt: skip
