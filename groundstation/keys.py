@@ -78,6 +78,10 @@ class Keystore:
     def key(self, name: str) -> Path:
         return self.root / f"{name}.key"
 
+    def signing_key(self, vehicle: int) -> Path:
+        """The MAVLink 2 signing key shared by vehicle ``vehicle`` and its agent."""
+        return self.root / f"signing-{vehicle}.key"
+
     def names(self) -> list[str]:
         """The identities that have a certificate here (the authority's excluded)."""
         return sorted(p.stem for p in self.root.glob("*.pem") if p.stem != "ca")
@@ -248,6 +252,15 @@ def create_keystore(
     for name in SERVICES:
         issue(store, name, *((hosts, ips) if name == ROUTER else ((), ())), days=days)
     return store
+
+
+def create_signing_keys(store: Keystore, vehicles: Iterable[int]) -> None:
+    """A fresh MAVLink 2 signing key (32 random bytes, as 64 hex digits, 0600) per vehicle:
+    a vehicle accepts only frames signed by its own agent (agent.mavlink.signing)."""
+    for i in vehicles:
+        path = store.signing_key(i)
+        path.unlink(missing_ok=True)
+        _write_private(path, os.urandom(32).hex().encode() + b"\n")
 
 
 def revoke(store: Keystore, name: str) -> None:

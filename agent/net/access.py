@@ -19,7 +19,10 @@ subscription, a publication, a query, a reply, a liveliness token).
 
 Zenoh's matching (eclipse-zenoh 1.10): a rule applies to a message whose key expression its
 key expressions *include*, so a subscription to ``agent/*/tx`` needs a rule naming
-``agent/*/tx`` (or wider), not one per robot.
+``agent/*/tx`` (or wider), not one per robot.  The router also tells a client of the
+subscribers that match what it publishes (a declaration, egress), and a client that is not
+told drops its own puts: every identity is told of every declaration of its swarm
+(:attr:`Grants.routes`; measured: without it robot i's ``tx`` never left robot i).
 """
 
 from __future__ import annotations
@@ -42,6 +45,9 @@ class Grants:
     serve: tuple[str, ...] = ()  #: answer queries on (a queryable)
     tokens: tuple[str, ...] = ()  #: declare liveliness tokens on
     watch: tuple[str, ...] = ()  #: watch liveliness (subscriber, query) on
+    #: be told of others' subscribers and queryables on: a publisher that is not sends
+    #: nothing (Zenoh's writer-side filtering: the router declares matching subscribers)
+    routes: tuple[str, ...] = ()
 
 
 ROUTER_SUBJECT = "router"
@@ -61,6 +67,7 @@ def roles(
     publisher/subscriber table is to replace its body."""
     s = swarm
     everything = f"swarm/{s}/**"
+    told = (everything,)
     table: dict[str, Grants] = {}
     for i in robots:
         table[f"robot{i}"] = Grants(
@@ -70,6 +77,7 @@ def roles(
                        topics.clock(s), topics.tx_all(s) if direct else topics.rx(s, i)),
             query=(topics.mission(s),),
             tokens=(topics.alive(s, "agent", i),),
+            routes=told,
         )  # fmt: skip
     table["ground"] = Grants(  # the mission server, the monitor of swarm up, the operator CLI
         put=(topics.mission(s), f"swarm/{s}/agent/*/mission", f"swarm/{s}/cmd/*",
@@ -78,6 +86,7 @@ def roles(
         query=(topics.mission(s), topics.operator(s)),
         serve=(topics.mission(s), topics.operator(s)),
         watch=(f"swarm/{s}/alive/**",),
+        routes=told,
     )  # fmt: skip
     table["relay"] = Grants(  # the range-gated relay and the lockstep clock (netsim.radio)
         put=(topics.rx_all(s), topics.relay_done(s), topics.relay_stats(s), topics.clock(s)),
@@ -86,20 +95,23 @@ def roles(
         query=(topics.mission(s),),
         tokens=(topics.alive(s, "netsim", 0), topics.alive(s, "clock", 0)),
         watch=(topics.alive_all(s, "agent"),),
+        routes=told,
     )  # fmt: skip
     table["vehicles"] = Grants(  # the emulator: the only source of the simulated truth
         put=(topics.truth(s), f"swarm/{s}/vehicles/stats"),
         tokens=(topics.alive_all(s, "vehicle"),),
+        routes=told,
     )
     table["recorder"] = Grants(
         subscribe=(everything,),
         query=(topics.mission(s),),
         tokens=(topics.alive(s, "recorder", 0),),
         watch=(f"swarm/{s}/alive/**",),
+        routes=told,
     )
     table[ROUTER_SUBJECT] = Grants(
         put=(everything,), subscribe=(everything,), query=(everything,), serve=(everything,),
-        tokens=(everything,), watch=(everything,),
+        tokens=(everything,), watch=(everything,), routes=told,
     )  # fmt: skip
     return {name: grants for name, grants in table.items() if name not in revoked}
 
@@ -117,6 +129,7 @@ _RULES = (
     ("tokens", ("liveliness_token",), "ingress"),
     ("watch", ("declare_liveliness_subscriber", "liveliness_query"), "ingress"),
     ("watch", ("liveliness_token", "reply"), "egress"),
+    ("routes", ("declare_subscriber", "declare_queryable"), "egress"),
 )
 
 

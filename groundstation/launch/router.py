@@ -54,6 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, on_signal)
+    zenoh.try_init_log_from_env()  # RUST_LOG=zenoh=debug shows, e.g., what the ACL denies
     try:
         session = zenoh.open(zenoh_config(options))
     except zenoh.ZError as exc:

@@ -12,6 +12,12 @@ Exit code: 0 mission success, 1 mission failure (or a child that crashed, or a s
 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child; a child that dies on its own
 brings the rest down; children also get SIGTERM from the kernel if this process dies
 (PR_SET_PDEATHSIG), so none is left behind.
+
+Secure by default (docs/security.md): a throwaway keystore per run (``LOG_DIR/keys``, or
+``--keystore DIR``): every process connects with its own certificate over mutual TLS, the
+router enforces the access control generated for this swarm (agent.net.access), and every
+vehicle requires MAVLink 2 signing with its own key, shared only with its agent.
+``--insecure-plain-tcp`` runs the old way: plain TCP, no access control, no signing.
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from agent.core.units import to_ned_m, vehicle_roundtrip
 from agent.net import topics
 from agent.net.events import WakeQueue, sample_callback
 from agent.net.topics import Ack, Command, encode_ack, encode_command
-from agent.net.zenoh_config import ZenohOptions, open_session
+from agent.net.zenoh_config import TlsFiles, ZenohOptions, ZenohSetupError, check, open_session
 from groundstation.analysis.summary import format_summary
 from groundstation.args import UsageError, eta, robot_count, scenario_path, step_count
 from groundstation.launch.supervisor import Child, Supervisor
@@ -109,6 +115,8 @@ class UpConfig:
     record: Path | None = None  #: ``--record``: an MCAP file (groundstation.record.recorder)
     live: int | None = None  #: ``--live``: the recorder's Foxglove WebSocket port
     wait_start: bool = False  #: ``--wait-start``: the mission goes out at ``swarm gs start``
+    insecure: bool = False  #: ``--insecure-plain-tcp``: no TLS, no access control, no signing
+    keystore: Path | None = None  #: ``--keystore``: use these identities (default: make some)
 
 
 def build_config(args: argparse.Namespace) -> UpConfig:
@@ -169,7 +177,15 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         raise UsageError(f"--record: no such folder {args.record.parent}")
     if args.live is not None and args.record is None:
         raise UsageError("--live serves the recorder's channels: it needs --record FILE")
-    endpoint = args.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
+    insecure = args.insecure_plain_tcp
+    endpoint = args.endpoint or f"{'tcp' if insecure else 'tls'}/127.0.0.1:{free_tcp_port()}"
+    try:
+        check(ZenohOptions("client", (endpoint,), insecure_plain_tcp=insecure))
+    except ZenohSetupError as exc:
+        if insecure or not endpoint.startswith("tls/"):
+            raise UsageError(f"--endpoint: {exc}") from None
+    if args.keystore is not None and insecure:
+        raise UsageError("--keystore is for TLS: not with --insecure-plain-tcp")
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
     relay_args: list[str] = [] if args.unpaced else ["--paced"]
@@ -213,6 +229,8 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         record=args.record,
         live=args.live,
         wait_start=args.wait_start,
+        insecure=insecure,
+        keystore=args.keystore,
     )
 
 
@@ -236,23 +254,84 @@ class Outcome:
     report: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Security:
+    """The identities of one run: each process's Zenoh flags, the vehicles' signing keys."""
+
+    endpoint: str  #: the router's
+    store: Any  #: groundstation.keys.Keystore, or None: --insecure-plain-tcp
+    acl: Path | None = None
+
+    def zargs(self, name: str) -> list[str]:
+        """The Zenoh flags of the client process that is ``name``: the router, its identity."""
+        return ["--connect", self.endpoint, *self.identity(name)]
+
+    def identity(self, name: str) -> list[str]:
+        """The identity flags of the process that is ``name``."""
+        if self.store is None:
+            return ["--insecure-plain-tcp"]
+        return ["--tls-ca", str(self.store.ca_certificate),
+                "--tls-certificate", str(self.store.certificate(name)),
+                "--tls-key", str(self.store.key(name))]  # fmt: skip
+
+    def tls(self, name: str) -> TlsFiles | None:
+        if self.store is None:
+            return None
+        store = self.store
+        return TlsFiles(store.ca_certificate, store.certificate(name), store.key(name))
+
+    def signing(self, vehicle: int | str) -> list[str]:
+        """``--signing-key`` of a vehicle (``{i}``: the emulator, one key per vehicle)."""
+        if self.store is None:
+            return []
+        return ["--signing-key", str(self.store.root / f"signing-{vehicle}.key")]
+
+
+def make_security(config: UpConfig, log: Any) -> Security:
+    """Insecure: nothing.  Else the keystore (made in LOG_DIR/keys unless --keystore), a
+    signing key per vehicle, and this swarm's access control (LOG_DIR/access_control.json)."""
+    if config.insecure:
+        return Security(config.endpoint, None)
+    from agent.net.access import access_control, roles
+    from groundstation.keys import Keystore, create_keystore, create_signing_keys, robots_of
+
+    n = config.spec.n
+    if config.keystore is None:
+        store = create_keystore(config.log_dir / "keys", n)
+    else:
+        store = Keystore(config.keystore)
+        missing = sorted(set(range(n)) - set(robots_of(store)))
+        if missing:
+            raise UsageError(f"--keystore {store.root}: no identity for robots {missing}")
+    create_signing_keys(store, range(n))
+    table = roles(config.spec.swarm, range(n), direct=config.direct, revoked=store.revoked())
+    acl = config.log_dir / "access_control.json"
+    acl.write_text(json.dumps(access_control(table), indent=1))
+    log(
+        f"up: TLS + access control, keystore {store.root} (operator: swarm gs ... "
+        f"--connect {config.endpoint} --tls-ca {store.ca_certificate} "
+        f"--tls-certificate {store.certificate('ground')} --tls-key {store.key('ground')})"
+    )
+    return Security(config.endpoint, store, acl)
+
+
 def run(config: UpConfig, log: Any) -> Outcome:
     """The whole run: the ground side, the simulated world, the robots, the supervision loop
     until the end, the stop; every child and Zenoh entity is gone when it returns or raises."""
     spec = config.spec
     ep = config.endpoint
-    zargs = ["--connect", ep]
+    sec = make_security(config, log)
     sup = Supervisor(config.log_dir, log)
     session = None
     keep: list[Any] = []
     q = WakeQueue()
     try:
-        session = _start_router(config, sup, log)
+        session = _start_router(config, sup, sec, log)
         s = spec.swarm
-        recorder = _start_recorder(config, sup, session, s, zargs, log)
+        recorder = _start_recorder(config, sup, session, s, sec.zargs("recorder"), log)
         server = _serve_mission(config, session, q, keep, log)
-        ports = _start_world(config, sup, zargs)
-        agents = _start_agents(config, sup, ports, zargs)
+        ports = _start_world(config, sup, sec)
+        agents = _start_agents(config, sup, ports, sec)
         ack_pub = session.declare_publisher(
             topics.ground_ack(s), congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -277,13 +356,21 @@ def run(config: UpConfig, log: Any) -> Outcome:
         q.close()
 
 
-def _start_router(config: UpConfig, sup: Supervisor, log: Any) -> zenoh.Session:
-    """The embedded Zenoh router as a child, and this process's session to it."""
+def _start_router(config: UpConfig, sup: Supervisor, sec: Security, log: Any) -> zenoh.Session:
+    """The embedded Zenoh router as a child (its identity and this swarm's access control),
+    and this process's session to it (the ground station's identity)."""
     ep = config.endpoint
-    sup.start("router", None, [sys.executable, "-m", "groundstation.launch.router", "--listen", ep])
-    return open_session(
-        ZenohOptions("client", (ep,)), lambda text: log(f"up: {text}"), give_up_s=30.0
+    acl = [] if sec.acl is None else ["--access-control", str(sec.acl)]
+    sup.start(
+        "router",
+        None,
+        [sys.executable, "-m", "groundstation.launch.router", "--listen", ep,
+         *sec.identity("router"), *acl],
+    )  # fmt: skip
+    ground = ZenohOptions(
+        "client", (ep,), tls=sec.tls("ground"), insecure_plain_tcp=config.insecure
     )
+    return open_session(ground, lambda text: log(f"up: {text}"), give_up_s=30.0)
 
 
 def _serve_mission(
@@ -310,7 +397,7 @@ def _serve_mission(
     return server
 
 
-def _start_world(config: UpConfig, sup: Supervisor, zargs: list[str]) -> list[int]:
+def _start_world(config: UpConfig, sup: Supervisor, sec: Security) -> list[int]:
     """The simulated world: the vehicle emulator (at the deployment's positions) and, unless
     ``--direct``, the relay.  Returns the vehicles' UDP ports, by robot index."""
     spec = config.spec
@@ -326,20 +413,20 @@ def _start_world(config: UpConfig, sup: Supervisor, zargs: list[str]) -> list[in
         None,
         [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
          "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
-         "--swarm", s, *config.vehicle_args, *zargs],
+         "--swarm", s, *config.vehicle_args, *sec.signing("{i}"), *sec.zargs("vehicles")],
     )  # fmt: skip
     if not config.direct:
         sup.start(
             "netsim",
             None,
             [py, "-m", "netsim.radio.relay", "--swarm", s, "--step-deadline-s",
-             repr(config.step_timeout_s), *config.relay_args, *zargs],
+             repr(config.step_timeout_s), *config.relay_args, *sec.zargs("relay")],
         )  # fmt: skip
     return ports
 
 
 def _start_agents(
-    config: UpConfig, sup: Supervisor, ports: list[int], zargs: list[str]
+    config: UpConfig, sup: Supervisor, ports: list[int], sec: Security
 ) -> dict[int, Child]:
     """The N robots, agent i on vehicle port ``ports[i]``; returns them by index."""
     py = sys.executable
@@ -351,7 +438,8 @@ def _start_agents(
             [py, "-m", "agent.main", "--id", str(i), "--swarm", s,
              "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
              "--step-timeout-s", repr(config.step_timeout_s), "--arm",
-             *(["--direct"] if config.direct else []), *zargs],
+             *(["--direct"] if config.direct else []), *sec.signing(i),
+             *sec.zargs(f"robot{i}")],
             nice=config.agent_nice,
         )  # fmt: skip
     return {c.index: c for c in sup.children if c.role == "agent" and c.index is not None}
@@ -623,7 +711,19 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--step-timeout-s", type=float, default=5.0)
     up.add_argument("--stall-s", type=float, default=60.0)
     up.add_argument("--swarm", help="swarm id (default up<pid>)")
-    up.add_argument("--endpoint", help="router endpoint (default tcp/127.0.0.1:<free port>)")
+    up.add_argument("--endpoint", help="router endpoint (default tls/127.0.0.1:<free port>)")
+    up.add_argument(
+        "--insecure-plain-tcp",
+        action="store_true",
+        help="INSECURE: plain TCP, no certificates, no access control, no MAVLink signing "
+        "(anyone on the machine can command the swarm)",
+    )
+    up.add_argument(
+        "--keystore",
+        type=Path,
+        metavar="DIR",
+        help="identities from `swarm keys init` (default: a throwaway one in the log folder)",
+    )
     up.add_argument("--log-dir", type=Path, help="children's logs (default a temp folder)")
     up.add_argument("--out", type=Path, help="folder for the per-step CSV")
     up.add_argument("--positions-out", type=Path, help="per-step true positions (.npy)")
