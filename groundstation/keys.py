@@ -246,6 +246,7 @@ def create_keystore(
     """A new keystore: an authority, robots ``0..robots-1`` and the services
     (:data:`SERVICES`); the router's certificate also names ``hosts`` and ``ips``."""
     store = Keystore(root)
+    _names_for(ROUTER, hosts, ips)  # a bad --ip refused before anything is written
     create_authority(store, days)
     for i in range(robots):
         issue(store, robot_name(i), days=days)

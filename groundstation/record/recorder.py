@@ -683,13 +683,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if not SWARM_ID.fullmatch(args.swarm):
             raise UsageError(f"--swarm: not a valid swarm id: {args.swarm!r}")
-        options = options_from_args(args)
         meta = dict(_key_value(text) for text in args.meta)
         if args.live is not None and not 0 <= args.live <= 65535:
             raise UsageError(f"--live: not a port: {args.live}")
         if args.live is not None and args.no_derived:
             raise UsageError("--live serves the derived channels: not with --no-derived")
         live = None if args.live is None else (args.live_host, args.live)
+        options = options_from_args(args)  # after the flags of its own: those are named first
         return _run_record(args.file, args.swarm, options, not args.no_derived, meta, live)
     except (UsageError, ZenohSetupError) as exc:
         print(f"swarm gs: {exc}", file=sys.stderr)

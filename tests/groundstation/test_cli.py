@@ -78,6 +78,9 @@ def test_sim_failure_exits_1(short: Path, tmp_path: Path) -> None:
     )
 
 
+TLS_FILES = ["--tls-ca", "a", "--tls-certificate", "b", "--tls-key", "c"]
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
@@ -90,7 +93,11 @@ def test_sim_failure_exits_1(short: Path, tmp_path: Path) -> None:
         (["up", "corridor", "--live", "8765"], "--live"),
         (["gs", "record", "x.mcap", "--live", "70000"], "--live"),
         (["gs", "report", "x.mcap"], "x.mcap"),
-        (["gs", "record", "x.mcap", "--meta", "seed=one"], "seed"),
+        (["gs", "record", "x.mcap", "--meta", "seed=one", "--insecure-plain-tcp"], "seed"),
+        (["gs", "record", "x.mcap"], "--tls-ca"),  # secure by default: no identity, no link
+        (["gs", "status", "--connect", "tcp/127.0.0.1:1"], "--insecure-plain-tcp"),
+        (["agent", "--id", "0", "--tls-ca", "ca.pem"], "go together"),
+        (["router", "--listen", "tls/127.0.0.1:1", *TLS_FILES], "no such file"),
         (["gs", "record", "x.mcap", "--meta", "seed"], "KEY=VALUE"),
     ],
 )

@@ -1,0 +1,268 @@
+"""Authentication and access control with real processes (docs/security.md): a router with
+mutual TLS and the generated access control, clients holding keystore identities (or none,
+or foreign ones), and ``swarm up`` under attack by a compromised robot.
+
+Absence without a timed wait: a client's samples reach a subscriber in the order it sent
+them (one link, one priority), so once an allowed *sentinel* sent last has arrived, every
+forbidden message sent before it would have arrived too."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import socket
+import subprocess
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+from harness import ROOT, Procs, client, free_tcp_port, swarm, wait_for
+
+from agent.codec.wire import Tick, encode_tick
+from agent.net import topics
+from agent.net.access import access_control, roles
+from agent.net.zenoh_config import TlsFiles, ZenohOptions, open_session
+from groundstation.keys import Keystore, create_keystore
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.simulator import SimConfig, run
+
+S = "sec"
+ROBOTS = 5
+
+
+def identity(store: Keystore, name: str) -> TlsFiles:
+    return TlsFiles(store.ca_certificate, store.certificate(name), store.key(name))
+
+
+@pytest.fixture
+def keystore(tmp_path: Path) -> Keystore:
+    return create_keystore(tmp_path / "keys", ROBOTS)
+
+
+@pytest.fixture
+def router(procs: Procs, keystore: Keystore, tmp_path: Path) -> Iterator[tuple[str, Procs]]:
+    """``swarm router`` with TLS and swarm S's access control; yields its endpoint."""
+    acl = tmp_path / "acl.json"
+    acl.write_text(json.dumps(access_control(roles(S, range(ROBOTS)))))
+    port = free_tcp_port()
+    me = identity(keystore, "router")
+    p = procs.start(
+        "router",
+        swarm("router", "--listen", f"tls/127.0.0.1:{port}", "--tls-ca", str(me.ca),
+              "--tls-certificate", str(me.certificate), "--tls-key", str(me.key),
+              "--access-control", str(acl)),
+    )  # fmt: skip
+    wait_for(lambda: "router: ready" in procs.log("router"), 30, "the router")
+    yield f"tls/127.0.0.1:{port}", procs
+    assert p.poll() is None, procs.log("router")  # it survived whatever the test did
+
+
+def _open(endpoint: str, config_items: dict[str, object]) -> zenoh.Session:
+    """A raw Zenoh client (not through our checks: attackers do not use them)."""
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    for key, value in config_items.items():
+        config.insert_json5(key, json.dumps(value))
+    return zenoh.open(config)
+
+
+def test_no_certificate_or_another_authority_cannot_connect(
+    router: tuple[str, Procs], keystore: Keystore, tmp_path: Path
+) -> None:
+    endpoint, _ = router
+    ca = str(keystore.ca_certificate)
+    with pytest.raises(zenoh.ZError):  # trusts our router, but has no certificate to show
+        _open(endpoint, {"transport/link/tls/root_ca_certificate": ca})
+    with pytest.raises(zenoh.ZError):  # plain TCP to the TLS port
+        _open(endpoint.replace("tls/", "tcp/"), {})
+    other = create_keystore(tmp_path / "other", ROBOTS)  # a robot3 of somebody else's CA
+    for trusted in (other.ca_certificate, keystore.ca_certificate):
+        with pytest.raises(zenoh.ZError):
+            _open(endpoint, {
+                "transport/link/tls/root_ca_certificate": str(trusted),
+                "transport/link/tls/enable_mtls": True,
+                "transport/link/tls/connect_certificate": str(other.certificate("robot3")),
+                "transport/link/tls/connect_private_key": str(other.key("robot3")),
+            })  # fmt: skip
+    with client(endpoint, identity(keystore, "robot3")):  # the genuine one does
+        pass
+
+
+class Seen:
+    """Keys of the samples a subscriber got, in order."""
+
+    def __init__(self) -> None:
+        self.keys: list[str] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.keys.append(str(sample.key_expr))
+
+    def has(self, key: str) -> bool:
+        with self.lock:
+            return key in self.keys
+
+
+def test_robot3_cannot_speak_for_others_command_or_load_a_mission(
+    router: tuple[str, Procs], keystore: Keystore
+) -> None:
+    endpoint, _ = router
+    asked: list[str] = []
+    with (
+        client(endpoint, identity(keystore, "ground")) as ground,
+        client(endpoint, identity(keystore, "relay")) as relay,
+        client(endpoint, identity(keystore, "robot3")) as robot3,
+        client(endpoint, identity(keystore, "robot3")) as ear,  # not robot3's local delivery
+    ):
+        seen, heard, alive = Seen(), Seen(), Seen()
+        keep = [
+            ground.declare_subscriber(f"swarm/{S}/**", seen),
+            ground.liveliness().declare_subscriber(f"swarm/{S}/alive/**", alive),
+            ground.declare_queryable(topics.operator(S), lambda q: asked.append(str(q.key_expr))),
+            ear.declare_subscriber(topics.rx(S, 4), heard),  # someone else's radio
+            ear.declare_subscriber(f"swarm/{S}/**", heard),  # everything
+            ear.declare_subscriber(topics.rx(S, 3), heard),  # its own
+        ]
+        forged = [topics.tx(S, 4), topics.telemetry(S, 4), topics.status(S, 4),
+                  topics.agent_ack(S, 4), topics.cmd(S, "stop"), topics.cmd(S, "abort"),
+                  topics.cmd(S, "pause"), topics.mission(S), topics.agent_mission(S, 4),
+                  topics.truth(S), topics.clock(S), topics.ground_ack(S), topics.rx(S, 4),
+                  topics.relay_stats(S), topics.operator(S)]  # fmt: skip
+        for key in forged:
+            robot3.put(key, b"forged")
+        robot3.put(topics.tx(S, 3), b"sentinel")  # its own key: allowed
+        wait_for(lambda: seen.has(topics.tx(S, 3)), 10, "robot 3's own tx")
+        assert seen.keys == [topics.tx(S, 3)]
+
+        keep.append(robot3.liveliness().declare_token(topics.alive(S, "agent", 4)))
+        keep.append(robot3.liveliness().declare_token(topics.alive(S, "agent", 3)))
+        wait_for(lambda: alive.has(topics.alive(S, "agent", 3)), 10, "robot 3's token")
+        assert alive.keys == [topics.alive(S, "agent", 3)]
+
+        # loading a mission is a query of the mission server: it never reaches it
+        replies = list(robot3.get(topics.operator(S), payload=b'{"op": "abort"}', timeout=2.0))
+        assert [r for r in replies if r.ok is not None] == [] and asked == []
+        ground_replies = list(ground.get(topics.operator(S), payload=b"{}", timeout=2.0))
+        assert asked == [topics.operator(S)]  # the same query from the ground station does
+        assert ground_replies == [] or all(r.ok is None for r in ground_replies)
+
+        # it hears its own rx only
+        relay.put(topics.rx(S, 4), b"not for robot 3")
+        relay.put(topics.rx(S, 3), b"for robot 3")
+        wait_for(lambda: heard.has(topics.rx(S, 3)), 10, "robot 3's rx")
+        assert set(heard.keys) == {topics.rx(S, 3)}  # (once per matching local subscriber)
+        for entity in keep:
+            entity.undeclare()
+
+
+def test_garbage_on_the_tls_listener_does_not_crash_the_router(
+    router: tuple[str, Procs], keystore: Keystore
+) -> None:
+    endpoint, procs = router
+    port = int(endpoint.rsplit(":", 1)[1])
+    rng = random.Random(12)
+    idle = socket.create_connection(("127.0.0.1", port))  # opened, never speaks
+    try:
+        for round_ in range(40):
+            with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+                if round_ % 4 == 0:  # a TLS record header announcing a huge ClientHello
+                    s.sendall(b"\x16\x03\x01\xff\xff\x01\xff\xff\xff" + rng.randbytes(512))
+                elif round_ % 4 == 1:  # a handshake record full of noise
+                    s.sendall(b"\x16\x03\x03\x00\x40" + rng.randbytes(64))
+                elif round_ % 4 == 2:
+                    s.sendall(rng.randbytes(rng.randrange(1, 65536)))
+                # round_ % 4 == 3: connect and close at once
+        with (
+            client(endpoint, identity(keystore, "ground")) as ground,
+            client(endpoint, identity(keystore, "robot1")) as robot1,
+        ):
+            seen = Seen()
+            sub = ground.declare_subscriber(topics.tx(S, 1), seen)
+            wait_for(
+                lambda: robot1.put(topics.tx(S, 1), b"x") or seen.has(topics.tx(S, 1)),
+                30,
+                "a sample through the router after the garbage",
+                poll_s=0.2,
+            )
+            sub.undeclare()
+    finally:
+        idle.close()
+    assert procs.started[0].poll() is None, procs.log("router")
+
+
+def _simulated(n: int, max_steps: int, scale_m: float) -> tuple[dict, np.ndarray]:
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+    config = SimConfig(
+        sc.trajectory, sc.mission_params(n=n), seed=sc.seed, fault=None, max_steps=max_steps,
+        cvt_tolerance=sc.cvt_tolerance, vehicle_scale_m=scale_m,
+    )  # fmt: skip
+    result = run(config)
+    return result.summary(), np.array(result.positions)
+
+
+def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
+    procs: Procs, keystore: Keystore, tmp_path: Path
+) -> None:
+    """``swarm up`` (secure by default) with the test's keystore; once step 3 is ticked, a
+    client holding robot 3's identity forges every command, a mission, other robots' and
+    services' keys, a clock jump and an operator abort.  Refused at the router: the run
+    ends exactly as the simulator's (positions bit for bit)."""
+    n, steps, scale_m = 4, 12, 211.5
+    port = free_tcp_port()
+    endpoint = f"tls/127.0.0.1:{port}"
+    out = tmp_path / "positions.npy"
+    up = procs.start(
+        "up",
+        swarm("up", "corridor", "-n", str(n), "--no-fault", "--max-steps", str(steps),
+              "--scale-m", repr(scale_m), "--swarm", S, "--keystore", str(keystore.root),
+              "--endpoint", endpoint, "--json", "--positions-out", str(out),
+              "--log-dir", str(tmp_path / "logs")),
+    )  # fmt: skip
+    ticks: list[int] = []
+    options = ZenohOptions("client", (endpoint,), tls=identity(keystore, "robot3"))
+    attacker = open_session(options, lambda _t: None, give_up_s=60.0)
+    try:
+        from agent.codec.wire import decode_tick
+
+        sub = attacker.declare_subscriber(
+            topics.clock(S), lambda s: ticks.append(decode_tick(s.payload.to_bytes()).step)
+        )
+        wait_for(lambda: any(k >= 3 for k in ticks), 120, "step 3 of the mission", poll_s=0.05)
+        stop = topics.encode_command(topics.Command("stop", "forged"))
+        for name in ("abort", "pause", "stop"):
+            attacker.put(topics.cmd(S, name), stop.replace(b'"stop"', f'"{name}"'.encode()))
+        attacker.put(topics.clock(S), encode_tick(Tick(max(ticks) + 1000)))
+        attacker.put(topics.ground_ack(S), topics.encode_ack(topics.Ack(10**6, (0, 1, 2))))
+        attacker.put(topics.mission(S), b"forged mission")
+        attacker.put(topics.agent_mission(S, 1), b"forged waypoints")
+        attacker.put(topics.tx(S, 2), b"forged tx")
+        attacker.put(topics.truth(S), b"forged truth")
+        list(attacker.get(topics.operator(S), payload=b'{"op": "abort"}', timeout=1.0))
+        sub.undeclare()
+    finally:
+        attacker.close()
+    code = procs.exit_code(up, 240)
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    expected, positions = _simulated(n, steps, scale_m)
+    assert summary == expected  # (12 steps: short of the final CVT, in both)
+    assert code == (0 if expected["success"] else 1), procs.log("up")
+    assert np.array_equal(np.load(out), positions, equal_nan=True)
+    assert "TLS + access control" in procs.log("up")
+
+
+def test_swarm_up_refuses_plain_tcp_unless_told(tmp_path: Path) -> None:
+    done = subprocess.run(
+        swarm("up", "corridor", "-n", "2", "--endpoint", "tcp/127.0.0.1:1"),
+        capture_output=True, text=True, cwd=ROOT, timeout=120,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert "--insecure-plain-tcp" in done.stderr and len(done.stderr.strip().splitlines()) == 1
