@@ -139,11 +139,10 @@ def run_up(args: list[str], timeout_s: float) -> tuple[dict[str, Any], dict[str,
         return json.loads(out), json.loads(report.read_text()), sampler
 
 
-def realtime(n: int, period_s: float, steps: int) -> dict[str, Any]:
-    summary, report, sampler = run_up(
-        ["-n", str(n), "--realtime", "--period-s", repr(period_s), "--max-steps", str(steps)],
-        timeout_s=120 + 3 * steps * period_s + n,
-    )
+def realtime(n: int, period_s: float, steps: int, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """One realtime run; ``extra``: more flags of ``swarm up``."""
+    flags = ["-n", str(n), "--realtime", "--period-s", repr(period_s), "--max-steps", str(steps)]
+    summary, report, sampler = run_up([*flags, *extra], timeout_s=120 + 3 * steps * period_s + n)
     totals: dict[str, int] = {}
     for status in report["agent_status"].values():
         for key, value in status["counters"].items():
@@ -170,9 +169,9 @@ def realtime(n: int, period_s: float, steps: int) -> dict[str, Any]:
     }
 
 
-def lockstep(n: int, paced: bool) -> dict[str, Any]:
+def lockstep(n: int, paced: bool, extra: tuple[str, ...] = ()) -> dict[str, Any]:
     summary, report, _ = run_up(
-        ["-n", str(n), "--lockstep", *([] if paced else ["--unpaced"])], timeout_s=600
+        ["-n", str(n), "--lockstep", *([] if paced else ["--unpaced"]), *extra], timeout_s=600
     )
     relay = report["relay"]
     return {

@@ -154,9 +154,13 @@ def open_transport(endpoint: Endpoint, log: Log) -> Transport:
 
 
 class UdpTransport:
-    """One UDP socket.  ``udpout`` sends to HOST:PORT; ``udpin`` binds HOST:PORT (without
-    SO_REUSEADDR, so a port in use fails instead of being shared) and answers the address
-    :meth:`heard_from` names (the link calls it for every valid message)."""
+    """One UDP socket, pinned to its vehicle (docs/security.md, MAVLink injection).
+    ``udpout`` sends to HOST:PORT and is *connected* to it, so the kernel drops datagrams
+    from any other address (and picks the interface of the route to the vehicle).
+    ``udpin`` binds HOST:PORT (without SO_REUSEADDR, so a port in use fails instead of being
+    shared) and answers the first address :meth:`heard_from` names (the link calls it for
+    every valid message); it then connects to that address and never follows another
+    sender: a forged HEARTBEAT from elsewhere cannot redirect the link."""
 
     stream = False
 
@@ -173,6 +177,7 @@ class UdpTransport:
                 )
                 host, port = info[0][4][:2]  # AF_INET: (host, port)
                 self._peer = (str(host), int(port))
+                self._sock.connect(self._peer)
             self._sock.setblocking(False)
         except OSError:
             self._sock.close()
@@ -185,14 +190,15 @@ class UdpTransport:
         return pending_datagrams(self._sock)
 
     def heard_from(self, address: Address) -> None:
-        if self._listen:
+        if self._listen and self._peer is None:
             self._peer = address
+            self._sock.connect(address)  # from now on the kernel drops everyone else's
 
     def send(self, frame: bytes) -> bool:
         if self._peer is None:
             return False
         try:
-            self._sock.sendto(frame, self._peer)
+            self._sock.send(frame)
             return True
         except (BlockingIOError, InterruptedError):
             return False  # a full socket buffer drops the datagram, as the network would

@@ -20,6 +20,7 @@ class Counters:
     mission_malformed: int = 0
     mission_rejected: int = 0  #: valid, but not for this swarm / robot, or a second mission
     cmd_malformed: int = 0
+    cmd_stale: int = 0  #: operator commands older than a newer one they would undo (replays)
     timeouts_rx: int = 0  #: lockstep: stepped without the rx batch (deadline)
     timeouts_position: int = 0  #: stepped on an older vehicle position (deadline)
     skipped_steps: int = 0  #: lockstep: ticks jumped over; realtime: periods missed

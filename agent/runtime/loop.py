@@ -347,6 +347,9 @@ class AgentRuntime:
         if self.orders is None:  # Zenoh may hand it over before the mission sent ahead of it
             self._early_commands.append(command)
             return
+        if self.orders.stale(command):  # an older pause replayed after a resume, ...
+            self.counters.cmd_stale += 1
+            return
         if command.name == "start" and isinstance(self.pacer, RealtimePacer):
             self.pacer.command_start(command.at_unix_s, now_s)
         ack = self.orders.on_command(command)

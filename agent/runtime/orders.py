@@ -10,7 +10,7 @@ Pure: no clock, no I/O.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from agent.codec.control import ControlError
 from agent.core.plan import Plan, merge
@@ -32,6 +32,18 @@ class Orders:
     flood_until: int | None = None
     refused: int = -1  #: the newest revision refused (acknowledged once, not per hearing)
     last_cmd_id: int | None = None  #: the newest operator command taken (status reports it)
+    #: the newest command id taken per group of commands that undo each other (pause and
+    #: resume are one), so an older one replayed later cannot undo a newer one
+    newest: dict[str, int] = field(default_factory=dict)
+
+    def stale(self, command: Command) -> bool:
+        """Whether ``command`` is older than one taken since that it would undo (a replay, or
+        a late duplicate): dropped, counted, not acknowledged.  The same id again is not
+        stale (the mission server's standing commands repeat it to late joiners)."""
+        group = _GROUP.get(command.name)
+        if command.id is None or group is None:
+            return False
+        return command.id < self.newest.get(group, -1)
 
     def on_command(self, command: Command) -> AgentAck | None:
         """Take an operator command in; its acknowledgement (None for ``stop``)."""
@@ -39,6 +51,9 @@ class Orders:
         ok, reason = True, ""
         if command.id is not None:
             self.last_cmd_id = max(command.id, self.last_cmd_id or 0)
+            group = _GROUP.get(name)
+            if group is not None:
+                self.newest[group] = max(command.id, self.newest.get(group, -1))
         if self.aborted and name in ("start", "pause", "resume"):
             ok, reason = False, "the mission was aborted"
         elif name == "pause":
@@ -75,6 +90,10 @@ class Orders:
     def flooded_plan(self, step: int) -> Plan | None:
         """The plan to put on the broadcast of ``step``, or None."""
         return self.plan if self.flood_until is not None and step <= self.flood_until else None
+
+
+#: operator commands that undo each other share a group (Orders.stale)
+_GROUP = {"pause": "pause", "resume": "pause", "start": "start", "abort": "abort"}
 
 
 def decode_standing(swarm: str, attachment: bytes | None) -> list[Command]:

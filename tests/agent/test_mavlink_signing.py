@@ -82,7 +82,7 @@ def test_bad_key_files_are_refused(tmp_path: Path, content: str, mode: int, matc
 def test_agent_process_refuses_an_open_key_file_in_one_line(tmp_path: Path) -> None:
     path = key_file(tmp_path, mode=0o644)
     proc = subprocess.run(
-        swarm("agent", "--id", "0", "--signing-key", str(path)),
+        swarm("agent", "--id", "0", "--signing-key", str(path), "--insecure-plain-tcp"),
         capture_output=True, text=True, timeout=60, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 2

@@ -22,7 +22,7 @@ from harness import ROOT, emulator_thread, free_tcp_port, swarm, wait_for
 from agent.mavlink.codec import AUTOPILOT_COMPONENT, StreamCodec
 from agent.mavlink.link import VehicleLink
 from agent.mavlink.setup import mavlink
-from agent.mavlink.transport import DEFAULT_BAUD, Endpoint, parse_endpoint
+from agent.mavlink.transport import DEFAULT_BAUD, Endpoint, UdpTransport, parse_endpoint
 from netsim.vehicle.autopilot import AutopilotOptions
 from netsim.vehicle.config import VehiclesConfig
 
@@ -79,7 +79,7 @@ def test_parse_endpoint_rejects(url: str, match: str) -> None:
 )
 def test_agent_process_refuses_a_bad_endpoint_in_one_line(url: str) -> None:
     proc = subprocess.run(
-        swarm("agent", "--id", "0", "--vehicle", url),
+        swarm("agent", "--id", "0", "--vehicle", url, "--insecure-plain-tcp"),
         capture_output=True, text=True, timeout=60, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 2
@@ -88,6 +88,64 @@ def test_agent_process_refuses_a_bad_endpoint_in_one_line(url: str) -> None:
 
 
 # --- the stream codec ----------------------------------------------------------------------
+
+
+# --- UDP pinned to its vehicle (docs/security.md) ---------------------------------------------
+
+
+def _udp() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    return s
+
+
+def _received(transport: UdpTransport, until: bytes) -> list[tuple[bytes, tuple]]:
+    """What the transport reads up to and including the datagram ``until``."""
+    got: list[tuple[bytes, tuple]] = []
+
+    def more() -> bool:
+        got.extend(transport.receive())
+        return any(data == until for data, _ in got)
+
+    wait_for(more, 5.0, f"the datagram {until!r}")
+    return got
+
+
+def test_udpout_hears_only_its_vehicle() -> None:
+    with _udp() as vehicle, _udp() as intruder:
+        t = UdpTransport(parse_endpoint(f"udpout:127.0.0.1:{vehicle.getsockname()[1]}"))
+        try:
+            assert t.send(b"hello")
+            data, agent = vehicle.recvfrom(100)
+            assert data == b"hello"
+            intruder.sendto(b"forged position", agent)  # first: a datagram from elsewhere
+            vehicle.sendto(b"genuine", agent)  # then the vehicle's (sentinel)
+            assert [d for d, _ in _received(t, b"genuine")] == [b"genuine"]
+        finally:
+            t.close()
+
+
+def test_udpin_does_not_follow_a_new_sender() -> None:
+    probe = _udp()
+    address = probe.getsockname()
+    probe.close()
+    t = UdpTransport(parse_endpoint(f"udpin:127.0.0.1:{address[1]}"))
+    try:
+        with _udp() as vehicle, _udp() as intruder:
+            vehicle.sendto(b"first", address)
+            ((_, sender),) = _received(t, b"first")
+            t.heard_from(sender)  # what the link does for a valid message
+            intruder.sendto(b"forged heartbeat", address)
+            vehicle.sendto(b"second", address)
+            assert [d for d, _ in _received(t, b"second")] == [b"second"]
+            t.heard_from(intruder.getsockname())  # even if told, it stays with the vehicle
+            assert t.send(b"setpoint")
+            assert vehicle.recvfrom(100)[0] == b"setpoint"
+            intruder.setblocking(False)
+            with pytest.raises(BlockingIOError):
+                intruder.recvfrom(100)
+    finally:
+        t.close()
 
 
 def test_stream_codec_keeps_a_frame_split_across_reads() -> None:

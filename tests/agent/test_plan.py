@@ -158,6 +158,20 @@ def test_orders_acknowledge_commands_and_revisions() -> None:
     assert orders.on_command(Command("stop")) is None
 
 
+def test_an_older_command_replayed_after_a_newer_one_is_stale() -> None:
+    orders = Orders(0, Plan(0, traj([0.0, 1.0])), flood_steps=4)
+    pause, resume = Command("pause", id=3), Command("resume", id=4)
+    for c in (Command("start", id=1), pause, resume):
+        assert not orders.stale(c)
+        orders.on_command(c)
+    assert orders.stale(pause) and not orders.paused  # the recorded pause, replayed: dropped
+    assert not orders.stale(resume)  # the same id again (a standing command): taken
+    assert not orders.stale(Command("start", id=1))  # another group: start stands
+    assert not orders.stale(Command("pause", id=5)) and not orders.stale(Command("pause"))
+    orders.on_command(Command("abort", id=6))
+    assert orders.stale(Command("abort", id=2)) and not orders.stale(Command("abort", id=6))
+
+
 def test_standing_commands_decode_strictly() -> None:
     got = decode_standing("s", b'[{"cmd": "start", "reason": "", "id": 1}, {"cmd": "pause"}]')
     assert [(c.name, c.id) for c in got] == [("start", 1), ("pause", None)]

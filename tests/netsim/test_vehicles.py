@@ -152,11 +152,16 @@ def test_cli_positions_are_indexed_by_vehicle(tmp_path: Path) -> None:
     add_arguments(parser)
     path = tmp_path / "p.json"
     path.write_text(json.dumps([[0, 0], [1, 2], [3, 4], [5, 6]]))
-    args = parser.parse_args(["--positions", str(path), "--first-index", "2", "--count", "1"])
+    plain = ["--insecure-plain-tcp"]  # (what this test is about is not the Zenoh link)
+    args = parser.parse_args(
+        ["--positions", str(path), "--first-index", "2", "--count", "1", *plain]
+    )
     cfg = config_from_args(args)
     assert cfg.initial_m == ((3.0, 4.0),) and cfg.first_index == 2 and cfg.port_for(2) == 14602
     assert cfg.time_mode is TimeMode.LOCKSTEP and cfg.period_ms == 1000
-    inline = parser.parse_args(["--positions", "[[1, 1]]", "--realtime", "--period-s", "0.1"])
+    inline = parser.parse_args(
+        ["--positions", "[[1, 1]]", "--realtime", "--period-s", "0.1", *plain]
+    )
     assert config_from_args(inline).time_mode is TimeMode.REALTIME
     for bad in (["--positions", "[[1, 1], [2]]"], ["--count", "2", "--period-s", "0.0005"]):
         with pytest.raises(ValueError):
