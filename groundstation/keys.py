@@ -78,8 +78,9 @@ class Keystore:
     def key(self, name: str) -> Path:
         return self.root / f"{name}.key"
 
-    def signing_key(self, vehicle: int) -> Path:
-        """The MAVLink 2 signing key shared by vehicle ``vehicle`` and its agent."""
+    def signing_key(self, vehicle: int | str) -> Path:
+        """The MAVLink 2 signing key shared by vehicle ``vehicle`` and its agent (``"{i}"``:
+        the emulator's template, one key per vehicle)."""
         return self.root / f"signing-{vehicle}.key"
 
     def names(self) -> list[str]:
@@ -303,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     acl.add_argument("dir", type=Path)
     acl.add_argument("--swarm", required=True, help="swarm id")
     acl.add_argument("--out", type=Path, help="write here instead of standard output")
+    acl.add_argument("--direct", action="store_true", help="robots hear every tx (real radios)")
     sub.add_parser("list", help="identities and when they expire").add_argument("dir", type=Path)
     return p
 
@@ -335,7 +337,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             from agent.net.access import access_control, roles
 
-            table = roles(args.swarm, robots_of(store), revoked=store.revoked())
+            table = roles(args.swarm, robots_of(store), args.direct, store.revoked())
             text = json.dumps(access_control(table), indent=1)
             if args.out is None:
                 print(text)

@@ -35,7 +35,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zenoh
@@ -56,6 +56,9 @@ from groundstation.record.monitor import Monitor
 from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
+
+if TYPE_CHECKING:  # the keystore needs `cryptography`: imported when a run makes one
+    from groundstation.keys import Keystore
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
@@ -259,7 +262,7 @@ class Security:
     """The identities of one run: each process's Zenoh flags, the vehicles' signing keys."""
 
     endpoint: str  #: the router's
-    store: Any  #: groundstation.keys.Keystore, or None: --insecure-plain-tcp
+    store: Keystore | None  #: None: --insecure-plain-tcp
     acl: Path | None = None
 
     def zargs(self, name: str) -> list[str]:
@@ -284,7 +287,7 @@ class Security:
         """``--signing-key`` of a vehicle (``{i}``: the emulator, one key per vehicle)."""
         if self.store is None:
             return []
-        return ["--signing-key", str(self.store.root / f"signing-{vehicle}.key")]
+        return ["--signing-key", str(self.store.signing_key(vehicle))]
 
 
 def make_security(config: UpConfig, log: Any) -> Security:

@@ -60,7 +60,8 @@ def test_the_agent_runs_without_the_simulation_packages() -> None:
         "for n in names: importlib.import_module(n)\n"
         "print(len(names))\n"
         "from groundstation.cli import main\n"
-        "sys.exit(main(['agent', '--id', '0', '--vehicle', 'serial:relative/path']))\n"
+        "sys.exit(main(['agent', '--id', '0', '--vehicle', 'serial:relative/path',\n"
+        "               '--insecure-plain-tcp']))\n"
     )
     assert proc.returncode == 2, proc.stderr  # got as far as checking the endpoint
     assert int(proc.stdout) >= 20  # every module of agent/ imported
