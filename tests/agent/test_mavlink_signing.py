@@ -318,3 +318,32 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
     assert bad.stderr.strip().splitlines() == [
         f"swarm vehicles: signing key {tmp_path / 'none.key'}: No such file or directory"
     ]
+
+
+def test_each_vehicle_accepts_only_its_own_agents_key(tmp_path: Path) -> None:
+    """``--signing-key DIR/signing-{i}.key``: a key per vehicle (what ``swarm up`` gives), so
+    the agent of vehicle 0 (or whoever holds its key) cannot drive vehicle 1."""
+    from netsim.vehicle.emulator import _Parser, add_arguments, config_from_args
+
+    for i, key in enumerate((KEY, OTHER_KEY)):
+        path = tmp_path / f"signing-{i}.key"
+        path.write_text(key.hex())
+        path.chmod(0o600)
+    parser = _Parser()
+    add_arguments(parser)
+    args = parser.parse_args(["--count", "2", "--base-port", "0", "--no-zenoh",
+                              "--signing-key", str(tmp_path / "signing-{i}.key")])  # fmt: skip
+    config = config_from_args(args)
+    assert config.signing_keys == (KEY, OTHER_KEY)
+    config = VehiclesConfig(
+        initial_m=((1.0, 2.0), (5.0, 6.0)), base_port=0, period_ms=T_MS, zenoh=None,
+        signing_keys=config.signing_keys, autopilot=AutopilotOptions(start_engaged=True),
+    )  # fmt: skip
+    with emulator_thread(config) as emu:
+        with VehicleLink(f"udpout:127.0.0.1:{emu.ports[1]}", 2, signing=Signing(KEY)) as wrong:
+            wrong.send_target(9.0, 9.0, 0.0, 0)
+            wait_for(lambda: emu.totals().bad_signature == 2, 3.0, "vehicle 0's key refused")
+            assert wrong.position() is None
+        with VehicleLink(f"udpout:127.0.0.1:{emu.ports[1]}", 2, signing=Signing(OTHER_KEY)) as own:
+            assert own.wait_position(0, 3.0) == (5.0, 6.0, 0)
+        assert emu.totals().setpoints == 0 and emu.positions()[1] == (5.0, 6.0, 0.0)
