@@ -140,6 +140,11 @@ def check(options: ZenohOptions) -> None:
         if options.mode != "router":
             raise ZenohSetupError("--access-control is the router's")
         _access_control(options.access_control)
+    elif options.mode == "router" and not options.insecure_plain_tcp:
+        raise ZenohSetupError(
+            "a router needs --access-control FILE (swarm keys acl): without it every "
+            "certificate of the swarm may publish anything; or say --insecure-plain-tcp"
+        )
 
 
 def _access_control(path: Path) -> dict:

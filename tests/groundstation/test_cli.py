@@ -98,6 +98,7 @@ TLS_FILES = ["--tls-ca", "a", "--tls-certificate", "b", "--tls-key", "c"]
         (["gs", "status", "--connect", "tcp/127.0.0.1:1"], "--insecure-plain-tcp"),
         (["agent", "--id", "0", "--tls-ca", "ca.pem"], "go together"),
         (["router", "--listen", "tls/127.0.0.1:1", *TLS_FILES], "no such file"),
+        (["router", "--listen", "tls/127.0.0.1:1"], "--tls-ca"),
         (["gs", "record", "x.mcap", "--meta", "seed"], "KEY=VALUE"),
     ],
 )

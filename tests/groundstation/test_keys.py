@@ -122,3 +122,18 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], match
     assert done.returncode == 2, done
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and match in lines[0], done.stderr
+
+
+def test_a_tls_router_without_access_control_is_refused(tmp_path: Path) -> None:
+    store = create_keystore(tmp_path / "ks", 1)
+    done = subprocess.run(
+        swarm("router", "--listen", "tls/127.0.0.1:1", "--tls-ca", str(store.ca_certificate),
+              "--tls-certificate", str(store.certificate("router")),
+              "--tls-key", str(store.key("router"))),
+        capture_output=True, text=True, cwd=ROOT, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "swarm router: a router needs --access-control FILE (swarm keys acl): without it every "
+        "certificate of the swarm may publish anything; or say --insecure-plain-tcp"
+    ]
