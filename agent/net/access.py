@@ -1,21 +1,22 @@
 """Who may publish and subscribe to what: the router's access control, default deny.
 
-One description (:func:`roles`: identity -> :class:`Grants`, built from the key builders of
-:mod:`agent.net.topics`) gives the whole Zenoh ``access_control`` block
-(:func:`access_control`), whose subjects are the certificates' common names
-(groundstation.keys).  The router applies it to every message that enters or leaves it; what
-no rule allows is refused (``default_permission: "deny"``; an explicit allow is needed for a
-subscription, a publication, a query, a reply, a liveliness token).
+The topic registry (:data:`agent.net.topics.TOPICS`: each key's publishers and subscribers,
+by role) is the one description; :func:`roles` turns it into what each identity may do
+(:class:`Grants`, identities named as in groundstation.keys) and :func:`access_control` into
+Zenoh's ``access_control`` block, whose subjects are the certificates' common names.  The
+router applies it to every message that enters or leaves it; what no rule allows is refused
+(``default_permission: "deny"``: an explicit allow is needed for a subscription, a
+publication, a query, a reply, a liveliness token).  So, as the registry says:
 
 * robot i publishes only its own keys (``agent/<i>/tx``, ``telemetry``, ``status``, ``ack``,
   liveliness ``alive/agent/<i>``) and hears only what it needs: the mission, the commands,
   its own waypoint revisions, the clock, and its ``rx`` (relayed) or every ``tx`` (direct);
 * only the ground station publishes commands, missions, waypoints and the ground ack, and
   only it answers the mission and operator queries;
-* the relay publishes only the ``rx`` batches, its counters, ``relay/done`` and the clock;
-* the simulated truth comes only from the vehicle emulator;
-* the recorder only listens;
-* another router (a swarm spanning machines) is trusted with everything of this swarm.
+* the relay (and the lockstep clock in its process) publishes only the ``rx`` batches, its
+  counters, ``relay/done`` and the clock; the simulated truth comes only from the emulator;
+* the recorder only listens (to everything); another router (a swarm spanning machines) is
+  trusted with everything of this swarm.
 
 Zenoh's matching (eclipse-zenoh 1.10): a rule applies to a message whose key expression its
 key expressions *include*, so a subscription to ``agent/*/tx`` needs a rule naming
@@ -28,9 +29,10 @@ told drops its own puts: every identity is told of every declaration of its swar
 from __future__ import annotations
 
 from collections.abc import Collection, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 from agent.net import topics
+from agent.net.topics import TOPICS, Kind, Role, Topic
 
 __all__ = ["Grants", "access_control", "roles"]
 
@@ -49,8 +51,44 @@ class Grants:
     #: nothing (Zenoh's writer-side filtering: the router declares matching subscribers)
     routes: tuple[str, ...] = ()
 
+    def plus(self, **more: Iterable[str]) -> Grants:
+        """These grants and ``more`` (key expressions by field), without repeats."""
+        return replace(self, **{
+            name: tuple(dict.fromkeys((*getattr(self, name), *keys)))
+            for name, keys in more.items()
+        })  # fmt: skip
+
 
 ROUTER_SUBJECT = "router"
+#: the identity (certificate common name, groundstation.keys) of each registry role; the
+#: lockstep clock runs in the relay's process, with its identity
+IDENTITY = {
+    Role.RELAY: "relay", Role.CLOCK: "relay", Role.VEHICLES: "vehicles",
+    Role.GROUND: "ground", Role.RECORDER: "recorder",
+}  # fmt: skip
+#: the ``<role>`` of each role's liveliness token ``alive/<role>/<i>``
+ALIVE_ROLE = {
+    Role.AGENT: "agent", Role.RELAY: "netsim", Role.CLOCK: "clock", Role.VEHICLES: "vehicle",
+    Role.RECORDER: "recorder",
+}  # fmt: skip
+#: what publishers and subscribers of each kind of topic may do (Grants fields)
+_PUBLISHER = {Kind.PUT: ("put",), Kind.PUT_QUERY: ("put", "serve"), Kind.QUERY: ("query",),
+              Kind.LIVELINESS: ("tokens",)}  # fmt: skip
+_SUBSCRIBER = {Kind.PUT: ("subscribe",), Kind.PUT_QUERY: ("subscribe", "query"),
+               Kind.QUERY: ("serve",), Kind.LIVELINESS: ("watch",)}  # fmt: skip
+
+
+def _keys(topic: Topic, s: str, role: Role, robot: int | None, publishing: bool) -> str:
+    """The key expression of ``topic`` for ``role`` (robot ``robot`` for an agent)."""
+    fixed: dict[str, object] = {}
+    if topic.kind is Kind.LIVELINESS:
+        if publishing:
+            fixed["role"] = ALIVE_ROLE[role]
+        else:
+            return topics.alive_any(s)  # watchers watch every role (alive/**)
+    if robot is not None and "i" in topic.fields():
+        fixed["i"] = robot  # an agent's own keys: its own <i>
+    return topic.wildcard(s, **fixed)
 
 
 def roles(
@@ -59,61 +97,43 @@ def roles(
     direct: bool = False,
     revoked: Collection[str] = (),
 ) -> dict[str, Grants]:
-    """The grants of every identity of swarm ``swarm`` (common name -> grants): robots
-    ``robots`` (``robot<i>``), ``ground``, ``relay``, ``vehicles``, ``recorder``, ``router``.
-    ``direct``: robots hear every ``tx`` (no relay).  A revoked name gets nothing.
-
-    This is the one description the rules are generated from; the topic registry's
-    publisher/subscriber table is to replace its body."""
+    """What every identity of swarm ``swarm`` may do (common name -> grants), from the
+    topic registry: robots ``robots`` (``robot<i>``), ``ground``, ``relay``, ``vehicles``,
+    ``recorder``, ``router``.  ``direct``: robots hear every ``tx`` (real radios; without
+    it only the relay's ``rx`` for them).  A revoked name gets nothing."""
     s = swarm
-    everything = f"swarm/{s}/**"
-    told = (everything,)
+    told = (topics.everything(s),)
     table: dict[str, Grants] = {}
+
+    def grant(name: str, role: Role, robot: int | None) -> None:
+        g = table.get(name, Grants(routes=told))
+        for topic in TOPICS:
+            if role in topic.publishers:
+                key = _keys(topic, s, role, robot, publishing=True)
+                g = g.plus(**dict.fromkeys(_PUBLISHER[topic.kind], (key,)))
+            if role in topic.subscribers:
+                if role is Role.AGENT and Role.AGENT in topic.publishers and not direct:
+                    continue  # relayed: a robot hears its neighbours only through the relay
+                mine = robot if Role.AGENT not in topic.publishers else None
+                key = _keys(topic, s, role, mine, publishing=False)
+                g = g.plus(**dict.fromkeys(_SUBSCRIBER[topic.kind], (key,)))
+        if _hears_everything(role):  # one subscription to the whole swarm (the recorder)
+            g = replace(g, subscribe=told)
+        table[name] = g
+
     for i in robots:
-        table[f"robot{i}"] = Grants(
-            put=(topics.tx(s, i), topics.telemetry(s, i), topics.status(s, i),
-                 topics.agent_ack(s, i)),
-            subscribe=(topics.mission(s), topics.cmd_all(s), topics.agent_mission(s, i),
-                       topics.clock(s), topics.tx_all(s) if direct else topics.rx(s, i)),
-            query=(topics.mission(s),),
-            tokens=(topics.alive(s, "agent", i),),
-            routes=told,
-        )  # fmt: skip
-    table["ground"] = Grants(  # the mission server, the monitor of swarm up, the operator CLI
-        put=(topics.mission(s), f"swarm/{s}/agent/*/mission", f"swarm/{s}/cmd/*",
-             topics.ground_ack(s)),
-        subscribe=(everything,),
-        query=(topics.mission(s), topics.operator(s)),
-        serve=(topics.mission(s), topics.operator(s)),
-        watch=(f"swarm/{s}/alive/**",),
-        routes=told,
-    )  # fmt: skip
-    table["relay"] = Grants(  # the range-gated relay and the lockstep clock (netsim.radio)
-        put=(topics.rx_all(s), topics.relay_done(s), topics.relay_stats(s), topics.clock(s)),
-        subscribe=(topics.tx_all(s), topics.truth(s), topics.mission(s), topics.cmd_all(s),
-                   topics.ground_ack(s), topics.relay_done(s)),
-        query=(topics.mission(s),),
-        tokens=(topics.alive(s, "netsim", 0), topics.alive(s, "clock", 0)),
-        watch=(topics.alive_all(s, "agent"),),
-        routes=told,
-    )  # fmt: skip
-    table["vehicles"] = Grants(  # the emulator: the only source of the simulated truth
-        put=(topics.truth(s), f"swarm/{s}/vehicles/stats"),
-        tokens=(topics.alive_all(s, "vehicle"),),
-        routes=told,
-    )
-    table["recorder"] = Grants(
-        subscribe=(everything,),
-        query=(topics.mission(s),),
-        tokens=(topics.alive(s, "recorder", 0),),
-        watch=(f"swarm/{s}/alive/**",),
-        routes=told,
-    )
-    table[ROUTER_SUBJECT] = Grants(
-        put=(everything,), subscribe=(everything,), query=(everything,), serve=(everything,),
-        tokens=(everything,), watch=(everything,), routes=told,
-    )  # fmt: skip
+        grant(f"robot{i}", Role.AGENT, i)
+    for role, name in IDENTITY.items():
+        grant(name, role, None)
+    every = {f.name: told for f in fields(Grants)}
+    table[ROUTER_SUBJECT] = Grants(**every)
     return {name: grants for name, grants in table.items() if name not in revoked}
+
+
+def _hears_everything(role: Role) -> bool:
+    """Whether ``role`` subscribes to every published topic of the registry."""
+    published = [t for t in TOPICS if t.kind in (Kind.PUT, Kind.PUT_QUERY)]
+    return all(role in t.subscribers for t in published)
 
 
 #: (grants field, message types, flow) of every allow rule: what enters the router from the
