@@ -118,13 +118,14 @@ def test_robot3_cannot_speak_for_others_command_or_load_a_mission(
     asked: list[str] = []
     with (
         client(endpoint, identity(keystore, "ground")) as ground,
+        client(endpoint, identity(keystore, "recorder")) as recorder,  # hears everything
         client(endpoint, identity(keystore, "relay")) as relay,
         client(endpoint, identity(keystore, "robot3")) as robot3,
         client(endpoint, identity(keystore, "robot3")) as ear,  # not robot3's local delivery
     ):
         seen, heard, alive = Seen(), Seen(), Seen()
         keep = [
-            ground.declare_subscriber(f"swarm/{S}/**", seen),
+            recorder.declare_subscriber(f"swarm/{S}/**", seen),
             ground.liveliness().declare_subscriber(f"swarm/{S}/alive/**", alive),
             ground.declare_queryable(topics.operator(S), lambda q: asked.append(str(q.key_expr))),
             ear.declare_subscriber(topics.rx(S, 4), heard),  # someone else's radio
@@ -181,11 +182,11 @@ def test_garbage_on_the_tls_listener_does_not_crash_the_router(
                     s.sendall(rng.randbytes(rng.randrange(1, 65536)))
                 # round_ % 4 == 3: connect and close at once
         with (
-            client(endpoint, identity(keystore, "ground")) as ground,
+            client(endpoint, identity(keystore, "recorder")) as recorder,
             client(endpoint, identity(keystore, "robot1")) as robot1,
         ):
             seen = Seen()
-            sub = ground.declare_subscriber(topics.tx(S, 1), seen)
+            sub = recorder.declare_subscriber(topics.tx(S, 1), seen)
             wait_for(
                 lambda: robot1.put(topics.tx(S, 1), b"x") or seen.has(topics.tx(S, 1)),
                 30,
