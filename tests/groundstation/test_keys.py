@@ -102,6 +102,11 @@ def test_revoked_identities_get_no_access(tmp_path: Path) -> None:
     subjects = {s["id"] for s in acl["subjects"]}
     assert {"robot0", "robot2"} <= subjects and "robot1" not in subjects
     assert not any("agent/1/" in k for r in acl["rules"] for k in r["key_exprs"])
+    listed = subprocess.run(
+        swarm("keys", "list", str(store.root)), capture_output=True, text=True, cwd=ROOT
+    )
+    lines = dict(line.split("\t", 1) for line in listed.stdout.splitlines())
+    assert lines["robot1"].endswith("(revoked)") and not lines["robot0"].endswith("(revoked)")
 
 
 @pytest.mark.parametrize(
