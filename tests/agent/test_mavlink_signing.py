@@ -323,7 +323,7 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
 def test_each_vehicle_accepts_only_its_own_agents_key(tmp_path: Path) -> None:
     """``--signing-key DIR/signing-{i}.key``: a key per vehicle (what ``swarm up`` gives), so
     the agent of vehicle 0 (or whoever holds its key) cannot drive vehicle 1."""
-    from netsim.vehicle.emulator import _Parser, add_arguments, config_from_args
+    from netsim.vehicle.main import _Parser, add_arguments, config_from_args
 
     for i, key in enumerate((KEY, OTHER_KEY)):
         path = tmp_path / f"signing-{i}.key"
