@@ -82,7 +82,7 @@ def test_bad_key_files_are_refused(tmp_path: Path, content: str, mode: int, matc
 def test_agent_process_refuses_an_open_key_file_in_one_line(tmp_path: Path) -> None:
     path = key_file(tmp_path, mode=0o644)
     proc = subprocess.run(
-        swarm("agent", "--id", "0", "--signing-key", str(path)),
+        swarm("agent", "--id", "0", "--signing-key", str(path), "--insecure-plain-tcp"),
         capture_output=True, text=True, timeout=60, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 2
@@ -160,7 +160,7 @@ def test_after_a_crash_the_periodic_value_is_ahead_of_everything_sent(tmp_path: 
 
 def signed_config(**kwargs: object) -> VehiclesConfig:
     return VehiclesConfig(
-        initial_m=((1.0, 2.0),), base_port=0, period_ms=T_MS, zenoh=None, signing_key=KEY,
+        initial_m=((1.0, 2.0),), base_port=0, period_ms=T_MS, zenoh=None, signing_keys=(KEY,),
         autopilot=AutopilotOptions(start_engaged=True), **kwargs,
     )  # type: ignore[arg-type]  # fmt: skip
 
@@ -245,7 +245,7 @@ def test_restarted_agent_process_is_not_taken_for_a_replay(tmp_path: Path) -> No
             proc = subprocess.Popen(
                 swarm("agent", "--id", "0", "--vehicle", f"udpout:127.0.0.1:{port}",
                       "--signing-key", str(key), "--signing-state", str(state),
-                      "--connect", f"tcp/127.0.0.1:{zenoh_port}"),
+                      "--connect", f"tcp/127.0.0.1:{zenoh_port}", "--insecure-plain-tcp"),
                 cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 start_new_session=True,
             )  # fmt: skip
@@ -318,3 +318,32 @@ def test_vehicles_process_requires_signing(tmp_path: Path) -> None:
     assert bad.stderr.strip().splitlines() == [
         f"swarm vehicles: signing key {tmp_path / 'none.key'}: No such file or directory"
     ]
+
+
+def test_each_vehicle_accepts_only_its_own_agents_key(tmp_path: Path) -> None:
+    """``--signing-key DIR/signing-{i}.key``: a key per vehicle (what ``swarm up`` gives), so
+    the agent of vehicle 0 (or whoever holds its key) cannot drive vehicle 1."""
+    from netsim.vehicle.main import _Parser, add_arguments, config_from_args
+
+    for i, key in enumerate((KEY, OTHER_KEY)):
+        path = tmp_path / f"signing-{i}.key"
+        path.write_text(key.hex())
+        path.chmod(0o600)
+    parser = _Parser()
+    add_arguments(parser)
+    args = parser.parse_args(["--count", "2", "--base-port", "0", "--no-zenoh",
+                              "--signing-key", str(tmp_path / "signing-{i}.key")])  # fmt: skip
+    config = config_from_args(args)
+    assert config.signing_keys == (KEY, OTHER_KEY)
+    config = VehiclesConfig(
+        initial_m=((1.0, 2.0), (5.0, 6.0)), base_port=0, period_ms=T_MS, zenoh=None,
+        signing_keys=config.signing_keys, autopilot=AutopilotOptions(start_engaged=True),
+    )  # fmt: skip
+    with emulator_thread(config) as emu:
+        with VehicleLink(f"udpout:127.0.0.1:{emu.ports[1]}", 2, signing=Signing(KEY)) as wrong:
+            wrong.send_target(9.0, 9.0, 0.0, 0)
+            wait_for(lambda: emu.totals().bad_signature == 2, 3.0, "vehicle 0's key refused")
+            assert wrong.position() is None
+        with VehicleLink(f"udpout:127.0.0.1:{emu.ports[1]}", 2, signing=Signing(OTHER_KEY)) as own:
+            assert own.wait_position(0, 3.0) == (5.0, 6.0, 0)
+        assert emu.totals().setpoints == 0 and emu.positions()[1] == (5.0, 6.0, 0.0)
