@@ -18,7 +18,7 @@ from agent.core.controller import Method
 from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
 
 if TYPE_CHECKING:
-    from netsim.radio.impairment import Impairment
+    from netsim.sim.impairment import Impairment
 
 
 class UsageError(ValueError):
@@ -138,7 +138,7 @@ def scenario_path(text: str) -> Path:
 
 
 def add_radio_arguments(parser: argparse.ArgumentParser, realtime: bool) -> None:
-    """The radio's impairments (netsim.radio.impairment) and the robots' age-awareness
+    """The radio's impairments (netsim.sim.impairment) and the robots' age-awareness
     (``Params.max_age``), the same flags for ``swarm sim`` and ``swarm up``."""
     parser.add_argument("--loss", type=float, default=0.0, help="radio: loss probability")
     parser.add_argument("--latency-steps", type=int, default=0, help="radio: delay in steps")
@@ -156,7 +156,7 @@ def add_radio_arguments(parser: argparse.ArgumentParser, realtime: bool) -> None
 
 def radio_from_args(args: argparse.Namespace) -> tuple[Impairment, dict[str, int]]:
     """The impairment and the Params overrides the radio flags ask for (raises UsageError)."""
-    from netsim.radio.impairment import Impairment
+    from netsim.sim.impairment import Impairment
 
     try:
         radio = Impairment(

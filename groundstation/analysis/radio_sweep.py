@@ -3,7 +3,7 @@
 A sweep over message loss x latency (steps) per link, for the proposed method and [14], on the
 shipped scenarios, with a few seeds: success, steps, mean coverage, n_min and collisions, and the
 cost in steps of each impairment against none.  Every run uses the in-process simulator's radio,
-which draws exactly what the relay draws (``netsim.radio.impairment``), and age-aware robots
+which draws exactly what the relay draws (``netsim.sim.impairment``), and age-aware robots
 with ``max_age = latency + MAX_AGE_MARGIN`` steps (``agent.core.hearing``; both methods: it is
 Alg. 1's, which they share).  [14] runs at the constant speed ``FF14_ETA`` (no speed search:
 the question here is the radio, not the speed).  A run stops at its first collision or
@@ -24,9 +24,9 @@ import numpy as np
 
 from agent.core.controller import Method
 from groundstation.analysis import experiment
-from netsim.radio.impairment import Impairment
 from netsim.scenario.loader import Scenario, load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.impairment import Impairment
 from netsim.sim.simulator import SimConfig, run
 
 LOSSES = (0.0, 0.1, 0.3, 0.5, 0.7)

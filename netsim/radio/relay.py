@@ -4,7 +4,7 @@ It hears every robot's ``.../agent/<j>/tx`` and the vehicles' ``.../truth``, and
 on ``.../agent/<i>/rx``, only what robots within r of i (by where the vehicles really are,
 never by what a message claims) sent.  On top of range it can lose messages (probability per
 message and link), delay them (steps in lockstep, milliseconds in realtime), jitter the delay
-per message and link (which reorders them), all drawn by :mod:`netsim.radio.impairment` exactly
+per message and link (which reorders them), all drawn by :mod:`netsim.sim.impairment` exactly
 as the in-process simulator draws them, and cut the swarm into partitions (groups of ids, or
 a line across the plane).  Counters of what was delivered
 and dropped, per link, go out on ``.../relay/stats``.
@@ -63,7 +63,7 @@ from agent.net.zenoh_config import (
 )
 from agent.runtime.process import sigterm_as_interrupt, stderr_log
 from netsim.radio.clock import Clock
-from netsim.radio.impairment import Impairment, LinkDraws
+from netsim.sim.impairment import Impairment, LinkDraws
 
 Log = Callable[[str], None]
 Point = tuple[float, float]
@@ -107,7 +107,7 @@ class Partition:
 @dataclass(frozen=True)
 class RelayConfig:
     swarm: str = "default"
-    #: loss, latency and jitter per link (netsim.radio.impairment, shared with the simulator)
+    #: loss, latency and jitter per link (netsim.sim.impairment, shared with the simulator)
     radio: Impairment = field(default_factory=Impairment)
     partition: Partition | None = None
     seed: int = 0

@@ -5,7 +5,7 @@ The world it simulates (Sec. II, V):
   hop per step: what robot j broadcast at the end of step k-1 reaches robot i at step k when
   ||p_j,k - p_i,k|| <= r (after both moved, Assumption 3: no delay but the hop); optionally
   impaired (``SimConfig.radio``): loss, latency and jitter per link, drawn by
-  :mod:`netsim.radio.impairment` in the relay's order, so that ``swarm up`` with the same
+  :mod:`netsim.sim.impairment` in the relay's order, so that ``swarm up`` with the same
   impairment and seed reproduces the run bit for bit;
 * vehicles that reach their targets within the step (Assumption 5);
 * an operator who, for the baselines, gives the true region pose each step (to everyone for
@@ -40,7 +40,6 @@ from agent.core.messages import RobotMessage
 from agent.core.params import Params
 from agent.core.region import Trajectory, as_points
 from agent.core.units import vehicle_roundtrip
-from netsim.radio.impairment import Impairment, LinkDraws
 from netsim.sim import batch
 from netsim.sim.evaluation import (
     METRIC_COLUMNS,
@@ -59,6 +58,7 @@ from netsim.sim.evaluation import (
     region_progress,
     step_failure,
 )
+from netsim.sim.impairment import Impairment, LinkDraws
 from netsim.sim.metrics import PairStats, pair_stats
 
 if TYPE_CHECKING:

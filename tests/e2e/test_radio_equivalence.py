@@ -1,6 +1,6 @@
 """An impaired radio, deployed: ``swarm up`` in lockstep with loss, latency and jitter on the
 relay and age-aware agents gives the in-process simulator's positions at every step, bit for
-bit, under the same impairment and seed (netsim.radio.impairment draws for both)."""
+bit, under the same impairment and seed (netsim.sim.impairment draws for both)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 from harness import ROOT, swarm
 
-from netsim.radio.impairment import Impairment
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.impairment import Impairment
 from netsim.sim.simulator import SimConfig, run
 
 CORRIDOR = SCENARIO_DIR / "corridor.toml"

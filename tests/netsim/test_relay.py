@@ -12,10 +12,10 @@ from agent.codec.wire import decode_batch, decode_tick, encode_message
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.net import topics
 from agent.net.topics import Ack, decode_done, encode_ack
-from netsim.radio.impairment import Impairment
 from netsim.radio.relay import Partition, Relay, RelayConfig
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.impairment import Impairment
 
 SCALE_M = 100.0
 S = "t"

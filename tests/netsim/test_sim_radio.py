@@ -14,11 +14,11 @@ from agent.codec.truth import encode_truth
 from agent.codec.wire import decode_batch, encode_message
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.net import topics
-from netsim.radio.impairment import Impairment, LinkDraws
 from netsim.radio.relay import Relay, RelayConfig
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.evaluation import inadmissible_move
+from netsim.sim.impairment import Impairment, LinkDraws
 from netsim.sim.metrics import pair_stats
 from netsim.sim.simulator import RobotSwarm, SimConfig, run
 
