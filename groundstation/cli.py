@@ -101,6 +101,7 @@ PROCESSES = {
     "vehicles": ("netsim.vehicle.main", "the MAVLink vehicle emulator (publishes the truth)"),
     "netsim": ("netsim.radio.relay", "the range-gated radio relay and the lockstep clock"),
     "router": ("groundstation.launch.router", "an embedded Zenoh router"),
+    "lab": ("netsim.lab.command", "the network lab: `swarm lab clean` removes crashed runs' hosts"),
     "gs": (
         "groundstation.gs",
         "ground station: mission, waypoint, start/pause/resume/abort, status, serve, record, "

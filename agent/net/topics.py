@@ -508,6 +508,15 @@ CMD = Topic(
     Schema.json("cvt_swarm.Command", schema_object(cmd=STRING, reason=STRING, at_unix_s=NUMBER)),
     all_template="cmd/**",
 )
+LAB_EVENT = Topic(
+    "lab/event",
+    (GROUND,),
+    (RECORDER,),
+    "the network lab (`swarm up --hosts netns`): a partition's cut or heal, a robot host"
+    " removed, `t_s` after step 0 (docs/lab.md)",
+    _json_object("lab event"),
+    Schema.json("cvt_swarm.LabEvent", schema_object(t_s=NUMBER, event=STRING)),
+)
 ALIVE = Topic(
     "alive/{role}/{i}",
     (AGENT, RELAY, VEHICLES, CLOCK, RECORDER),
@@ -535,6 +544,7 @@ TOPICS: tuple[Topic, ...] = (
     VEHICLE_STATS,
     GROUND_ACK,
     CMD,
+    LAB_EVENT,
     ALIVE,
 )
 

@@ -9,7 +9,7 @@ import os
 import signal
 import subprocess
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -50,6 +50,8 @@ class Supervisor:
     log_dir: Path
     log: Any
     children: list[Child] = field(default_factory=list)
+    #: the host a child runs on: its argv wrapped (groundstation.launch.hosts)
+    place: Callable[[str, int | None, list[str]], list[str]] = lambda role, index, argv: argv
 
     def start(self, role: str, index: int | None, argv: list[str], nice: int = 0) -> Child:
         name = role if index is None else f"{role}-{index}"
@@ -57,7 +59,7 @@ class Supervisor:
         out: IO[bytes] = log_path.open("wb")
         try:
             popen = subprocess.Popen(
-                argv,
+                self.place(role, index, argv),
                 stdin=subprocess.DEVNULL,
                 stdout=out,
                 stderr=subprocess.STDOUT,

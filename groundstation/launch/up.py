@@ -52,9 +52,11 @@ from groundstation.args import (
     scenario_path,
     step_count,
 )
+from groundstation.launch.hosts import Hosts, HostsSpec, Loopback, Netns
 from groundstation.launch.supervisor import Child, Supervisor
 from groundstation.operator.mission_server import MissionServer, blocking_put
 from groundstation.record.monitor import Monitor
+from netsim.lab.netns import LabError, LabUnavailable, check_rights
 from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
@@ -117,9 +119,15 @@ class UpConfig:
     record: Path | None = None  #: ``--record``: an MCAP file (groundstation.record.recorder)
     live: int | None = None  #: ``--live``: the recorder's Foxglove WebSocket port
     wait_start: bool = False  #: ``--wait-start``: the mission goes out at ``swarm gs start``
+    hosts: HostsSpec = field(default_factory=HostsSpec)  #: ``--hosts``: where children run
 
 
 def build_config(args: argparse.Namespace) -> UpConfig:
+    if args.hosts == "netns":  # before anything else: without the rights, stop at once
+        try:
+            check_rights()
+        except LabUnavailable as exc:
+            raise UsageError(str(exc)) from None
     scenario = load_scenario(scenario_path(args.scenario))
     n = args.n or scenario.n
     overrides = (
@@ -179,6 +187,9 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         raise UsageError(f"--record: no such folder {args.record.parent}")
     if args.live is not None and args.record is None:
         raise UsageError("--live serves the recorder's channels: it needs --record FILE")
+    hosts = _hosts_spec(args, n)
+    if hosts.kind == "netns" and args.endpoint:
+        raise UsageError("--endpoint: the lab (--hosts netns) chooses its own endpoints")
     endpoint = args.endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix=f"swarm-{swarm}-"))
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -228,7 +239,25 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         record=args.record,
         live=args.live,
         wait_start=args.wait_start,
+        hosts=hosts,
     )
+
+
+def _hosts_spec(args: argparse.Namespace, n: int) -> HostsSpec:
+    """``--hosts`` and the lab's link flags (groundstation.launch.hosts, docs/lab.md)."""
+    from netsim.lab.netem import Impairment
+    from netsim.lab.partition import parse_partition
+
+    try:
+        impairment = Impairment(
+            args.link_loss, args.link_delay_ms, args.link_jitter_ms, args.link_rate
+        )
+        partitions = tuple(parse_partition(text, n) for text in args.partition or ())
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.hosts != "netns" and (impairment.any or partitions):
+        raise UsageError("--link-* and --partition act on the lab's links: add --hosts netns")
+    return HostsSpec(args.hosts, impairment, partitions)
 
 
 # ----------------------------------------------------------------------------------------
@@ -255,18 +284,22 @@ def run(config: UpConfig, log: Any) -> Outcome:
     """The whole run: the ground side, the simulated world, the robots, the supervision loop
     until the end, the stop; every child and Zenoh entity is gone when it returns or raises."""
     spec = config.spec
-    ep = config.endpoint
-    zargs = ["--connect", ep]
     sup = Supervisor(config.log_dir, log)
+    hosts: Hosts = Loopback(config.endpoint)
     session = None
     keep: list[Any] = []
     q = WakeQueue()
     try:
-        session = _start_router(config, sup, log)
+        if config.hosts.kind == "netns":
+            hosts = Netns(config.hosts, spec.n, sup.start, log, lambda c: _ready(c, "ready", 30.0))
+        sup.place = hosts.wrap
+        ep = hosts.session_endpoint
+        zargs = ["--connect", hosts.child_endpoint]
+        session = _start_router(hosts, sup, log)
         s = spec.swarm
         recorder = _start_recorder(config, sup, session, s, zargs, log)
         server = _serve_mission(config, session, q, keep, log)
-        ports = _start_world(config, sup, zargs)
+        ports = _start_world(config, sup, zargs, hosts.vehicle_args(spec.n))
         agents = _start_agents(config, sup, ports, zargs)
         ack_pub = session.declare_publisher(
             topics.ground_ack(s), congestion_control=zenoh.CongestionControl.BLOCK
@@ -276,7 +309,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
             f"up: {spec.n} agents, {spec.time_mode.value}, swarm {s}, router {ep}, "
             f"logs {config.log_dir}"
         )
-        watch = _Supervision(config, log, sup, session, server, q, agents, ack_pub)
+        watch = _Supervision(config, log, sup, session, server, q, agents, ack_pub, hosts)
         while not watch.monitor.done() and watch.step():
             pass
         watch.stop_mission(recorder)
@@ -289,16 +322,29 @@ def run(config: UpConfig, log: Any) -> Outcome:
         if session is not None:
             session.close()
         sup.stop_all()
+        hosts.close()
         q.close()
 
 
-def _start_router(config: UpConfig, sup: Supervisor, log: Any) -> zenoh.Session:
+def _start_router(hosts: Hosts, sup: Supervisor, log: Any) -> zenoh.Session:
     """The embedded Zenoh router as a child, and this process's session to it."""
-    ep = config.endpoint
-    sup.start("router", None, [sys.executable, "-m", "groundstation.launch.router", "--listen", ep])
+    listen = [a for e in hosts.listen for a in ("--listen", e)]
+    sup.start("router", None, [sys.executable, "-m", "groundstation.launch.router", *listen])
     return open_session(
-        ZenohOptions("client", (ep,)), lambda text: log(f"up: {text}"), give_up_s=30.0
+        ZenohOptions("client", (hosts.session_endpoint,)),
+        lambda text: log(f"up: {text}"),
+        give_up_s=30.0,
     )
+
+
+def _ready(child: Child, text: str, timeout_s: float) -> bool:
+    """Whether ``child`` wrote ``text`` to its log within the timeout (and is still alive)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and child.popen.poll() is None:
+        if text in child.log_path.read_text(errors="replace"):
+            return True
+        time.sleep(0.05)
+    return False
 
 
 def _serve_mission(
@@ -325,9 +371,12 @@ def _serve_mission(
     return server
 
 
-def _start_world(config: UpConfig, sup: Supervisor, zargs: list[str]) -> list[int]:
+def _start_world(
+    config: UpConfig, sup: Supervisor, zargs: list[str], placed: list[str]
+) -> list[int]:
     """The simulated world: the vehicle emulator (at the deployment's positions) and, unless
-    ``--direct``, the relay.  Returns the vehicles' UDP ports, by robot index."""
+    ``--direct``, the relay.  ``placed``: where the lab binds each vehicle.  Returns the
+    vehicles' UDP ports, by robot index."""
     spec = config.spec
     py = sys.executable
     s = spec.swarm
@@ -341,7 +390,7 @@ def _start_world(config: UpConfig, sup: Supervisor, zargs: list[str]) -> list[in
         None,
         [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
          "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
-         "--swarm", s, *config.vehicle_args, *zargs],
+         "--swarm", s, *config.vehicle_args, *placed, *zargs],
     )  # fmt: skip
     if not config.direct:
         sup.start(
@@ -386,6 +435,7 @@ class _Supervision:
         q: WakeQueue,
         agents: dict[int, Child],
         ack_pub: zenoh.Publisher,
+        hosts: Hosts,
     ) -> None:
         self.config = config
         self.log = log
@@ -395,6 +445,8 @@ class _Supervision:
         self.q = q
         self.agents = agents
         self.ack_pub = ack_pub
+        self.hosts = hosts
+        self.first_step_at: float | None = None  #: when step 0 came: partitions count from it
         self.monitor = Monitor(
             config.spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0
         )
@@ -474,6 +526,9 @@ class _Supervision:
         rows = monitor.poll(time.monotonic())
         if rows:
             self.last_progress = time.monotonic()
+            self.first_step_at = self.first_step_at or self.last_progress
+        if self.first_step_at is not None:
+            self.lab_events(time.monotonic() - self.first_step_at)
         for row in rows:
             gone = self.inject_fault(row.step, row.true_sigma, list(row.live))
             if not row.at_cvt:  # paced lockstep: the relay may forward this step now
@@ -488,6 +543,15 @@ class _Supervision:
         self.q.wait(0.2)
         return True
 
+    def lab_events(self, elapsed_s: float) -> None:
+        """The lab's partitions due ``elapsed_s`` after step 0: logged and published."""
+        for line in self.hosts.poll(elapsed_s):
+            self.log(f"up: {line}")
+            event = {"t_s": round(elapsed_s, 3) if math.isfinite(elapsed_s) else None,
+                     "event": line}  # fmt: skip
+            self.session.put(topics.LAB_EVENT.at(self.config.spec.swarm),
+                             topics.LAB_EVENT.encode(event))  # fmt: skip
+
     def inject_fault(self, step: int, true_sigma: float, live: list[int]) -> list[int]:
         """The fault, once, when due at this row: SIGKILL the victims; returns them (or [])."""
         if self.removed_at is not None or not _fault_due(self.config, step, true_sigma):
@@ -496,6 +560,7 @@ class _Supervision:
         self.removed_at = step
         for i in self.killed:
             self.sup.kill(self.agents[i])
+            self.hosts.remove(i)  # the lab: its whole host goes (namespace deleted)
         self.monitor.mark_dead(self.killed)
         self.log(f"up: step {step}: SIGKILLed agents {self.killed}")
         return self.killed
@@ -503,6 +568,7 @@ class _Supervision:
     def stop_mission(self, recorder: Child | None) -> None:
         """cmd/stop to every robot; their last counters come in while the agents and the relay
         stop; the recorder finishes its file."""
+        self.lab_events(math.inf)  # the run is over: every cut healed, all hear the stop
         self.session.put(
             topics.cmd(self.config.spec.swarm, "stop"),
             encode_command(Command("stop", "mission ended")),
@@ -536,6 +602,7 @@ class _Supervision:
             "log_dir": str(self.config.log_dir),
             "wall_s": time.monotonic() - self.started,
             "exit_codes": {c.name: c.popen.poll() for c in self.sup.children},
+            "lab": self.hosts.report(),
         }
         return outcome
 
@@ -646,6 +713,24 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument(
         "--live", type=int, metavar="PORT", help="with --record: Foxglove WebSocket live view"
     )
+    lab = up.add_argument_group("network lab (docs/lab.md)")
+    lab.add_argument(
+        "--hosts",
+        choices=("loopback", "netns"),
+        default="loopback",
+        help="netns: every robot on a network host of its own, the ground station on another "
+        "(needs root)",
+    )
+    lab.add_argument("--link-loss", type=float, default=0.0, help="per robot link, each way")
+    lab.add_argument("--link-delay-ms", type=float, default=0.0, help="one way, per robot link")
+    lab.add_argument("--link-jitter-ms", type=float, default=0.0, help="delay +- this, uniform")
+    lab.add_argument("--link-rate", help="rate limit per robot link and way, e.g. 1mbit")
+    lab.add_argument(
+        "--partition",
+        action="append",
+        metavar="ROBOTS@START+DURATION",
+        help="cut robots off for a while, seconds from step 0, e.g. 0-6@20+5 (repeatable)",
+    )
     up.add_argument(
         "--wait-start",
         action="store_true",
@@ -666,6 +751,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     except _Interrupted:
         log("up: interrupted; every child stopped")
         return 130
+    except LabError as exc:  # the machine refused a namespace, link or rule: nothing is left
+        log(f"up: network lab: {exc}")
+        return 2 if isinstance(exc, LabUnavailable) else 1
     finally:
         for s, h in previous.items():
             signal.signal(s, h)

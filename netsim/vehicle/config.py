@@ -53,6 +53,9 @@ class VehiclesConfig:
     zenoh: ZenohOptions | None = field(default_factory=ZenohOptions)  #: None: no Zenoh
     signing_key: bytes | None = field(default=None, repr=False)  #: require MAVLink 2 signing
     autopilot: AutopilotOptions = field(default_factory=AutopilotOptions)
+    #: the network lab (netsim.lab): vehicle i's socket is bound inside robot host
+    #: ``netns[i - first_index]``, so its MAVLink stays on that host's own loopback
+    netns: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if not self.initial_m:
@@ -77,6 +80,8 @@ class VehiclesConfig:
                 f"base port {self.base_port} + indices up to "
                 f"{self.first_index + self.count - 1} leave 1..65535"
             )
+        if self.netns is not None and len(self.netns) != len(self.initial_m):
+            raise ValueError(f"{len(self.netns)} namespaces for {len(self.initial_m)} vehicles")
         if self.period_ms < 1:
             raise ValueError(f"period must be >= 1 ms, got {self.period_ms}")
         for name in ("rate_hz", "max_speed_mps", "max_accel_mps2", "stats_period_s"):

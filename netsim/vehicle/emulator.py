@@ -78,6 +78,7 @@ from agent.mavlink.codec import (
 from agent.mavlink.setup import mavlink
 from agent.mavlink.signing import Signing
 from agent.net import topics
+from netsim.lab.netns import entered
 from netsim.vehicle.autopilot import (
     GEODETIC_ORIGIN,
     Autopilot,
@@ -222,7 +223,9 @@ class VehicleEmulator:
 
     def _bind(self, index: int) -> socket.socket:
         port = self.config.port_for(index)
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # no SO_REUSEADDR, deliberately
+        netns = self.config.netns
+        with entered(netns[index - self.config.first_index]) if netns else contextlib.nullcontext():
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # no SO_REUSEADDR, deliberately
         try:
             sock.bind((self.config.host, port))
         except OSError as exc:

@@ -82,6 +82,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="require MAVLink 2 signing with the key in FILE (64 hex digits or 32 raw bytes, "
         "mode 0600); unsigned and wrongly signed frames are rejected and counted",
     )
+    g.add_argument(
+        "--netns",
+        metavar="NS,NS,...",
+        help="network lab: bind vehicle i's socket inside namespace NS_i (one per vehicle here)",
+    )
     add_autopilot_arguments(parser)
     add_zenoh_args(parser)
 
@@ -162,6 +167,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             zenoh=None if args.no_zenoh else options_from_args(args),
             signing_key=signing_key,
             autopilot=autopilot_options_from_args(args),
+            netns=tuple(args.netns.split(",")) if args.netns else None,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
