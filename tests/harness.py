@@ -189,6 +189,49 @@ def swarm(*args: str) -> list[str]:
     return [PY, "-m", "groundstation.cli", *args]
 
 
+CORRIDOR = SCENARIO_DIR / "corridor.toml"
+
+
+def up_corridor(
+    tmp_path: Path, *args: str, timeout_s: float = 120.0
+) -> tuple[int, dict, dict, Path]:
+    """``swarm up corridor ARGS --json``: exit code, summary, report, the positions file."""
+    import json
+
+    positions = tmp_path / "positions.npy"
+    report = tmp_path / "report.json"
+    proc = subprocess.run(
+        swarm("up", str(CORRIDOR), "--json", "--positions-out", str(positions),
+              "--report", str(report), "--log-dir", str(tmp_path / "logs"), *args),
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        cwd=ROOT,
+        start_new_session=True,
+    )  # fmt: skip
+    assert proc.stdout.strip(), proc.stderr
+    return proc.returncode, json.loads(proc.stdout), json.loads(report.read_text()), positions
+
+
+def simulate_corridor(n: int, fault: bool, scale_m: float) -> tuple[dict, list[Any], list[int]]:
+    """The in-process simulator on the corridor: summary, per-step positions, removed robots."""
+    from netsim.scenario.loader import load_scenario
+    from netsim.sim.simulator import SimConfig, run
+
+    sc = load_scenario(CORRIDOR)
+    config = SimConfig(
+        sc.trajectory,
+        sc.mission_params(n=n),
+        seed=sc.seed,
+        fault=sc.fault if fault else None,
+        max_steps=sc.max_steps,
+        cvt_tolerance=sc.cvt_tolerance,
+        vehicle_scale_m=scale_m,
+    )
+    result = run(config)
+    return result.summary(), result.positions, result.removed
+
+
 def small_mission(swarm: str, n: int, realtime: bool = False, scale_m: float = 100.0) -> Any:
     """A MissionSpec of the corridor scenario with ``n`` robots (leader 0), T = 1 s or 0.1 s."""
     from agent.codec.mission import MissionSpec, TimeMode

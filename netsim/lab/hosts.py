@@ -24,7 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from netsim.lab.netns import LabError, check_rights, ip, namespaces, pids_in
+from netsim.lab.netns import LabError, LabUnavailable, check_rights, ip, namespaces, pids_in
 
 PREFIX_STEM = "swl"  #: every lab's names start with this; ``swarm lab clean`` looks for it
 STATE_DIR = Path("/run/swarm-lab")
@@ -94,7 +94,7 @@ class Lab:
         try:
             ip("netns", "add", g)
         except LabError as exc:
-            raise LabError(f"cannot create a network namespace: {exc}") from None
+            raise LabUnavailable(f"cannot create a network namespace: {exc}") from None
         ip("-n", g, "link", "set", "lo", "up")
         ip("-n", g, "link", "add", GROUND_DEV, "type", "bridge")
         ip("-n", g, "addr", "add", f"{GROUND_ADDRESS}/{SUBNET.prefixlen}", "dev", GROUND_DEV)

@@ -1,0 +1,185 @@
+"""The swarm across hosts (``swarm up --hosts netns``, netsim.lab): every robot on a network
+host of its own (a Linux network namespace) with its own address, the ground station on
+another, Zenoh over real IP links through a bridge.  Needs root; skipped with the reason
+otherwise.  Every test also checks that nothing of its lab is left: no namespace, no process,
+no record."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from harness import PY, ROOT, cmdline, simulate_corridor, swarm, up_corridor, wait_for
+
+from netsim.lab.hosts import STATE_DIR
+from netsim.lab.netns import LabUnavailable, check_rights, namespaces, pids_in
+
+
+def _unavailable() -> str | None:
+    try:
+        check_rights()
+    except LabUnavailable as exc:
+        return str(exc)
+    return None
+
+
+REASON = _unavailable()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"network lab: {REASON}")
+
+
+def lab_remains(prefix: str) -> list[str]:
+    """What is left of lab ``prefix``: namespaces, processes naming it, its record files."""
+    left = [f"namespace {ns}" for ns in namespaces() if ns.startswith(f"{prefix}-")]
+    for entry in os.listdir("/proc"):
+        line = " ".join(cmdline(int(entry))) if entry.isdigit() else ""
+        if prefix in line and int(entry) != os.getpid():
+            left.append(f"process {entry}: {line}")
+    left += [f"file {p}" for p in STATE_DIR.glob(f"{prefix}.*")] if STATE_DIR.is_dir() else []
+    return left
+
+
+@pytest.mark.parametrize("fault", [False, True], ids=["no-fault", "hosts-deleted"])
+def test_lockstep_in_namespaces_reproduces_the_simulator(tmp_path: Path, fault: bool) -> None:
+    """N = 10 robot hosts, no impairment: the in-process simulator's positions bit for bit.
+    With the scenario's fault, the failed robots' hosts are deleted (namespace and link,
+    not only the processes) and the rest complete the mission, as in the simulator."""
+    n, scale_m = 10, 211.5
+    code, summary, report, positions = up_corridor(
+        tmp_path, "--hosts", "netns", "-n", str(n), "--scale-m", repr(scale_m),
+        *(() if fault else ("--no-fault",)), timeout_s=400.0,
+    )  # fmt: skip
+    expected, sim_positions, removed = simulate_corridor(n, fault, scale_m)
+    assert code == 0, summary
+    got, want = np.load(positions), np.array(sim_positions)
+    assert got.shape == want.shape
+    assert np.array_equal(got, want, equal_nan=True)  # bit for bit
+    assert summary == expected
+    assert report["killed"] == removed
+    assert bool(removed) == fault
+    events = [e["event"] for e in report["lab"]["events"]]
+    assert events == [f"robot host {i} removed" for i in removed]
+    for counters in report["agent_counters"].values():
+        assert counters["timeouts_rx"] == counters["timeouts_position"] == 0
+    assert lab_remains(report["lab"]["prefix"]) == []
+
+
+def _start(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[bytes], Path]:
+    err = tmp_path / "up.err"
+    with err.open("wb") as stderr:
+        proc = subprocess.Popen(
+            swarm("up", "corridor", "--hosts", "netns", "--log-dir", str(tmp_path / "logs"),
+                  *args),
+            stdout=subprocess.PIPE, stderr=stderr, cwd=ROOT, start_new_session=True,
+        )  # fmt: skip
+    return proc, err
+
+
+def _prefix(err: Path) -> str:
+    """The lab's prefix, from ``up: lab PREFIX: ...`` on stderr."""
+    line = wait_for(
+        lambda: next((x for x in err.read_text().splitlines() if x.startswith("up: lab ")), None),
+        60.0,
+        "the lab to be built",
+    )
+    return line.split()[2].rstrip(":")
+
+
+def test_partition_of_a_third_heals(tmp_path: Path) -> None:
+    """Realtime corridor, 6 robot hosts; robots 0 and 1 (a third) cut off 3 s after the start
+    for 5 s, then healed: no process crashes, no collision, the cut and the heal are in the
+    report and in the recording, and the cut robots hear the swarm again afterwards."""
+    record = tmp_path / "run.mcap"
+    report_path = tmp_path / "report.json"
+    proc, err = _start(
+        tmp_path, "-n", "6", "--realtime", "--no-fault", "--max-steps", "200",
+        "--partition", "0-1@3+5", "--swarm", "labpart", "--record", str(record),
+        "--report", str(report_path), "--json",
+    )  # fmt: skip
+    try:
+        prefix = _prefix(err)
+        # each agent in its own robot host; the ground processes in the ground host
+        for i in range(6):
+            ns = f"{prefix}-r{i}"
+            agents = wait_for(
+                lambda ns=ns: [p for p in pids_in(ns) if "agent.main" in cmdline(p)],
+                60.0,
+                f"agent in {ns}",
+            )
+            assert str(i) == cmdline(agents[0])[cmdline(agents[0]).index("--id") + 1]
+        ground = " ".join(" ".join(cmdline(p)) for p in pids_in(f"{prefix}-g"))
+        for module in ("launch.router", "netsim.radio.relay", "vehicle.emulator", "recorder"):
+            assert module in ground
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    stderr = err.read_text()
+    assert proc.returncode in (0, 1), stderr  # 200 steps may not finish the corridor
+    summary = json.loads(out)
+    report = json.loads(report_path.read_text())
+    assert report["crashed"] == [], stderr
+    assert summary["collisions"] == 0 and summary["robots_end"] == 6
+    assert all(code == 0 for name, code in report["exit_codes"].items() if name != "recorder")
+    events = report["lab"]["events"]
+    assert [e["event"] for e in events] == [
+        "partition: robots [0, 1] cut off",
+        "partition: robots [0, 1] healed",
+    ]
+    assert events[0]["t_s"] >= 3.0 and events[1]["t_s"] >= 8.0
+    assert "swarm/labpart/lab/event" in _topics(record)
+    assert lab_remains(prefix) == []
+
+
+def _topics(mcap: Path) -> set[str]:
+    from mcap.reader import make_reader
+
+    with mcap.open("rb") as f:
+        return {channel.topic for channel in make_reader(f).get_summary().channels.values()}
+
+
+@pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
+def test_nothing_left_behind(tmp_path: Path, how: str) -> None:
+    """Ctrl-C removes the lab at once; a SIGKILLed ``swarm up`` leaves it (nobody is left to
+    clean), and ``swarm lab clean`` removes it."""
+    proc, err = _start(tmp_path, "-n", "3", "--no-fault", "--max-steps", "100000")
+    try:
+        prefix = _prefix(err)
+        wait_for(lambda: pids_in(f"{prefix}-r2"), 60.0, "robot 2's agent")
+        proc.send_signal(getattr(signal, how))
+        assert proc.wait(timeout=60) == (130 if how == "SIGINT" else -9)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    if how == "SIGKILL":
+        assert f"{prefix}-g" in namespaces()
+        clean = subprocess.run(swarm("lab", "clean"), capture_output=True, text=True, timeout=60)
+        assert clean.returncode == 0 and f"removed {prefix}" in clean.stderr
+    wait_for(lambda: not lab_remains(prefix), 10.0, f"nothing left of {prefix}")
+
+
+def test_without_root_one_line_and_exit_2() -> None:
+    """``swarm up --hosts netns`` as a user who is not root: one line, exit 2, nothing made."""
+    # the interpreter's own files are root's here: import first, then become nobody
+    code = (
+        "import os, sys; import groundstation.cli as cli, groundstation.launch.up, "
+        "netsim.scenario.loader; os.setuid(65534); sys.exit(cli.main(sys.argv[1:]))"
+    )
+    proc = subprocess.run([PY, "-c", code, "up", "corridor", "--hosts", "netns", "-n", "2"],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "error: the network lab needs root (ip netns, veth, tc): run as root"
+    ]
+
+
+def test_link_flags_need_the_lab() -> None:
+    proc = subprocess.run(swarm("up", "corridor", "--link-loss", "0.05"), capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 2 and "add --hosts netns" in proc.stderr
