@@ -213,8 +213,8 @@ def up_corridor(
     return proc.returncode, json.loads(proc.stdout), json.loads(report.read_text()), positions
 
 
-def simulate_corridor(n: int, fault: bool, scale_m: float) -> tuple[dict, list[Any], list[int]]:
-    """The in-process simulator on the corridor: summary, per-step positions, removed robots."""
+def simulate_corridor(n: int, fault: bool, scale_m: float) -> Any:
+    """The in-process simulator's run (a SimResult) of the corridor with ``n`` robots."""
     from netsim.scenario.loader import load_scenario
     from netsim.sim.simulator import SimConfig, run
 
@@ -228,8 +228,7 @@ def simulate_corridor(n: int, fault: bool, scale_m: float) -> tuple[dict, list[A
         cvt_tolerance=sc.cvt_tolerance,
         vehicle_scale_m=scale_m,
     )
-    result = run(config)
-    return result.summary(), result.positions, result.removed
+    return run(config)
 
 
 def small_mission(swarm: str, n: int, realtime: bool = False, scale_m: float = 100.0) -> Any:

@@ -17,7 +17,8 @@ def test_lockstep_processes_reproduce_the_simulator(tmp_path: Path, fault: bool)
     code, summary, report, positions = up_corridor(
         tmp_path, "-n", str(n), "--scale-m", repr(scale_m), *(() if fault else ("--no-fault",))
     )
-    expected, sim_positions, removed = simulate_corridor(n, fault, scale_m)
+    sim = simulate_corridor(n, fault, scale_m)
+    expected, sim_positions, removed = sim.summary(), sim.positions, sim.removed
     assert code == 0
     got = np.load(positions)
     want = np.array(sim_positions)

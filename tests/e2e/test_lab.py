@@ -53,7 +53,8 @@ def test_lockstep_in_namespaces_reproduces_the_simulator(tmp_path: Path, fault: 
         tmp_path, "--hosts", "netns", "-n", str(n), "--scale-m", repr(scale_m),
         *(() if fault else ("--no-fault",)), timeout_s=400.0,
     )  # fmt: skip
-    expected, sim_positions, removed = simulate_corridor(n, fault, scale_m)
+    sim = simulate_corridor(n, fault, scale_m)
+    expected, sim_positions, removed = sim.summary(), sim.positions, sim.removed
     assert code == 0, summary
     got, want = np.load(positions), np.array(sim_positions)
     assert got.shape == want.shape

@@ -12,19 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from harness import ROOT, swarm
+from harness import CORRIDOR, ROOT, simulate_corridor, swarm
 from mcap.reader import make_reader
 from mcap.records import Schema
 
 from groundstation.record.foxglove_layout import LAYOUT_PATH, layout_json
 from groundstation.record.report import read_recording, replay
 from groundstation.record.scene import FRAME, LINKS, ROBOTS, SCENE_TOPICS
-from netsim.scenario.loader import load_scenario
-from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.metrics import pair_stats
-from netsim.sim.simulator import METRIC_COLUMNS, SimConfig, SimResult, run
+from netsim.sim.simulator import METRIC_COLUMNS, SimResult
 
-CORRIDOR = SCENARIO_DIR / "corridor.toml"
 N, SCALE_M = 10, 211.5
 #: what ``swarm gs report --json`` adds to the simulator's summary
 OUTPUT_KEYS = {"csv", "png", "md", "note"}
@@ -35,20 +32,6 @@ def _run(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess[st
         swarm(*args), capture_output=True, text=True, timeout=timeout_s, cwd=ROOT,
         start_new_session=True,
     )  # fmt: skip
-
-
-def _simulate(fault: bool) -> SimResult:
-    sc = load_scenario(CORRIDOR)
-    config = SimConfig(
-        sc.trajectory,
-        sc.mission_params(n=N),
-        seed=sc.seed,
-        fault=sc.fault if fault else None,
-        max_steps=sc.max_steps,
-        cvt_tolerance=sc.cvt_tolerance,
-        vehicle_scale_m=SCALE_M,
-    )
-    return run(config)
 
 
 @dataclass(frozen=True)
@@ -75,7 +58,7 @@ def recorded(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
         assert (
             "Foxglove live view on ws://127.0.0.1:" in (tmp / "logs" / "recorder.log").read_text()
         )
-    return Recorded(mcap, json.loads(up.stdout), _simulate(fault), fault)
+    return Recorded(mcap, json.loads(up.stdout), simulate_corridor(N, fault, SCALE_M), fault)
 
 
 def test_report_of_a_recorded_run_equals_the_simulator(recorded: Recorded, tmp_path: Path) -> None:
