@@ -62,6 +62,7 @@ def _role(pid: int) -> str:
         "netsim.radio.relay": "netsim",
         "netsim.vehicle.main": "vehicles",
         "groundstation.launch.router": "router",
+        "netsim.lab.netem": "netem",
     }.get(argv[2] if len(argv) > 2 else "", "?")
 
 
@@ -139,11 +140,13 @@ def run_up(args: list[str], timeout_s: float) -> tuple[dict[str, Any], dict[str,
         return json.loads(out), json.loads(report.read_text()), sampler
 
 
-def realtime(n: int, period_s: float, steps: int) -> dict[str, Any]:
+def realtime(n: int, period_s: float, steps: int, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """One realtime run; ``extra``: more ``swarm up`` flags (bench/bench_lab.py: the lab)."""
     summary, report, sampler = run_up(
-        ["-n", str(n), "--realtime", "--period-s", repr(period_s), "--max-steps", str(steps)],
+        ["-n", str(n), "--realtime", "--period-s", repr(period_s), "--max-steps", str(steps),
+         *extra],
         timeout_s=120 + 3 * steps * period_s + n,
-    )
+    )  # fmt: skip
     totals: dict[str, int] = {}
     for status in report["agent_status"].values():
         for key, value in status["counters"].items():
@@ -185,6 +188,28 @@ def lockstep(n: int, paced: bool) -> dict[str, Any]:
     }
 
 
+def print_realtime(label: str, measure: Any) -> None:
+    """One line of figures of ``measure()`` (a :func:`realtime` run), or why there are none."""
+    try:
+        r = measure()
+    except subprocess.TimeoutExpired as exc:  # far slower than real time: say so, go on
+        print(f"{label}: did not finish within {exc.timeout:.0f} s", flush=True)
+        return
+    lat = r["latency_ms"] or {}
+    cpu = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["cpu_cores"].items()))
+    print(
+        f"{label}: deadline met {100 * r['deadline_met']:6.2f}% of "
+        f"{r['agent_steps']} agent steps | tx->rx latency median "
+        f"{lat.get('median', float('nan')):.2f} ms p99 {lat.get('p99', float('nan')):.2f} ms"
+        f" | RSS/agent {r['rss_mb_per_agent']:.0f} MB | relay "
+        f"{r['relay_msgs_per_s']['tx_in']:.0f} tx/s in, "
+        f"{r['relay_msgs_per_s']['forwarded']:.0f} msgs/s forwarded in "
+        f"{r['relay_msgs_per_s']['rx_batches_out']:.0f} batches/s | cores: {cpu} | "
+        f"mission {r['mission']}",
+        flush=True,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scan", default="50", help="comma list of N for realtime")
@@ -194,24 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     print(f"machine: {os.cpu_count()} cores; scenario {SCENARIO.name}; T = {args.period_s} s")
     for n in [int(x) for x in args.scan.split(",") if x]:
-        try:
-            r = realtime(n, args.period_s, args.steps)
-        except subprocess.TimeoutExpired as exc:  # far slower than real time: say so, go on
-            print(f"realtime N={n:3d}: did not finish within {exc.timeout:.0f} s", flush=True)
-            continue
-        lat = r["latency_ms"] or {}
-        cpu = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["cpu_cores"].items()))
-        print(
-            f"realtime N={n:3d}: deadline met {100 * r['deadline_met']:6.2f}% of "
-            f"{r['agent_steps']} agent steps | tx->rx latency median "
-            f"{lat.get('median', float('nan')):.2f} ms p99 {lat.get('p99', float('nan')):.2f} ms"
-            f" | RSS/agent {r['rss_mb_per_agent']:.0f} MB | relay "
-            f"{r['relay_msgs_per_s']['tx_in']:.0f} tx/s in, "
-            f"{r['relay_msgs_per_s']['forwarded']:.0f} msgs/s forwarded in "
-            f"{r['relay_msgs_per_s']['rx_batches_out']:.0f} batches/s | cores: {cpu} | "
-            f"mission {r['mission']}",
-            flush=True,
-        )
+        print_realtime(f"realtime N={n:3d}", lambda n=n: realtime(n, args.period_s, args.steps))
     for n in [int(x) for x in args.lockstep.split(",") if x]:
         for paced in (True, False):
             r = lockstep(n, paced)

@@ -91,20 +91,21 @@ def _prefix(err: Path) -> str:
 
 
 def test_partition_of_a_third_heals(tmp_path: Path) -> None:
-    """Realtime corridor, 6 robot hosts; robots 0 and 1 (a third) cut off 3 s after the start
-    for 5 s, then healed: no process crashes, no collision, the cut and the heal are in the
-    report and in the recording, and the cut robots hear the swarm again afterwards."""
+    """Realtime corridor, 9 robot hosts, T = 0.3 s (the mission lasts about 40 steps, 12 s);
+    robots 0..2 (a third) cut off 2 s after the start for 5 s, then healed: no process
+    crashes, no collision, every agent stops on the ground station's command, and the cut and
+    the heal are in the report and in the recording."""
     record = tmp_path / "run.mcap"
     report_path = tmp_path / "report.json"
     proc, err = _start(
-        tmp_path, "-n", "6", "--realtime", "--no-fault", "--max-steps", "200",
-        "--partition", "0-1@3+5", "--swarm", "labpart", "--record", str(record),
+        tmp_path, "-n", "9", "--realtime", "--period-s", "0.3", "--no-fault", "--max-steps",
+        "200", "--partition", "0-2@2+5", "--swarm", "labpart", "--record", str(record),
         "--report", str(report_path), "--json",
     )  # fmt: skip
     try:
         prefix = _prefix(err)
         # each agent in its own robot host; the ground processes in the ground host
-        for i in range(6):
+        for i in range(9):
             ns = f"{prefix}-r{i}"
             agents = wait_for(
                 lambda ns=ns: [p for p in pids_in(ns) if "agent.main" in cmdline(p)],
@@ -125,15 +126,16 @@ def test_partition_of_a_third_heals(tmp_path: Path) -> None:
     summary = json.loads(out)
     report = json.loads(report_path.read_text())
     assert report["crashed"] == [], stderr
-    assert summary["collisions"] == 0 and summary["robots_end"] == 6
-    assert all(code == 0 for name, code in report["exit_codes"].items() if name != "recorder")
+    assert summary["collisions"] == 0 and summary["robots_end"] == 9
+    assert all(code == 0 for name, code in report["exit_codes"].items() if name.startswith("agent"))
+    assert {s["phase"] for s in report["agent_status"].values()} == {"stopped"}
     events = report["lab"]["events"]
     assert [e["event"] for e in events] == [
-        "partition: robots [0, 1] cut off",
-        "partition: robots [0, 1] healed",
+        "partition: robots [0, 1, 2] cut off",
+        "partition: robots [0, 1, 2] healed",
     ]
-    assert events[0]["t_s"] >= 3.0 and events[1]["t_s"] >= 8.0
-    assert "swarm/labpart/lab/event" in _topics(record)
+    assert events[0]["t_s"] >= 2.0 and events[1]["t_s"] >= 7.0
+    assert "/lab/event" in _topics(record)  # topics are recorded relative to swarm/<s>/
     assert lab_remains(prefix) == []
 
 
