@@ -8,7 +8,8 @@ per role, the mission's outcome):
 * ``netns``: every robot its own namespace and address, the ground processes in another,
   no impairment;
 * ``netns lossy``: the same with ``--link-loss 0.05 --link-delay-ms 20 --link-jitter-ms 5``
-  on every robot link (each way: a round trip is about 40 ms).
+  on every robot link (each way: a round trip is about 40 ms);
+* ``netns loss``, ``netns delay``: the loss alone, the delay and jitter alone (not by default).
 
 Needs root.  Topology: robots as clients of one router in the ground host (the only one the
 lab runs; docs/deploy-hosts.md).
@@ -30,6 +31,8 @@ CASES = {
     "loopback": (),
     "netns": ("--hosts", "netns"),
     "netns lossy": ("--hosts", "netns", *LOSSY),
+    "netns loss": ("--hosts", "netns", *LOSSY[:2]),  # which of the two costs the latency
+    "netns delay": ("--hosts", "netns", *LOSSY[2:]),
 }
 
 
@@ -38,7 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scan", default="20", help="comma list of N")
     parser.add_argument("--period-s", type=float, default=0.1)
     parser.add_argument("--steps", type=int, default=150, help="realtime steps per run")
-    parser.add_argument("--cases", default=",".join(CASES), help=f"of {', '.join(CASES)}")
+    parser.add_argument(
+        "--cases", default="loopback,netns,netns lossy", help=f"of {', '.join(CASES)}"
+    )
     args = parser.parse_args(argv)
     if os.geteuid() != 0:
         print("bench_lab: the network lab needs root", file=sys.stderr)

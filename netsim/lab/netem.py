@@ -196,6 +196,13 @@ def serve(links: dict[str, tuple[float, float]], seed: int, ready: object = None
     """Hold every queued packet of each namespace ``ns`` for ``delay +- jitter`` ms
     (``links[ns] = (delay_ms, jitter_ms)``) until SIGINT/SIGTERM."""
     rng = random.Random(seed)
+    # Any wait of this process adds to every packet's delay. On a loaded machine it must run as
+    # soon as a verdict is due, so it takes the lowest real-time priority. It sleeps in select
+    # otherwise (0.06 to 0.11 core at N = 20), and the kernel's RT throttling bounds it anyway.
+    # Measured at N = 20 with 20 +- 5 ms: tx -> rx median 3.5 s at nice 0, 0.47 s at nice -20,
+    # 54 ms with SCHED_RR (docs/lab.md).
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(1))
     queues = [Queue(ns) for ns in links]
     selector = selectors.DefaultSelector()
     for q in queues:
