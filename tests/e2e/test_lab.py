@@ -186,3 +186,20 @@ def test_link_flags_need_the_lab() -> None:
     proc = subprocess.run(swarm("up", "corridor", "--link-loss", "0.05"), capture_output=True,
                           text=True, timeout=60, cwd=ROOT)  # fmt: skip
     assert proc.returncode == 2 and "add --hosts netns" in proc.stderr
+
+
+def test_direct_hearing_across_hosts_through_delayed_links(tmp_path: Path) -> None:
+    """The other radio model (``--direct``: every agent hears every tx through the router and
+    keeps those within r) across robot hosts, with 10 ms each way on every robot link: the
+    robots hear each other, and no tx reaches another robot sooner than its two links allow
+    (robot -> router -> robot: 2 x 10 ms)."""
+    code, summary, report, _ = up_corridor(
+        tmp_path, "--hosts", "netns", "-n", "4", "--realtime", "--direct", "--no-fault",
+        "--max-steps", "30", "--link-delay-ms", "10", timeout_s=300.0,
+    )  # fmt: skip
+    assert code in (0, 1) and summary["robots_end"] == 4
+    assert report["crashed"] == []
+    assert all(c == 0 for name, c in report["exit_codes"].items() if name.startswith("agent"))
+    latency = report["rx_latency_ms"]
+    assert latency["count"] > 0 and latency["median"] >= 20.0
+    assert lab_remains(report["lab"]["prefix"]) == []
