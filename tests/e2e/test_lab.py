@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 from pathlib import Path
@@ -188,6 +189,9 @@ def test_link_flags_need_the_lab() -> None:
     assert proc.returncode == 2 and "add --hosts netns" in proc.stderr
 
 
+@pytest.mark.skipif(
+    shutil.which("iptables") is None, reason="a link delay needs iptables (apt install iptables)"
+)
 def test_direct_hearing_across_hosts_through_delayed_links(tmp_path: Path) -> None:
     """The other radio model (``--direct``: every agent hears every tx through the router and
     keeps those within r) across robot hosts, with 10 ms each way on every robot link: the
