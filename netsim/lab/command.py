@@ -15,15 +15,21 @@ from netsim.lab.hosts import PREFIX_STEM, clean, leftovers
 from netsim.lab.netns import LabUnavailable, check_rights, namespaces
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]  # one line, exit 2
+        raise ValueError(message)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="swarm lab", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="what", required=True)
+    parser = _Parser(prog="swarm lab", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="what", required=True, parser_class=_Parser)
     sub.add_parser("clean", help="remove the namespaces and processes crashed runs left")
     sub.add_parser("list", help="the labs on this machine (namespaces named swl...)")
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return 2 if exc.code else 0
+    except ValueError as exc:
+        print(f"swarm lab: {exc}", file=sys.stderr)
+        return 2
     try:
         check_rights()
     except LabUnavailable as exc:
