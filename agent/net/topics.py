@@ -622,6 +622,10 @@ def relay_done(s: str) -> str:
     return RELAY_DONE.at(s)
 
 
+def lab_event(s: str) -> str:
+    return LAB_EVENT.at(s)
+
+
 def relay_stats(s: str) -> str:
     return RELAY_STATS.at(s)
 

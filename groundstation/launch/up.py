@@ -549,8 +549,9 @@ class _Supervision:
             self.log(f"up: {line}")
             event = {"t_s": round(elapsed_s, 3) if math.isfinite(elapsed_s) else None,
                      "event": line}  # fmt: skip
-            self.session.put(topics.LAB_EVENT.at(self.config.spec.swarm),
-                             topics.LAB_EVENT.encode(event))  # fmt: skip
+            self.session.put(
+                topics.lab_event(self.config.spec.swarm), topics.LAB_EVENT.encode(event)
+            )
 
     def inject_fault(self, step: int, true_sigma: float, live: list[int]) -> list[int]:
         """The fault, once, when due at this row: SIGKILL the victims; returns them (or [])."""

@@ -52,6 +52,7 @@ KEYS: list[tuple[str, str, str, Topic]] = [
      topics.VEHICLE_STATS),
     (topics.ground_ack(S), "swarm/s1/ground/ack", topics.ground_ack(S), topics.GROUND_ACK),
     (topics.cmd(S, "stop"), "swarm/s1/cmd/stop", topics.cmd_all(S), topics.CMD),
+    (topics.lab_event(S), "swarm/s1/lab/event", topics.lab_event(S), topics.LAB_EVENT),
     (topics.alive(S, "agent", 4), "swarm/s1/alive/agent/4", topics.alive_all(S, "agent"),
      topics.ALIVE),
     (topics.alive(S, "netsim", 0), "swarm/s1/alive/netsim/0", topics.alive_all(S),
@@ -111,6 +112,7 @@ ROLES = {
     "vehicles/stats": ({VEHICLES}, {RECORDER}),
     "ground/ack": ({GROUND}, {RELAY, RECORDER}),
     "cmd/{name}": ({GROUND}, {A, RELAY, RECORDER}),
+    "lab/event": ({GROUND}, {RECORDER}),
     "alive/{role}/{i}": ({A, RELAY, VEHICLES, CLOCK, RECORDER}, {RELAY, GROUND, RECORDER}),
 }
 
@@ -145,6 +147,7 @@ def test_what_the_recorder_stores() -> None:
         "vehicles/stats": "cvt_swarm.VehicleStats",
         "ground/ack": "cvt_swarm.Ack",
         "cmd/{name}": "cvt_swarm.Command",
+        "lab/event": "cvt_swarm.LabEvent",
     }
     for t in TOPICS:
         if t.schema is not None and t.schema.encoding == "jsonschema":
@@ -203,6 +206,8 @@ SAMPLES: dict[str, tuple[str, Any, Callable[[Any], Any]]] = {
     "vehicles/stats": (topics.vehicle_stats(S), {"count": 2, "totals": {}}, lambda v: v),
     "ground/ack": (topics.ground_ack(S), Ack(4, (1, 2)), lambda v: v),
     "cmd/{name}": (topics.cmd(S, "start"), Command("start", "go", 1.5e9, 3), lambda v: v),
+    "lab/event": (topics.lab_event(S), {"t_s": 2.0, "event": "partition: robots [0] cut off"},
+                  lambda v: v),
 }  # fmt: skip
 
 

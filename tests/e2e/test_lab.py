@@ -115,7 +115,7 @@ def test_partition_of_a_third_heals(tmp_path: Path) -> None:
             )
             assert str(i) == cmdline(agents[0])[cmdline(agents[0]).index("--id") + 1]
         ground = " ".join(" ".join(cmdline(p)) for p in pids_in(f"{prefix}-g"))
-        for module in ("launch.router", "netsim.radio.relay", "vehicle.emulator", "recorder"):
+        for module in ("launch.router", "netsim.radio.relay", "netsim.vehicle.main", "recorder"):
             assert module in ground
         out, _ = proc.communicate(timeout=300)
     finally:
