@@ -102,6 +102,7 @@ PROCESSES = {
     "netsim": ("netsim.radio.relay", "the range-gated radio relay and the lockstep clock"),
     "router": ("groundstation.launch.router", "an embedded Zenoh router"),
     "keys": ("groundstation.keys", "the keystore: a CA, an identity per process, access control"),
+    "lab": ("netsim.lab.command", "the network lab: `swarm lab clean` removes crashed runs' hosts"),
     "gs": (
         "groundstation.gs",
         "ground station: mission, waypoint, start/pause/resume/abort, status, serve, record, "

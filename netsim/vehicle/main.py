@@ -83,6 +83,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "mode 0600); a {i} in FILE is each vehicle's index: a key per vehicle. Unsigned and "
         "wrongly signed frames are rejected and counted",
     )
+    g.add_argument(
+        "--netns",
+        metavar="NS,NS,...",
+        help="network lab: bind vehicle i's socket inside namespace NS_i (one per vehicle here)",
+    )
     add_autopilot_arguments(parser)
     add_zenoh_args(parser)
 
@@ -169,6 +174,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             zenoh=None if args.no_zenoh else options_from_args(args),
             signing_keys=signing_keys,
             autopilot=autopilot_options_from_args(args),
+            netns=tuple(args.netns.split(",")) if args.netns else None,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
