@@ -13,6 +13,7 @@ import contextlib
 import os
 import queue
 import select
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -41,10 +42,15 @@ class Event:
 
 
 class WakeQueue:
-    """A SimpleQueue whose ``put`` also wakes a ``select`` on :meth:`fileno`."""
+    """A SimpleQueue whose ``put`` also wakes a ``select`` on :meth:`fileno`.  With a ``limit``,
+    an event that finds that many queued is dropped and counted in :attr:`dropped` (a loop
+    that falls behind loses the newest input, not its memory)."""
 
-    def __init__(self) -> None:
+    def __init__(self, limit: int | None = None) -> None:
         self._queue: queue.SimpleQueue[Event] = queue.SimpleQueue()
+        self.limit = limit
+        self.dropped = 0
+        self._dropped_lock = threading.Lock()  # put runs on several Zenoh threads
         self._read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._read_fd, False)
         os.set_blocking(self._write_fd, False)
@@ -53,6 +59,10 @@ class WakeQueue:
         return self._read_fd
 
     def put(self, event: Event) -> None:
+        if self.limit is not None and self._queue.qsize() >= self.limit:
+            with self._dropped_lock:
+                self.dropped += 1
+            return
         self._queue.put(event)
         with contextlib.suppress(OSError):  # pipe full: the loop is already due to wake
             os.write(self._write_fd, b"\0")

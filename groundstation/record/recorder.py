@@ -22,14 +22,19 @@ the swarm id is file metadata):
   :class:`groundstation.record.derive.Derivation`, as ``swarm gs report`` does offline);
 * ``/scene/*``: the step as ``foxglove.SceneUpdate`` s (:mod:`groundstation.record.scene`), which
   ``--live PORT`` also serves on a Foxglove WebSocket server (:mod:`groundstation.record.live`).
+* ``/recorder/stats``: the recorder's counters at every flush (messages, dropped, undecodable);
 * metadata ``run``: the ``--meta KEY=VALUE`` pairs (``swarm up`` passes the seed, step budget,
   CVT tolerance and fault: :class:`groundstation.record.derive.RunInfo`).
 
 Log time = receive time (ns since the epoch); publish time = the sender's attachment time
 where there is one (tx), else the receive time.  Zenoh callbacks only enqueue; this process's
 loop decodes and writes.  Crash safety: the chunk in progress is closed and written every
-:data:`FLUSH_S` (and whenever it reaches :data:`CHUNK_BYTES`), so a SIGKILL loses at most that
-much; SIGINT/SIGTERM finish the file (summary, indexes, footer).  :func:`recover` rewrites the
+:data:`FLUSH_S` of the wall clock, checked after every sample (also in the middle of a long
+drain), and whenever it reaches :data:`CHUNK_BYTES`, so a SIGKILL loses at most that much; the
+queue holds at most :data:`QUEUE_LIMIT` samples and a sample is kept at most
+:data:`STALE_NS`; the rest are dropped and counted on
+``/recorder/stats`` (written at every flush) and in the metadata ``recorder``.
+SIGINT/SIGTERM finish the file (summary, indexes, footer).  :func:`recover` rewrites the
 readable part of a truncated file as a complete, indexed one.
 """
 
@@ -56,14 +61,6 @@ from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from agent.codec.control import (
-    INTEGER,
-    INTEGERS,
-    NUMBER,
-    POINT,
-    STRING,
-    schema_object,
-)
 from agent.codec.mission import SWARM_ID
 from agent.core.consensus import UNKNOWN_AGE
 from agent.net import topics
@@ -71,70 +68,20 @@ from agent.net.events import WakeQueue, sample_callback
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.live import LiveError, LiveView
+from groundstation.record.schemas import dumps, schema_bytes
 from netsim.sim.evaluation import METRIC_COLUMNS
 
-FLUSH_S = 0.5  #: close and write the chunk in progress at least this often
+FLUSH_S = 0.25  #: close and write the chunk in progress at least this often (wall clock)
+QUEUE_LIMIT = 20_000  #: samples waiting for the loop; more are dropped and counted
+#: a sample that waited longer than this is dropped and counted (``stale``): a loop that
+#: falls behind catches up, so what is written is never more than this behind the input
+STALE_NS = 200_000_000
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
 READY_ROLE = "recorder"  #: liveliness ``.../alive/recorder/0`` once subscribed
 
 
 class UsageError(ValueError):
     """Bad input: one line, exit code 2."""
-
-
-# ----------------------------------------------------------------------------------------
-# schemas
-
-
-_DECODED_SCHEMAS: dict[str, dict[str, Any]] = {
-    "cvt_swarm.decoded.Message": schema_object(
-        sender=INTEGER,
-        step=INTEGER,
-        position=POINT,
-        degree=INTEGER,
-        progress=NUMBER,
-        overspeed=schema_object(x=NUMBER, z=NUMBER),
-        velocity=schema_object(x=NUMBER, z=NUMBER),
-        region_stamp=INTEGER,
-        region_progress=NUMBER,
-        region_progress_prev=NUMBER,
-        flood=schema_object(ages={"type": "array"}, values={"type": "array"}),
-    ),
-    "cvt_swarm.decoded.Batch": schema_object(
-        step=INTEGER, receiver=INTEGER, senders=INTEGERS, sent_ns=INTEGERS
-    ),
-    "cvt_swarm.decoded.Tick": schema_object(step=INTEGER, broadcast=NUMBER),
-    "cvt_swarm.decoded.Truth": schema_object(
-        stamp=INTEGER,
-        vehicles={
-            "type": "array",
-            "items": schema_object(index=INTEGER, north_m=NUMBER, east_m=NUMBER),
-        },
-    ),
-    "cvt_swarm.Alive": schema_object(
-        key=STRING, role=STRING, id=INTEGER, alive={"type": "boolean"}
-    ),
-    # netsim.sim.evaluation.METRIC_COLUMNS, and who was in the step
-    "cvt_swarm.Metrics": schema_object(
-        step=INTEGER,
-        alive=INTEGER,
-        progress=NUMBER,
-        progress_spread=NUMBER,
-        coverage_disk=NUMBER,
-        coverage_cell=NUMBER,
-        n_min=NUMBER,
-        e_max=NUMBER,
-        d_max=NUMBER,
-        region_d=NUMBER,
-        connected={"type": "boolean"},
-        collisions=INTEGER,
-        residual=NUMBER,
-        v=NUMBER,
-        o=NUMBER,
-        live=INTEGERS,
-    ),
-    "cvt_swarm.Other": {"type": "object"},
-}
 
 
 def _finite(x: float) -> float | None:
@@ -157,10 +104,6 @@ def _message_json(m: Any) -> dict[str, Any]:
         "region_progress_prev": m.region_progress_prev,
         "flood": {"ages": ages, "values": values},
     }
-
-
-def _dumps(obj: Any) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
 def _sent_ns(attachment: bytes | None, count: int) -> list[int]:
@@ -236,6 +179,8 @@ class Recorder:
         self.messages = 0
         self.dirty = False
         self.last_flush = time.monotonic()
+        self.dropped = 0  #: samples the recorder's full queue turned away (as last flushed)
+        self.stale = 0  #: samples dropped for having waited more than STALE_NS
         self.derived = derived
         #: the run's settings (step budget, CVT tolerance) for the metrics; ValueError if bad
         self.run = RunInfo.from_metadata(run_meta or {})
@@ -263,7 +208,7 @@ class Recorder:
         return cid
 
     def _json_channel(self, topic: str, schema: str) -> int:
-        return self._channel(topic, schema, "json", "jsonschema", _dumps(_DECODED_SCHEMAS[schema]))
+        return self._channel(topic, schema, "json", "jsonschema", schema_bytes(schema))
 
     def _write(self, cid: int, topic: str, data: bytes, log_ns: int, pub_ns: int) -> None:
         seq = self.sequence[cid]
@@ -304,7 +249,7 @@ class Recorder:
         if decode is not None:
             try:
                 mirror, obj = decode(key, payload, attachment)
-                data = _dumps(obj)
+                data = dumps(obj)
             except ValueError:  # WireError, truth errors, a non-finite value
                 self.malformed[topic] += 1
             else:
@@ -327,7 +272,7 @@ class Recorder:
         self._write(
             self._json_channel("/alive", "cvt_swarm.Alive"),
             "/alive",
-            _dumps(obj),
+            dumps(obj),
             received_ns,
             received_ns,
         )
@@ -362,7 +307,7 @@ class Recorder:
                 k = metrics["step"].index(row.step)
                 obj = {c: _jsonable(metrics[c][k]) for c in METRIC_COLUMNS if c in metrics}
                 obj["live"] = list(row.live)
-                self._derived("/derived/metrics", _dumps(obj), now_ns)
+                self._derived("/derived/metrics", dumps(obj), now_ns)
                 self._scene(row, monitor.result.positions[k][list(row.live)], now_ns)
         except Exception as exc:
             self._derived_failed(exc)
@@ -399,20 +344,38 @@ class Recorder:
 
     # -- output
 
-    def maybe_flush(self, now_s: float) -> None:
-        if now_s - self.last_flush >= FLUSH_S:
-            if self.dirty:
-                self.writer.flush()
-                self.dirty = False
-            self.last_flush = now_s
+    def maybe_flush(self, now_s: float, dropped: int = 0, queue_limit: int = 0) -> None:
+        """Every :data:`FLUSH_S` of the monotonic ``now_s``: the counters on
+        ``/recorder/stats`` (``dropped``: samples the full queue turned away), then the chunk
+        in progress closed and written out, so a SIGKILL loses at most that much."""
+        if now_s - self.last_flush < FLUSH_S:
+            return
+        if self.dirty or dropped != self.dropped:
+            self.dropped = dropped
+            stats = {
+                "messages": self.messages,
+                "dropped": dropped,
+                "stale": self.stale,
+                "undecodable": sum(self.malformed.values()),
+                "queue_limit": queue_limit,
+            }
+            now_ns = time.time_ns()
+            cid = self._json_channel("/recorder/stats", "cvt_swarm.RecorderStats")
+            self._write(cid, "/recorder/stats", dumps(stats), now_ns, now_ns)
+            self.writer.flush()
+            self.dirty = False
+        self.last_flush = now_s
 
     def finish(self) -> None:
+        self.writer.add_metadata(
+            "recorder",
+            {
+                "messages": str(self.messages),
+                "dropped": str(self.dropped),
+                "stale": str(self.stale),
+            },
+        )
         self.writer.finish()
-
-
-def metrics_schema() -> bytes:
-    """The JSON Schema of ``/derived/metrics`` rows."""
-    return _dumps(_DECODED_SCHEMAS["cvt_swarm.Metrics"])
 
 
 def _jsonable(value: Any) -> Any:
@@ -474,13 +437,13 @@ def record(
     except ValueError as exc:  # a bad --meta value
         stream.close()
         raise UsageError(f"--meta: {exc}") from None
-    q = WakeQueue()
+    q = WakeQueue(QUEUE_LIMIT)
     session = None
     keep: list[Any] = []
     try:
         if live is not None:
             try:
-                rec.live = LiveView(*live, f"cvt-swarm {swarm}", metrics_schema())
+                rec.live = LiveView(*live, f"cvt-swarm {swarm}", schema_bytes("cvt_swarm.Metrics"))
             except LiveError as exc:
                 raise UsageError(str(exc)) from None
             log(f"recorder: Foxglove live view on {rec.live.url}")
@@ -498,22 +461,29 @@ def record(
         cpu_start_s = time.process_time()
 
         def take() -> None:
+            # the flush is due on the wall clock, also in the middle of a long drain (under
+            # load a drain is seconds of input: waiting for its end lost that much on SIGKILL)
             for event in q.drain():
+                if time.time_ns() - event.received_ns > STALE_NS and event.kind != "alive":
+                    rec.stale += 1  # behind by more than a flush: drop it, and catch up
+                    continue
                 if event.kind == "alive":
                     rec.on_alive(event.received_ns, event.key, event.deleted)
                 else:
                     rec.on_sample(event.received_ns, event.key, event.payload, event.attachment)
                 rec.poll_derived()
+                rec.maybe_flush(time.monotonic(), q.dropped, QUEUE_LIMIT)
+            rec.maybe_flush(time.monotonic(), q.dropped, QUEUE_LIMIT)
 
         while not stop.is_set():
-            q.wait(0.1)
+            q.wait(FLUSH_S / 2)
             take()
-            rec.maybe_flush(time.monotonic())
         for entity in reversed(keep):
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
         keep.clear()
         take()
+        rec.dropped = q.dropped
         rec.cpu_s = time.process_time() - cpu_start_s
     finally:
         for entity in reversed(keep):
@@ -733,7 +703,9 @@ def _run_record(
     extra = f"; derived metrics off: {rec.derived_error}" if rec.derived_error else ""
     _log(
         f"recorder: {rec.messages} messages, {rec.bytes_in} payload bytes on "
-        f"{len(rec.channels)} channels; {sum(rec.malformed.values())} undecodable, "
+        f"{len(rec.channels)} channels; {rec.dropped} dropped (queue full), {rec.stale} "
+        f"dropped (stale); "
+        f"{sum(rec.malformed.values())} undecodable, "
         f"{sum(rec.derivation.malformed.values())} unusable for the metrics; "
         f"{rec.cpu_s:.2f} s CPU while recording{extra}"
     )

@@ -91,6 +91,19 @@ def _summary_counts(path: Path) -> dict[str, int]:
     return {topic[i]: n for i, n in summary.statistics.channel_message_counts.items()}
 
 
+def _recover(path: Path, fixed: Path) -> str:
+    """``swarm gs recover path fixed`` (it must succeed); its stderr."""
+    done = subprocess.run(
+        [PY, "-m", "groundstation.cli", "gs", "recover", str(path), str(fixed)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stderr
+
+
 def _message(sender: int, step: int) -> bytes:
     return wire.encode_message(
         RobotMessage(
@@ -191,15 +204,8 @@ def test_sigkill_loses_at_most_a_second_and_recover_repairs(
     with path.open("rb") as f, pytest.raises(McapError):
         make_reader(f).get_summary()  # no footer: not a finished file
     fixed = tmp_path / "fixed.mcap"
-    done = subprocess.run(
-        [PY, "-m", "groundstation.cli", "gs", "recover", str(path), str(fixed)],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=60,
-    )
-    assert done.returncode == 0, done.stderr
-    assert "truncated" in done.stderr or "complete" in done.stderr
+    said = _recover(path, fixed)
+    assert "truncated" in said or "complete" in said
     assert _summary_counts(fixed)["/relay/stats"] == readable
     with fixed.open("rb") as f:
         seqs = [
@@ -209,6 +215,63 @@ def test_sigkill_loses_at_most_a_second_and_recover_repairs(
             )
         ]
     assert seqs == list(range(readable))
+
+
+#: a third party that publishes tx messages (binary, decoded by the recorder) flat out
+_FLOOD = """
+import sys, time
+import zenoh
+from agent.codec import wire
+from agent.core.consensus import ConsensusState, FloodTable
+from agent.core.messages import RobotMessage
+from agent.net import topics
+from agent.net.zenoh_config import ZenohOptions, open_session
+swarm, ep = sys.argv[1], sys.argv[2]
+session = open_session(ZenohOptions("client", (ep,)), lambda _t: None, give_up_s=30.0)
+pubs = [session.declare_publisher(topics.tx(swarm, i)) for i in range(10)]
+step = 0
+while True:
+    for i, pub in enumerate(pubs):
+        m = RobotMessage(i, step, (0.01 * i, 0.2), 1, 0.001 * step, ConsensusState(0.5, 0.1),
+                         ConsensusState(), FloodTable.empty(10))
+        pub.put(wire.encode_message(m), attachment=time.time_ns().to_bytes(8, "little"))
+    step += 1
+"""
+
+
+def _log_times(path: Path) -> list[int]:
+    with path.open("rb") as f:
+        return [m.log_time for _s, _c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def test_sigkill_under_load_loses_at_most_half_a_second(
+    swarm_net: tuple[Procs, str, zenoh.Session], tmp_path: Path
+) -> None:
+    """Two CPU-bound processes and a flood of tx messages: SIGKILL the recorder; what
+    ``swarm gs recover`` gives back ends at most 0.5 s (by the recorded log times) before the
+    kill, and the recorder's counters (dropped samples) are in it."""
+    procs, ep, session = swarm_net
+    path = tmp_path / "loaded.mcap"
+    rec = _start_recorder(procs, ep, session, path)
+    for k in range(2):
+        procs.start(f"burner-{k}", [PY, "-c", "while True: pass"])
+    procs.start("flood", [PY, "-c", _FLOOD, SWARM, ep])
+    wait_for(lambda: _readable(path)["/agent/9/tx/decoded"] > 200, 120.0, "a loaded recording", 0.5)
+    time.sleep(3.0)  # a few seconds of recording under load (not a readiness wait)
+    killed_ns = time.time_ns()
+    os.killpg(rec.pid, signal.SIGKILL)
+    rec.wait(timeout=10)
+    fixed = tmp_path / "fixed.mcap"
+    _recover(path, fixed)
+    lost_s = (killed_ns - max(_log_times(fixed))) / 1e9
+    assert lost_s <= 0.5, (lost_s, procs.log("recorder"))
+    with fixed.open("rb") as f:
+        stats = [
+            json.loads(m.data)
+            for _s, _c, m in make_reader(f).iter_messages(topics=["/recorder/stats"])
+        ]
+    assert stats and all(s["dropped"] >= 0 <= s["stale"] and s["queue_limit"] > 0 for s in stats)
+    assert stats[-1]["messages"] > 2000, stats[-1]
 
 
 def test_recover_rejects_bad_input(tmp_path: Path) -> None:
@@ -308,8 +371,10 @@ def test_recover_any_cut_gives_a_prefix(tmp_path: Path) -> None:
             rec.on_sample(k * 10**8, topics.truth(SWARM), encode_truth(k, [(0, 1.0, 2.0)]))
             rec.maybe_flush(rec.last_flush + FLUSH_S if k % 5 == 4 else rec.last_flush)
         rec.finish()
-    total = sum(_summary_counts(path).values())
-    assert total == 240  # raw + decoded, twice
+    counts = _summary_counts(path)
+    assert counts.pop("/recorder/stats") == 12  # one at each of the 12 flushes
+    total = sum(counts.values()) + 12
+    assert total == 252  # raw + decoded, twice, and the stats
     full = recover(path, tmp_path / "same.mcap")
     assert full.complete and full.messages == total
     data = path.read_bytes()
