@@ -189,9 +189,11 @@ def encode_status(
     counters: dict[str, int],
     link: dict[str, int],
     autopilot: dict[str, object],
+    lost: str | None = None,
 ) -> bytes:
     """Robot ``robot``'s status: its phase, hold, step, the mission revision and the last
-    command it took, its counters, the MAVLink link's and the autopilot's state."""
+    command it took, its counters, the MAVLink link's and the autopilot's state; ``lost``:
+    why the robot left the mission (phase ``lost``), else None."""
     return encode_json_object(
         {
             "version": VERSION,
@@ -204,6 +206,7 @@ def encode_status(
             "counters": counters,
             "link": link,
             "autopilot": autopilot,
+            "lost": lost,
         }
     )
 
@@ -228,4 +231,4 @@ TELEMETRY_SCHEMA = schema_object(
     cell={"type": "object"},
     counters={"type": "object"},
 )
-STATUS_SCHEMA = schema_object(phase=STRING, step=INTEGER)
+STATUS_SCHEMA = schema_object(phase=STRING, step=INTEGER, lost=STRING)

@@ -499,6 +499,15 @@ GROUND_ACK = Topic(
     Codec("JSON `{step, removed}`", encode_ack, lambda k, p: decode_ack(p)),
     Schema.json("cvt_swarm.Ack", schema_object(step=INTEGER, removed=INTEGERS)),
 )
+GROUND_LOST = Topic(
+    "ground/lost",
+    (GROUND,),
+    (RECORDER,),
+    "a robot lost (process ended, vehicle released, refused or silent): who, when, why"
+    " (docs/failures.md)",
+    _json_object("lost robot"),
+    Schema.json("cvt_swarm.Lost", schema_object(robot=INTEGER, step=INTEGER, reason=STRING)),
+)
 CMD = Topic(
     "cmd/{name}",
     (GROUND,),
@@ -534,6 +543,7 @@ TOPICS: tuple[Topic, ...] = (
     RELAY_STATS,
     VEHICLE_STATS,
     GROUND_ACK,
+    GROUND_LOST,
     CMD,
     ALIVE,
 )
@@ -622,6 +632,10 @@ def vehicle_stats(s: str) -> str:
 
 def ground_ack(s: str) -> str:
     return GROUND_ACK.at(s)
+
+
+def ground_lost(s: str) -> str:
+    return GROUND_LOST.at(s)
 
 
 def cmd(s: str, name: str) -> str:

@@ -74,6 +74,10 @@ from agent.runtime.pacing import LockstepPacer, RealtimePacer, StepPlan
 
 Log = Callable[[str], None]
 Point = tuple[float, float]
+#: the exit code of an agent whose robot is lost (its vehicle released, refused once flying,
+#: or silent): the paper's failure, the swarm goes on without it (docs/failures.md)
+EXIT_LOST = 3
+
 #: how often the robot publishes its status (phase and counters) on ``.../agent/<i>/status``
 STATUS_PERIOD_S = 1.0
 #: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
@@ -101,6 +105,9 @@ class AgentConfig:
     max_step_m: float | None = None  #: setpoint distance limit; None: 2 r of the mission
     zenoh_timeout_s: float = 5.0  #: realtime: hold after this long without any Zenoh input
     vehicle_timeout_s: float = 3.0  #: realtime: hold after this long without the vehicle
+    #: the robot is lost (it leaves the mission, :data:`EXIT_LOST`) after this long without
+    #: the vehicle, once it has been heard
+    vehicle_lost_s: float = 10.0
     arm: bool = False  #: arm and switch to offboard / GUIDED itself (agent.mavlink.autopilot)
 
 
@@ -523,6 +530,11 @@ class AgentRuntime:
                 if self.stop_reason is not None:
                     break
                 self.watch_links(now)
+                lost = self.lost_reason(now)
+                if lost is not None:
+                    self.log(f"robot lost: {lost}; leaving the mission")
+                    self._publish_status("lost", lost)
+                    return EXIT_LOST
                 if self.spec is None:
                     if c.mission_timeout_s and now - started > c.mission_timeout_s:
                         self.log(f"no mission within {c.mission_timeout_s} s")
@@ -578,7 +590,22 @@ class AgentRuntime:
             return "aborted" if self.orders.aborted else "paused"
         return "running"
 
-    def _publish_status(self, phase: str | None = None) -> None:
+    def lost_reason(self, now_s: float) -> str | None:
+        """Why this robot can no longer fly the mission, once it has it and has begun: its
+        vehicle disarmed, failed safe or taken over (the autopilot released it), or silent
+        for ``vehicle_lost_s``; None while it can.  The paper's robot failure: the agent
+        leaves, the relay and the ground station stop waiting for it."""
+        if self.spec is None or self.pacer is None or not self.pacer.started():
+            return None
+        released = self.link.autopilot_status().get("released")
+        if released:
+            return f"vehicle released: {released}"
+        heard = self.link.last_heard_monotonic
+        if heard is not None and now_s - heard > self.config.vehicle_lost_s:
+            return f"vehicle link lost: silent for more than {self.config.vehicle_lost_s:g} s"
+        return None
+
+    def _publish_status(self, phase: str | None = None, lost: str | None = None) -> None:
         """Counters also when no step runs (waiting for the mission, or stopped)."""
         self.status_pub.put(
             encode_status(
@@ -591,6 +618,7 @@ class AgentRuntime:
                 counters=self.counters.as_dict(),
                 link=_link_stats(self.link),
                 autopilot=self.link.autopilot_status(),
+                lost=lost,
             )
         )
 

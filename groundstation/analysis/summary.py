@@ -27,6 +27,8 @@ def format_summary(summary: Summary) -> str:
         f"collisions         {summary['collisions']}",
         f"robots             {summary['robots_start']} -> {summary['robots_end']}",
     ]
+    for robot, why in summary.get("lost", {}).items():
+        lines.append(f"{'lost robot ' + robot:<18} {why}")
     if "csv" in summary:
         lines.append(f"{'csv':<18} {summary['csv']}")
     if "png" in summary:

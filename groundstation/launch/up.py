@@ -8,10 +8,13 @@ watches truth and telemetry (:mod:`groundstation.record.monitor`), injects the s
 ``--kill-at``) by SIGKILLing agents, decides the end as the simulator does, sends
 ``.../cmd/stop``, stops everything and prints the same summary as ``swarm sim``.
 
-Exit code: 0 mission success, 1 mission failure (or a child that crashed, or a stalled run),
-2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child; a child that dies on its own
-brings the rest down; children also get SIGTERM from the kernel if this process dies
-(PR_SET_PDEATHSIG), so none is left behind.
+Exit code: 0 mission success, 1 mission failure (or an infrastructure child that crashed, or a
+stalled run), 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child.  An agent
+process that ends on its own (killed, crashed, or left because its vehicle is lost), or whose
+vehicle refused to arm, is a lost robot: the paper's failure, the swarm goes on without it
+and the summary names it and why (docs/failures.md); with ``--strict`` it ends the run, as a
+router, relay, vehicle emulator or recorder that dies always does.  Children also get SIGTERM
+from the kernel if this process dies (PR_SET_PDEATHSIG), so none is left behind.
 """
 
 from __future__ import annotations
@@ -109,6 +112,7 @@ class UpConfig:
     record: Path | None = None  #: ``--record``: an MCAP file (groundstation.record.recorder)
     live: int | None = None  #: ``--live``: the recorder's Foxglove WebSocket port
     wait_start: bool = False  #: ``--wait-start``: the mission goes out at ``swarm gs start``
+    strict: bool = False  #: ``--strict``: a robot that dies ends the run (a crash)
 
 
 def build_config(args: argparse.Namespace) -> UpConfig:
@@ -213,6 +217,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         record=args.record,
         live=args.live,
         wait_start=args.wait_start,
+        strict=args.strict,
     )
 
 
@@ -234,6 +239,7 @@ class Outcome:
     failure: str = ""
     crashed: list[str] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)
+    lost: dict[int, str] = field(default_factory=dict)  #: robot -> why it was lost
 
 
 def run(config: UpConfig, log: Any) -> Outcome:
@@ -394,6 +400,10 @@ class _Supervision:
         self.realtime = config.spec.time_mode is TimeMode.REALTIME
         self.next_start_s = 0.0
         self.start_at: float | None = None
+        self.lost_pub = session.declare_publisher(
+            topics.ground_lost(config.spec.swarm), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.newly_lost: list[int] = []  #: for the next ack (paced: the relay stops waiting)
 
     def take_events(self, now: float) -> None:
         """Everything the subscriptions queued: to the mission server, then to the monitor,
@@ -441,13 +451,19 @@ class _Supervision:
         """One round of the supervision loop; False when the run must end now (a crash, the
         operator's abort, no start, a stall: the reason is in the outcome)."""
         config, outcome, monitor, server = self.config, self.result, self.monitor, self.server
-        crashed = self.sup.crashed()
-        if crashed:
+        crashed = [
+            c for c in self.sup.crashed() if c.role != "agent" or c.index not in outcome.lost
+        ]
+        if config.strict and crashed:
+            crashed = _settled(self.sup, crashed)  # name every robot killed with the first
+        if crashed and (config.strict or any(c.role != "agent" for c in crashed)):
+            crashed = [c for c in crashed if config.strict or c.role != "agent"]
             outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
                                for c in crashed]  # fmt: skip
             outcome.failure = "crashed: " + "; ".join(outcome.crashed)
             return False
         self.take_events(time.monotonic())
+        self.lose(_losses(crashed, self.statuses, outcome.lost, config.spec.n))
         server.poll()
         if server.ended():
             outcome.failure = "aborted by the operator"
@@ -462,7 +478,8 @@ class _Supervision:
         for row in rows:
             gone = self.inject_fault(row.step, row.true_sigma, list(row.live))
             if not row.at_cvt:  # paced lockstep: the relay may forward this step now
-                self.ack_pub.put(encode_ack(Ack(row.step, tuple(gone))))
+                self.ack_pub.put(encode_ack(Ack(row.step, (*gone, *self.newly_lost))))
+                self.newly_lost.clear()
         if not monitor.result.metrics["step"]:
             if time.monotonic() - self.started > config.start_timeout_s:
                 outcome.failure = f"no step within {config.start_timeout_s} s of the start"
@@ -472,6 +489,17 @@ class _Supervision:
             return False
         self.q.wait(0.2)
         return True
+
+    def lose(self, lost: dict[int, str]) -> None:
+        """Robots lost (robot -> why): out of the monitor's and the relay's awaited sets,
+        named on ``ground/lost`` (so the recording has them) and in the outcome."""
+        step = max(self.monitor.result.metrics["step"], default=-1)
+        for i, why in lost.items():
+            self.result.lost[i] = why
+            self.newly_lost.append(i)
+            self.monitor.mark_dead([i])
+            self.lost_pub.put(json.dumps({"robot": i, "step": step, "reason": why}).encode())
+            self.log(f"up: robot {i} lost: {why}; the swarm goes on without it")
 
     def inject_fault(self, step: int, true_sigma: float, live: list[int]) -> list[int]:
         """The fault, once, when due at this row: SIGKILL the victims; returns them (or [])."""
@@ -495,7 +523,12 @@ class _Supervision:
         )
         # the agents and the relay stop on the command; their last counters come in meanwhile
         sup = self.sup
-        stopping = [c for c in sup.children if c.role in ("agent", "netsim") and not c.killed]
+        lost = self.result.lost
+        stopping = [
+            c
+            for c in sup.children
+            if c.role in ("agent", "netsim") and not c.killed and c.index not in lost
+        ]
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline and any(c.popen.poll() is None for c in stopping):
             self.q.wait(0.05)
@@ -510,19 +543,51 @@ class _Supervision:
     def outcome(self) -> Outcome:
         """The run's result (as ``swarm sim`` gives it) and its report."""
         outcome = self.result
-        outcome.result = self.monitor.finish(self.killed, self.removed_at, outcome.failure)
+        removed = [*self.killed, *outcome.lost]
+        outcome.result = self.monitor.finish(removed, self.removed_at, outcome.failure)
+        with contextlib.suppress(zenoh.ZError):
+            self.lost_pub.undeclare()
         outcome.report = {
             "agent_status": self.statuses,
             **self.monitor.report(),
             "killed": self.killed,
             "removed_at": self.removed_at,
             "crashed": outcome.crashed,
+            "lost": {str(i): why for i, why in sorted(outcome.lost.items())},
             "relay": self.relay_stats,
             "log_dir": str(self.config.log_dir),
             "wall_s": time.monotonic() - self.started,
             "exit_codes": {c.name: c.popen.poll() for c in self.sup.children},
         }
         return outcome
+
+
+def _settled(sup: Supervisor, crashed: list[Child], settle_s: float = 0.5) -> list[Child]:
+    """``--strict``: the children dead ``settle_s`` after the first one was seen (robots
+    killed together die a few milliseconds apart: name them all)."""
+    time.sleep(settle_s)
+    return sup.crashed() or crashed
+
+
+def _losses(
+    exited: list[Child], statuses: dict[str, Any], lost: dict[int, str], n: int
+) -> dict[int, str]:
+    """Robots lost since ``lost`` (robot -> why), the paper's failure whatever its cause: an
+    agent process that exited (killed, crashed, or left: its vehicle released or silent,
+    ``agent.runtime.loop.EXIT_LOST``), or one whose vehicle refused to arm."""
+    new: dict[int, str] = {}
+    for c in exited:
+        if c.role == "agent" and c.index is not None and c.index not in lost:
+            said = statuses.get(str(c.index), {}).get("lost")
+            code = c.popen.returncode
+            how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+            new[c.index] = f"{said} ({how})" if said else f"agent process ended ({how})"
+    for i in range(n):
+        status = statuses.get(str(i), {})
+        refusal = (status.get("autopilot") or {}).get("refusal")
+        if i not in lost and i not in new and status.get("phase") == "refused" and refusal:
+            new[i] = f"vehicle refused: {refusal}"
+    return new
 
 
 def _start_recorder(
@@ -638,6 +703,12 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
         action="store_true",
         help="hold the mission until `swarm gs start` (edit it with swarm gs meanwhile)",
     )
+    up.add_argument(
+        "--strict",
+        action="store_true",
+        help="a robot that dies ends the run at once, naming every dead robot (default: it is "
+        "lost, the swarm goes on; docs/failures.md)",
+    )
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -670,5 +741,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if outcome.crashed:
         for line in outcome.crashed:
             log(f"up: {line}")
+    if outcome.lost:
+        summary["lost"] = {str(i): why for i, why in sorted(outcome.lost.items())}
     print(json.dumps(summary) if config.json_output else format_summary(summary))
     return 0 if result.success else 1

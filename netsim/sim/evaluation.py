@@ -74,6 +74,7 @@ class Summary(TypedDict):
     png: NotRequired[str]  #: the mission figure
     md: NotRequired[str]  #: the Markdown report (``swarm gs report``)
     note: NotRequired[str]  #: what the recording could not tell (``swarm gs report``)
+    lost: NotRequired[dict[str, str]]  #: robot -> why it was lost (``swarm up``)
 
 
 @dataclass(frozen=True, slots=True)

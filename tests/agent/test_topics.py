@@ -51,6 +51,7 @@ KEYS: list[tuple[str, str, str, Topic]] = [
     (topics.vehicle_stats(S), "swarm/s1/vehicles/stats", topics.vehicle_stats(S),
      topics.VEHICLE_STATS),
     (topics.ground_ack(S), "swarm/s1/ground/ack", topics.ground_ack(S), topics.GROUND_ACK),
+    (topics.ground_lost(S), "swarm/s1/ground/lost", topics.ground_lost(S), topics.GROUND_LOST),
     (topics.cmd(S, "stop"), "swarm/s1/cmd/stop", topics.cmd_all(S), topics.CMD),
     (topics.alive(S, "agent", 4), "swarm/s1/alive/agent/4", topics.alive_all(S, "agent"),
      topics.ALIVE),
@@ -110,6 +111,7 @@ ROLES = {
     "relay/stats": ({RELAY}, {GROUND, RECORDER}),
     "vehicles/stats": ({VEHICLES}, {RECORDER}),
     "ground/ack": ({GROUND}, {RELAY, RECORDER}),
+    "ground/lost": ({GROUND}, {RECORDER}),
     "cmd/{name}": ({GROUND}, {A, RELAY, RECORDER}),
     "alive/{role}/{i}": ({A, RELAY, VEHICLES, CLOCK, RECORDER}, {RELAY, GROUND, RECORDER}),
 }
@@ -144,6 +146,7 @@ def test_what_the_recorder_stores() -> None:
         "relay/stats": "cvt_swarm.RelayStats",
         "vehicles/stats": "cvt_swarm.VehicleStats",
         "ground/ack": "cvt_swarm.Ack",
+        "ground/lost": "cvt_swarm.Lost",
         "cmd/{name}": "cvt_swarm.Command",
     }
     for t in TOPICS:
@@ -202,6 +205,7 @@ SAMPLES: dict[str, tuple[str, Any, Callable[[Any], Any]]] = {
                     lambda v: v),
     "vehicles/stats": (topics.vehicle_stats(S), {"count": 2, "totals": {}}, lambda v: v),
     "ground/ack": (topics.ground_ack(S), Ack(4, (1, 2)), lambda v: v),
+    "ground/lost": (topics.ground_lost(S), {"robot": 3, "step": 7, "reason": "why"}, lambda v: v),
     "cmd/{name}": (topics.cmd(S, "start"), Command("start", "go", 1.5e9, 3), lambda v: v),
 }  # fmt: skip
 

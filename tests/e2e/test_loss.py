@@ -1,0 +1,134 @@
+"""A lost robot is a lost robot (issue 11): three agents SIGKILLed from outside a running
+``swarm up``, or one vehicle DISARMed by a third party, leave the swarm; the others finish the
+mission and the summary names every lost robot and why.  ``--strict`` fails at once naming
+every dead robot.  Lockstep, N = 10: outcomes and step counts, never times."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+
+import zenoh
+from harness import Procs, children_of, client, cmdline, swarm, wait_for
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from agent.codec.mission import decode_mission
+from agent.net import topics
+
+N = 10
+FORCE_MAGIC = 21196  #: param2 of ARM_DISARM that forces a disarm in the air (PX4, ArduPilot)
+
+
+def _up(procs: Procs, endpoint: str, s: str, tmp_path: Path, *extra: str):
+    return procs.start(
+        "up",
+        swarm("up", "corridor", "-n", str(N), "--no-fault", "--swarm", s, "--endpoint", endpoint,
+              "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "report.json"),
+              "--json", *extra),
+    )  # fmt: skip
+
+
+def _at_step(endpoint: str, s: str, step: int) -> int:
+    """Wait until the lockstep clock has ticked ``step``; the mission's leader."""
+    ticks: list[int] = []
+    lock = threading.Lock()
+
+    def on_tick(sample: zenoh.Sample) -> None:
+        with lock:
+            ticks.append(
+                topics.CLOCK_TICK.decode(str(sample.key_expr), sample.payload.to_bytes()).step
+            )
+
+    with client(endpoint) as session:
+        sub = session.declare_subscriber(topics.clock(s), on_tick)
+        wait_for(lambda: any(t >= step for t in ticks), 180, f"step {step}", 0.05)
+        replies = list(session.get(topics.mission(s), timeout=5.0))
+        sub.undeclare()
+    payload = next(r.ok.payload.to_bytes() for r in replies if r.ok is not None)
+    return decode_mission(payload).mission.leader
+
+
+def _agents(up_pid: int) -> dict[int, int]:
+    """Robot id -> pid of ``swarm up``'s agent processes."""
+    out = {}
+    for pid in children_of(up_pid):
+        argv = cmdline(pid)
+        if "agent.main" in argv:
+            out[int(argv[argv.index("--id") + 1])] = pid
+    return out
+
+
+def _victims(leader: int) -> list[int]:
+    return [i for i in (2, 5, 7, 8) if i != leader][:3]
+
+
+def test_three_agents_killed_from_outside_are_lost_and_the_rest_finish(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    up = _up(procs, endpoint, "lost3", tmp_path)
+    leader = _at_step(endpoint, "lost3", 3)
+    agents = _agents(up.pid)
+    victims = _victims(leader)
+    for i in victims:
+        os.kill(agents[i], signal.SIGKILL)
+    assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N - 3
+    assert summary["lost"] == {str(i): "agent process ended (killed by signal 9)" for i in victims}
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and sorted(map(int, report["lost"])) == victims
+    assert all(report["relay"]["late"].get(str(i), 0) <= 1 for i in victims), report["relay"]
+
+
+def test_strict_fails_at_once_naming_every_dead_robot(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    up = _up(procs, endpoint, "strict3", tmp_path, "--strict")
+    victims = _victims(_at_step(endpoint, "strict3", 3))
+    agents = _agents(up.pid)
+    for i in victims:
+        os.kill(agents[i], signal.SIGKILL)
+    assert procs.exit_code(up, 120) == 1
+    log = procs.log("up")
+    for i in victims:
+        assert f"agent {i} exited with code -9" in log, log[-3000:]
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert len(report["crashed"]) == 3 and report["lost"] == {}
+
+
+def test_a_disarmed_vehicle_is_a_lost_robot_and_the_mission_completes(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    up = _up(procs, endpoint, "disarm", tmp_path)
+    leader = _at_step(endpoint, "disarm", 3)
+    victim = _victims(leader)[0]
+    argv = cmdline(_agents(up.pid)[victim])
+    port = int(argv[argv.index("--vehicle") + 1].rsplit(":", 1)[1])
+    # a third party on the vehicle's link (a ground station, a pilot's radio): DISARM, forced
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
+    try:
+
+        def disarmed() -> bool:
+            gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            gcs.mav.command_long_send(
+                0, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                0.0, float(FORCE_MAGIC), 0, 0, 0, 0, 0,
+            )  # fmt: skip
+            return "robot lost" in procs.log(f"logs/agent-{victim}")
+
+        wait_for(disarmed, 120, "the agent to declare its robot lost", 0.5)
+    finally:
+        gcs.close()
+    assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N - 1
+    (why,) = summary["lost"].values()
+    assert list(summary["lost"]) == [str(victim)]
+    assert why.startswith("vehicle released: ") and why.endswith("(exit code 3)"), why
+    report = json.loads((tmp_path / "report.json").read_text())
+    # no crawl: the relay waited out its step deadline for the lost robot once at most
+    assert report["relay"]["late"].get(str(victim), 0) <= 1, report["relay"]["late"]
