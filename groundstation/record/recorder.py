@@ -31,8 +31,7 @@ where there is one (tx), else the receive time.  Zenoh callbacks only enqueue; t
 loop decodes and writes.  Crash safety: the chunk in progress is closed and written every
 :data:`FLUSH_S` of the wall clock, checked after every sample (also in the middle of a long
 drain), and whenever it reaches :data:`CHUNK_BYTES`, so a SIGKILL loses at most that much; the
-queue holds at most :data:`QUEUE_LIMIT` samples and a sample is kept at most
-:data:`STALE_NS`; the rest are dropped and counted on
+queue holds at most :data:`QUEUE_LIMIT` samples, the rest are dropped and counted on
 ``/recorder/stats`` (written at every flush) and in the metadata ``recorder``.
 SIGINT/SIGTERM finish the file (summary, indexes, footer).  :func:`recover` rewrites the
 readable part of a truncated file as a complete, indexed one.
@@ -73,9 +72,6 @@ from netsim.sim.evaluation import METRIC_COLUMNS
 
 FLUSH_S = 0.25  #: close and write the chunk in progress at least this often (wall clock)
 QUEUE_LIMIT = 20_000  #: samples waiting for the loop; more are dropped and counted
-#: a sample that waited longer than this is dropped and counted (``stale``): a loop that
-#: falls behind catches up, so what is written is never more than this behind the input
-STALE_NS = 200_000_000
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
 READY_ROLE = "recorder"  #: liveliness ``.../alive/recorder/0`` once subscribed
 
@@ -180,7 +176,6 @@ class Recorder:
         self.dirty = False
         self.last_flush = time.monotonic()
         self.dropped = 0  #: samples the recorder's full queue turned away (as last flushed)
-        self.stale = 0  #: samples dropped for having waited more than STALE_NS
         self.derived = derived
         #: the run's settings (step budget, CVT tolerance) for the metrics; ValueError if bad
         self.run = RunInfo.from_metadata(run_meta or {})
@@ -355,7 +350,6 @@ class Recorder:
             stats = {
                 "messages": self.messages,
                 "dropped": dropped,
-                "stale": self.stale,
                 "undecodable": sum(self.malformed.values()),
                 "queue_limit": queue_limit,
             }
@@ -372,7 +366,6 @@ class Recorder:
             {
                 "messages": str(self.messages),
                 "dropped": str(self.dropped),
-                "stale": str(self.stale),
             },
         )
         self.writer.finish()
@@ -464,9 +457,6 @@ def record(
             # the flush is due on the wall clock, also in the middle of a long drain (under
             # load a drain is seconds of input: waiting for its end lost that much on SIGKILL)
             for event in q.drain():
-                if time.time_ns() - event.received_ns > STALE_NS and event.kind != "alive":
-                    rec.stale += 1  # behind by more than a flush: drop it, and catch up
-                    continue
                 if event.kind == "alive":
                     rec.on_alive(event.received_ns, event.key, event.deleted)
                 else:
@@ -703,8 +693,7 @@ def _run_record(
     extra = f"; derived metrics off: {rec.derived_error}" if rec.derived_error else ""
     _log(
         f"recorder: {rec.messages} messages, {rec.bytes_in} payload bytes on "
-        f"{len(rec.channels)} channels; {rec.dropped} dropped (queue full), {rec.stale} "
-        f"dropped (stale); "
+        f"{len(rec.channels)} channels; {rec.dropped} dropped (queue full); "
         f"{sum(rec.malformed.values())} undecodable, "
         f"{sum(rec.derivation.malformed.values())} unusable for the metrics; "
         f"{rec.cpu_s:.2f} s CPU while recording{extra}"

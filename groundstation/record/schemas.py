@@ -58,7 +58,7 @@ DECODED: dict[str, dict[str, Any]] = {
     ),
     # /recorder/stats, written at every flush: what a SIGKILLed recording still tells
     "cvt_swarm.RecorderStats": schema_object(
-        messages=INTEGER, dropped=INTEGER, stale=INTEGER, undecodable=INTEGER, queue_limit=INTEGER
+        messages=INTEGER, dropped=INTEGER, undecodable=INTEGER, queue_limit=INTEGER
     ),
     "cvt_swarm.Other": {"type": "object"},
 }

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import zenoh
 from harness import Procs, children_of, client, cmdline, swarm, wait_for
+from mcap.reader import make_reader
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -69,7 +70,7 @@ def _victims(leader: int) -> list[int]:
 def test_three_agents_killed_from_outside_are_lost_and_the_rest_finish(
     procs: Procs, endpoint: str, tmp_path: Path
 ) -> None:
-    up = _up(procs, endpoint, "lost3", tmp_path)
+    up = _up(procs, endpoint, "lost3", tmp_path, "--record", str(tmp_path / "run.mcap"))
     leader = _at_step(endpoint, "lost3", 3)
     agents = _agents(up.pid)
     victims = _victims(leader)
@@ -82,6 +83,13 @@ def test_three_agents_killed_from_outside_are_lost_and_the_rest_finish(
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["crashed"] == [] and sorted(map(int, report["lost"])) == victims
     assert all(report["relay"]["late"].get(str(i), 0) <= 1 for i in victims), report["relay"]
+    with (tmp_path / "run.mcap").open("rb") as f:  # the recording names them too
+        recorded = [
+            json.loads(m.data)
+            for _s, _c, m in make_reader(f).iter_messages(topics=["/ground/lost"])
+        ]
+    assert sorted(x["robot"] for x in recorded) == victims
+    assert all(x["reason"] == summary["lost"][str(x["robot"])] for x in recorded)
 
 
 def test_strict_fails_at_once_naming_every_dead_robot(

@@ -188,8 +188,7 @@ def test_killed_agent_is_not_alive_and_abort_ends_the_mission(
     procs: Procs, tmp_path: Path, endpoint: str
 ) -> None:
     s, n = "ops2", 4
-    # swarm up SIGKILLs one of the four at step 2 (a child killed behind its back would be
-    # reported as a crash and end the run)
+    # swarm up SIGKILLs one of the four at step 2 (the scripted fault: a known step)
     up = _up(procs, tmp_path, s, endpoint, n, "--kill-at", "2", "--kill-fraction", "0.25")
     _served(s, endpoint, n)
     assert _gs(s, endpoint, "pause").returncode == 0

@@ -270,7 +270,7 @@ def test_sigkill_under_load_loses_at_most_half_a_second(
             json.loads(m.data)
             for _s, _c, m in make_reader(f).iter_messages(topics=["/recorder/stats"])
         ]
-    assert stats and all(s["dropped"] >= 0 <= s["stale"] and s["queue_limit"] > 0 for s in stats)
+    assert stats and all(s["dropped"] >= 0 and s["queue_limit"] > 0 for s in stats)
     assert stats[-1]["messages"] > 2000, stats[-1]
 
 
