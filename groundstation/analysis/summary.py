@@ -28,6 +28,8 @@ def format_summary(summary: Summary) -> str:
         f"robots             {summary['robots_start']} -> {summary['robots_end']}",
         f"admissible         {'yes' if summary['admissible'] else 'NO: a move beyond r'}",
     ]
+    for robot, why in summary.get("lost", {}).items():
+        lines.append(f"{'lost robot ' + robot:<18} {why}")
     if not summary["success"]:
         lines.append(f"figures up to step {summary['until_step']}")
     if "csv" in summary:
