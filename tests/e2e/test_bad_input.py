@@ -253,12 +253,15 @@ def test_waypoint_beyond_the_missions_extent_is_refused_by_the_server(
     the CLI alone cannot know the extent, the mission server refuses it, exit 2 and one line
     naming the field (its index in the list); a waypoint within the bounds is taken."""
     s = "badwp"
-    procs.start("router", swarm("router", "--listen", endpoint))
-    procs.start("serve", swarm("gs", "serve", "corridor", "--swarm", s, "--connect", endpoint))
+    plain = "--insecure-plain-tcp"
+    procs.start("router", swarm("router", "--listen", endpoint, plain))
+    procs.start(
+        "serve", swarm("gs", "serve", "corridor", "--swarm", s, "--connect", endpoint, plain)
+    )
 
     def gs(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
-            swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--timeout", "2"),
+            swarm("gs", *args, "--swarm", s, "--connect", endpoint, plain, "--timeout", "2"),
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip
 

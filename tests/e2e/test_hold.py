@@ -27,6 +27,7 @@ from agent.core.controller import initial_message, initial_state
 from agent.mavlink.setup import mavlink
 from agent.net import topics
 from agent.net.topics import Command, encode_command
+from netsim.vehicle.autopilot import AutopilotOptions
 from netsim.vehicle.config import TimeMode as VehicleTime
 from netsim.vehicle.config import VehiclesConfig
 
@@ -126,8 +127,12 @@ def test_agent_holds_position_when_the_vehicle_or_zenoh_goes_silent(
     payload = encode_mission(spec)
     neighbour = initial_message(initial_state(1, spec.mission), (0.05, 0.05))
     router = procs.start("router", swarm("router", "--listen", endpoint, "--insecure-plain-tcp"))
+    # the cut below stops the setpoints too: an autopilot that failsafes after PX4's 0.5 s would
+    # release the vehicle, and a released vehicle is a lost robot (the agent leaves); this test
+    # is about the agent's own hold, so the autopilot waits longer than the cut
     vehicles = VehiclesConfig(initial_m=((0.0, 0.0),), base_port=0, zenoh=None,
-                              time_mode=VehicleTime.REALTIME, rate_hz=20.0)  # fmt: skip
+                              time_mode=VehicleTime.REALTIME, rate_hz=20.0,
+                              autopilot=AutopilotOptions(setpoint_timeout_ms=10_000))  # fmt: skip
     with emulator_thread(vehicles) as emu, client(endpoint) as session:
         proxy = RecordingProxy(emu.ports[0])
         telemetry = LatestTelemetry()

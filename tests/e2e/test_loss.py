@@ -29,7 +29,7 @@ def _up(procs: Procs, endpoint: str, s: str, tmp_path: Path, *extra: str):
         "up",
         swarm("up", "corridor", "-n", str(N), "--no-fault", "--swarm", s, "--endpoint", endpoint,
               "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "report.json"),
-              "--json", *extra),
+              "--json", "--insecure-plain-tcp", *extra),
     )  # fmt: skip
 
 

@@ -232,7 +232,9 @@ from agent.core.messages import RobotMessage
 from agent.net import topics
 from agent.net.zenoh_config import ZenohOptions, open_session
 swarm, ep = sys.argv[1], sys.argv[2]
-session = open_session(ZenohOptions("client", (ep,)), lambda _t: None, give_up_s=30.0)
+session = open_session(
+    ZenohOptions("client", (ep,), insecure_plain_tcp=True), lambda _t: None, give_up_s=30.0
+)
 pubs = [session.declare_publisher(topics.tx(swarm, i)) for i in range(10)]
 step = 0
 while True:

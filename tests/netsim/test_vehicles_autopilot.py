@@ -292,18 +292,20 @@ def test_autopilot_flags_and_their_bad_values() -> None:
 
     parser = _Parser()
     add_arguments(parser)
-    args = ["--count", "3", "--autopilot", "ardupilot", "--not-ready", "0, 2",
+    # --no-zenoh: these are the autopilot's flags; the default endpoint wants TLS files
+    args = ["--count", "3", "--no-zenoh", "--autopilot", "ardupilot", "--not-ready", "0, 2",
             "--estimate-delay-s", "1.5", "--start-offboard"]  # fmt: skip
     options = config_from_args(parser.parse_args(args)).autopilot
     assert options == AutopilotOptions(
         flavour=Flavour.ARDUPILOT, not_ready=frozenset({0, 2}), estimate_delay_s=1.5,
         start_engaged=True,
     )  # fmt: skip
-    assert config_from_args(parser.parse_args(["--count", "1"])).autopilot == AutopilotOptions()
+    one = ["--count", "1", "--no-zenoh"]
+    assert config_from_args(parser.parse_args(one)).autopilot == AutopilotOptions()
     for bad, match in [
         (["--not-ready", "a,b"], "--not-ready: not a list of indices: 'a,b'"),
         (["--estimate-delay-s", "-1"], "estimate delay must be >= 0 s"),
         (["--autopilot", "inav"], "invalid choice: 'inav'"),
     ]:
         with pytest.raises(UsageError, match=match):
-            config_from_args(parser.parse_args(["--count", "1", *bad]))
+            config_from_args(parser.parse_args([*one, *bad]))
