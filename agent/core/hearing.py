@@ -56,16 +56,6 @@ def message_age(step: int, message: RobotMessage) -> int:
     return max(0, step - 1 - message.step)
 
 
-def last_travel(message: RobotMessage) -> float:
-    """s_j: how far the sender moved in the step its message ends (its own d_j, Alg. 1 l.16,
-    the entry it floods for itself); 0 when its table does not hold it."""
-    values = message.flood.values
-    if not 0 <= message.sender < values.shape[0]:
-        return 0.0
-    s = float(values[message.sender, 1])
-    return s if math.isfinite(s) and s > 0.0 else 0.0
-
-
 def hear(
     memory: Sequence[RobotMessage],
     inbox: Iterable[RobotMessage],

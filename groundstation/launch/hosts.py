@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 from netsim.lab.hosts import GROUND_ADDRESS, ROBOT_DEV, STATE_DIR, Lab
 from netsim.lab.netem import Impairment, queue_rules, shape
+from netsim.lab.netns import in_ns
 from netsim.lab.partition import Partition, Schedule
 
 #: the roles that run in the ground host (the rest: "agent", one per robot host)
@@ -111,7 +112,7 @@ class Netns:
         if role == "netem":
             return argv
         ns = self.lab.ground if role in GROUND_ROLES else self.lab.robot(index or 0)
-        return ["ip", "netns", "exec", ns, *argv]
+        return in_ns(ns, argv)
 
     def vehicle_args(self, n: int) -> list[str]:
         return ["--netns", ",".join(self.lab.robot(i) for i in range(n))]

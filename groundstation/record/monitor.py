@@ -13,7 +13,6 @@ latest truth and telemetry of the robots that are alive.
 
 from __future__ import annotations
 
-import json
 import time
 from collections import defaultdict
 from dataclasses import dataclass, replace
@@ -297,6 +296,3 @@ class Monitor:
             else {"median": float(np.median(dur)), "p99": float(np.percentile(dur, 99))},
         }
 
-
-def telemetry_json(t: Telemetry) -> str:
-    return json.dumps(t.raw)

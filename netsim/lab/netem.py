@@ -37,7 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from types import FrameType
 
-from netsim.lab.netns import LabUnavailable, entered, run, tc
+from netsim.lab.netns import LabUnavailable, entered, in_ns, run, tc
 
 RATE = re.compile(r"^(\d+(?:\.\d+)?)(bit|kbit|mbit|gbit)$")
 RATE_UNIT_BPS = {"bit": 1, "kbit": 1_000, "mbit": 1_000_000, "gbit": 1_000_000_000}
@@ -103,8 +103,7 @@ def queue_rules(ns: str, dev: str) -> None:
     if shutil.which("iptables") is None:
         raise LabUnavailable("a link delay needs the iptables command (apt-get install iptables)")
     for chain, side in (("OUTPUT", "-o"), ("INPUT", "-i")):
-        run(["ip", "netns", "exec", ns, "iptables", "-A", chain, side, dev, "-j", "NFQUEUE",
-             "--queue-num", "0"])  # fmt: skip
+        run(in_ns(ns, ["iptables", "-A", chain, side, dev, "-j", "NFQUEUE", "--queue-num", "0"]))
 
 
 # ----------------------------------------------------------------------------------------

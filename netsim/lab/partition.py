@@ -88,7 +88,3 @@ class Schedule:
         self.cut = want
         return events
 
-    def heal_all(self) -> None:
-        for i in sorted(self.cut):
-            self.set_link(i, True)
-        self.cut = set()

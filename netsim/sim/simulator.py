@@ -33,7 +33,6 @@ from agent.core.controller import (
     RobotState,
     initial_message,
     initial_state,
-    step,
     step_remembering,
 )
 from agent.core.messages import RobotMessage
@@ -294,12 +293,10 @@ class RobotSwarm:
             told = None
             if broadcast is not None and (mission.method is Method.LLOYD or i == mission.leader):
                 told = broadcast
-            if mission.params.max_age:  # age-aware neighbours remember (agent.core.hearing)
-                outs[i] = step_remembering(
-                    self.states[i], self.pos[i], inbox, mission, told, False, self.memory[i]
-                )
-            else:
-                outs[i] = step(self.states[i], self.pos[i], inbox, mission, told)
+            # as the agent runtime: the memory stays () unless max_age >= 1 (agent.core.hearing)
+            outs[i] = step_remembering(
+                self.states[i], self.pos[i], inbox, mission, told, False, self.memory[i]
+            )
         col = lambda f: [f(outs[i]) for i in live]  # noqa: E731
         return measured_view(
             positions,

@@ -4,10 +4,10 @@ limits (:class:`VehiclesConfig`), and the MAVLink system id of a vehicle index."
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from agent.codec.mission import SWARM_ID
 from agent.mavlink.codec import finite
 from agent.net.zenoh_config import ZenohOptions
 from netsim.vehicle.autopilot import AutopilotOptions
@@ -15,7 +15,6 @@ from netsim.vehicle.autopilot import AutopilotOptions
 __all__ = ["TimeMode", "VehiclesConfig", "system_id_for"]
 
 #: the swarm ids the Zenoh keys allow (the same rule as the mission's)
-_SWARM_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
 
 class TimeMode(StrEnum):
@@ -91,7 +90,7 @@ class VehiclesConfig:
                 raise ValueError(f"{name} must be a positive number, got {value}")
         if not math.isfinite(self.down_m):
             raise ValueError("down_m must be finite")
-        if not _SWARM_ID.fullmatch(self.swarm):
+        if not SWARM_ID.fullmatch(self.swarm):
             raise ValueError(f"swarm id {self.swarm!r}: 1..64 of A-Z a-z 0-9 _ . -")
 
     @property

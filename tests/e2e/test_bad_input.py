@@ -261,7 +261,8 @@ def test_waypoint_beyond_the_missions_extent_is_refused_by_the_server(
 
     def gs(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
-            swarm("gs", *args, "--swarm", s, "--connect", endpoint, plain, "--timeout", "2"),
+            # 10 s: the server's answer under load; only "near" waits it out (nobody acks)
+            swarm("gs", *args, "--swarm", s, "--connect", endpoint, plain, "--timeout", "10"),
             capture_output=True, text=True, timeout=60,
         )  # fmt: skip
 

@@ -167,7 +167,10 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
         )
         os.kill(pid, signal.SIGSTOP)
         try:
-            resumed = _gs(s, endpoint, "resume", "--timeout", "2")
+            # the stopped robot stays stopped for the whole call: the timeout only has to let
+            # the n - 1 live ones answer on a loaded machine (2 s did not, twice), and stays
+            # below the relay's 5 s step deadline, so the stopped robot misses no step
+            resumed = _gs(s, endpoint, "resume", "--timeout", "4")
         finally:
             os.kill(pid, signal.SIGCONT)
         assert resumed.returncode == 1

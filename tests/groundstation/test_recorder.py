@@ -28,7 +28,7 @@ from agent.core.messages import RobotMessage
 from agent.net import topics
 from agent.net.topics import WIRE_ENCODING
 from agent.net.zenoh_config import ZenohOptions, open_session
-from groundstation.record.recorder import wait_ready
+from groundstation.record.recorder import QUEUE_LIMIT, wait_ready
 from netsim.scenario.shipped import SCENARIO_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -277,7 +277,9 @@ def test_sigkill_under_load_loses_at_most_half_a_second(
             json.loads(m.data)
             for _s, _c, m in make_reader(f).iter_messages(topics=["/recorder/stats"])
         ]
-    assert stats and all(s["dropped"] >= 0 and s["queue_limit"] > 0 for s in stats)
+    assert stats and all(s["queue_limit"] == QUEUE_LIMIT for s in stats)
+    drops = [s["dropped"] for s in stats]
+    assert drops == sorted(drops)  # a running count, never reset within a recording
     assert stats[-1]["messages"] > 2000, stats[-1]
 
 

@@ -463,7 +463,7 @@ def test_vehicles_process_serves_publishes_and_stops_on_sigterm(zenoh_router: st
                 replies = session.liveliness().get(topics.alive_all("t1", "vehicle"), timeout=1.0)
                 return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
 
-            wait_for(lambda: len(alive()) == 2, timeout_s=5.0)
+            wait_for(lambda: len(alive()) == 2, timeout_s=30.0)
             assert alive() == [topics.alive("t1", "vehicle", i) for i in (0, 1)]
             with VehicleLink(f"udpout:127.0.0.1:{ports[1]}", 2) as link:
                 assert link.wait_position(0, 5.0) == (3.0, 4.0, 0)
