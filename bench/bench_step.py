@@ -46,10 +46,10 @@ def capture(n: int, at_step: int) -> list[tuple]:
     captured: list[tuple] = []
     real_step = controller.step
 
-    def spy(state, position, inbox, mission: Mission, broadcast=None):
+    def spy(state, position, inbox, mission: Mission, broadcast=None, hold=False, memory=()):
         if state.step == at_step:
             captured.append((state, position, list(inbox), mission, broadcast))
-        return real_step(state, position, inbox, mission, broadcast)
+        return real_step(state, position, inbox, mission, broadcast, hold, memory)
 
     import netsim.sim.simulator as sim
 

@@ -169,20 +169,6 @@ def step(
     mission: Mission,
     broadcast: float | None = None,
     hold: bool = False,
-) -> StepOutput:
-    """Alg. 2 for one robot that remembers nothing between steps: :func:`step_remembering`
-    with no memory.  The inputs ``netsim.sim.batch`` mirrors (tests/netsim/test_batch.py); the
-    batch path does not model age-aware neighbours yet, which need the memory."""
-    return step_remembering(state, position, inbox, mission, broadcast, hold, ())
-
-
-def step_remembering(
-    state: RobotState,
-    position: Point,
-    inbox: Iterable[RobotMessage],
-    mission: Mission,
-    broadcast: float | None = None,
-    hold: bool = False,
     memory: Sequence[RobotMessage] = (),
 ) -> StepOutput:
     """Alg. 2 for robot ``state.robot`` at step k = ``state.step``.

@@ -48,7 +48,7 @@ from agent.core.controller import (
     StepOutput,
     initial_message,
     initial_state,
-    step_remembering,
+    step,
 )
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
@@ -462,7 +462,7 @@ class AgentRuntime:
         ):
             broadcast = plan.broadcast
         hold = self.orders is not None and self.orders.paused
-        out = step_remembering(state, position, plan.inbox, mission, broadcast, hold, self.memory)
+        out = step(state, position, plan.inbox, mission, broadcast, hold, self.memory)
         setpoint = self._safe_setpoint(out.target, position)
         north_m, east_m = to_ned_m(setpoint, spec.scale_m)
         down = self.link.down_m()

@@ -33,7 +33,7 @@ from agent.core.controller import (
     RobotState,
     initial_message,
     initial_state,
-    step_remembering,
+    step,
 )
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
@@ -294,7 +294,7 @@ class RobotSwarm:
             if broadcast is not None and (mission.method is Method.LLOYD or i == mission.leader):
                 told = broadcast
             # as the agent runtime: the memory stays () unless max_age >= 1 (agent.core.hearing)
-            outs[i] = step_remembering(
+            outs[i] = step(
                 self.states[i], self.pos[i], inbox, mission, told, False, self.memory[i]
             )
         col = lambda f: [f(outs[i]) for i in live]  # noqa: E731

@@ -17,7 +17,7 @@ from agent.core.controller import (
     Mission,
     initial_message,
     initial_state,
-    step_remembering,
+    step,
 )
 from agent.core.deploy import deploy_step
 from agent.core.hearing import (
@@ -209,7 +209,7 @@ def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
         trace = []
         for _ in range(12):
             outs = [
-                step_remembering(states[i], pos[i], outbox, mission, None, False, memory[i])
+                step(states[i], pos[i], outbox, mission, None, False, memory[i])
                 for i in range(N)
             ]
             states = [o.state for o in outs]

@@ -128,10 +128,11 @@ def capture(config: SimConfig, at_step: int) -> Captured:
     calls: list[tuple] = []
     real = controller.step
 
-    def spy(state, position, inbox, mission, broadcast=None):
+    def spy(state, position, inbox, mission, broadcast=None, hold=False, memory=()):
+        assert not hold and not memory, "the captured runs are unpaused, with max_age 0"
         if state.step == at_step:
             calls.append((state, position, list(inbox), broadcast, mission))
-        return real(state, position, inbox, mission, broadcast)
+        return real(state, position, inbox, mission, broadcast, hold, memory)
 
     sim.step = spy
     try:
@@ -303,6 +304,9 @@ BATCH_INPUTS = {
 }
 #: ``batch_step`` inputs with no per-robot twin: the simulator's metrics and geometry cache
 BATCH_ONLY = ("truth", "memo")
+#: ``controller.step`` inputs the batch does not carry: the age-aware memory, () at max_age 0,
+#: the only case the simulator steps in batch (``SimConfig``'s per-robot rule)
+PER_ROBOT_ONLY = ("memory",)
 
 
 def test_batch_step_takes_every_input_of_the_per_robot_step():
@@ -310,7 +314,9 @@ def test_batch_step_takes_every_input_of_the_per_robot_step():
     until the other has it too and it is mapped above."""
     per_robot = inspect.signature(controller.step).parameters
     batched = inspect.signature(batch.batch_step).parameters
-    assert list(per_robot) == list(BATCH_INPUTS), "map the new input of controller.step"
+    assert list(per_robot) == list(BATCH_INPUTS) + list(PER_ROBOT_ONLY), (
+        "map the new input of controller.step"
+    )
     carried = [b for bs in BATCH_INPUTS.values() for b in bs]
     assert list(batched) == carried + list(BATCH_ONLY), "map the new input of batch_step"
     for name, carriers in BATCH_INPUTS.items():  # optional on one path, optional on both
@@ -319,6 +325,8 @@ def test_batch_step_takes_every_input_of_the_per_robot_step():
             assert (batched[b].default is not inspect.Parameter.empty) == optional, b
     for b in BATCH_ONLY:
         assert batched[b].default is None, b
+    for name in PER_ROBOT_ONLY:
+        assert per_robot[name].default == (), name
 
 
 def test_batch_state_holds_every_field_of_robot_state():
