@@ -145,8 +145,6 @@ class Lab:
             return
         self.closed = True
         remove_lab(self.prefix, self.helpers)
-        with contextlib.suppress(OSError):
-            self.state_file.unlink()
 
     def __enter__(self) -> Lab:
         return self
@@ -178,6 +176,11 @@ def remove_lab(prefix: str, helpers: list[int]) -> list[str]:
         _kill_all(pids_in(ns))
     for ns in mine:
         ip("netns", "del", ns, check=False)
+    # its files: the state record, and the router's Unix socket and lock, which a router
+    # killed (not stopped) leaves behind
+    for path in STATE_DIR.glob(f"{prefix}.*") if STATE_DIR.is_dir() else []:
+        with contextlib.suppress(OSError):
+            path.unlink()
     return mine
 
 
@@ -195,9 +198,10 @@ def leftovers() -> dict[str, list[str]]:
             prefix = ns.split("-", 1)[0]
             if prefix not in live_owners:
                 found.setdefault(prefix, []).append(ns)
-    for path in STATE_DIR.glob(f"{PREFIX_STEM}*.json") if STATE_DIR.is_dir() else []:
-        if path.stem not in live_owners:
-            found.setdefault(path.stem, [])
+    for path in STATE_DIR.glob(f"{PREFIX_STEM}*.*") if STATE_DIR.is_dir() else []:
+        prefix = path.name.split(".", 1)[0]  # its record, or a killed router's socket files
+        if prefix not in live_owners:
+            found.setdefault(prefix, [])
     return found
 
 
@@ -210,8 +214,6 @@ def clean(log: Callable[[str], None]) -> int:
         with contextlib.suppress(OSError, ValueError, KeyError):
             helpers = list(json.loads(state.read_text())["helpers"])
         gone = remove_lab(prefix, helpers)
-        with contextlib.suppress(OSError):
-            state.unlink()
         log(f"lab clean: removed {prefix} ({len(gone)} namespaces)")
         count += 1
     return count
