@@ -38,8 +38,10 @@ RUN_METADATA = "run"  #: the MCAP metadata record with the run's settings (``Run
 #: the topics the report reads (the rest of the recording is for viewers), and telemetry
 INPUT_TOPICS = ("/mission", "/truth", "/ground/ack", "/alive")
 _TELEMETRY = TELEMETRY.mcap_pattern()
-#: what the recorder writes itself besides each received sample (not one of its events)
-_WRITTEN_BY_RECORDER = ("/derived/", "/scene/")
+#: what the recorder writes itself besides each received sample (not one of its events): its
+#: stats carry the wall clock of a flush, ahead of the samples still queued, so they must not
+#: move the replay's clock
+_WRITTEN_BY_RECORDER = ("/derived/", "/scene/", "/recorder/")
 
 
 @dataclass

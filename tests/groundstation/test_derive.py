@@ -11,6 +11,7 @@ from agent.core.region import Pose
 from agent.core.units import to_ned_m
 from agent.net import topics
 from groundstation.record.derive import Derivation
+from netsim.sim.evaluation import METRIC_COLUMNS
 
 SWARM = "d"
 
@@ -67,3 +68,46 @@ def test_later_waypoint_revisions_reach_the_monitor_the_first_mission_starts() -
     assert d.monitor.spec.revision == 1
     d.on_sample("/agent/0/mission", b"{not json", 3.0)
     assert d.malformed == {"/agent/0/mission": 1} and d.monitor.spec.revision == 1
+
+
+
+def test_the_report_replays_the_rows_the_recorder_took_live(tmp_path) -> None:
+    """``swarm gs report`` replays a realtime recording on the receive times of the samples,
+    as the recorder took its rows live; what the recorder wrote itself is no sample.  Its
+    ``/recorder/stats``, stamped with the wall clock at each flush, once moved the replay's
+    clock ahead of the samples, so rows fell elsewhere (seen on a loaded machine, where a
+    flush comes while older samples wait in the queue)."""
+    import json
+
+    from mcap.reader import make_reader
+
+    from groundstation.record.recorder import FLUSH_S, Recorder
+    from groundstation.record.report import read_recording, replay
+
+    positions = [(-0.2, 0.0), (0.2, 0.05)]
+    path = tmp_path / "rt.mcap"
+    ns = lambda t: round(t * 1e9)  # noqa: E731
+    with path.open("wb") as f:
+        rec = Recorder(f, SWARM)
+        for i in range(2):
+            rec.on_alive(ns(10.0), topics.alive(SWARM, "agent", i), False)
+        rec.on_sample(ns(10.5), topics.mission(SWARM), encode_mission(
+            small_mission(SWARM, 2, realtime=True)))  # fmt: skip
+        for k in range(12):
+            t = 11.0 + 0.1 * k
+            truth = [(i, *to_ned_m(p, 100.0)) for i, p in enumerate(positions)]
+            rec.on_sample(ns(t), topics.truth(SWARM), encode_truth(k, truth))
+            rec.poll_derived()
+            rec.maybe_flush(rec.last_flush + FLUSH_S)  # a flush between truth and telemetry
+            for i, p in enumerate(positions):
+                moved = (p[0] + 0.01 * k * (i + 1), p[1])
+                rec.on_sample(ns(t + 0.01), topics.telemetry(SWARM, i),
+                              fake_telemetry(i, k, moved, 0.5))  # fmt: skip
+                rec.poll_derived()
+        rec.finish()
+    with path.open("rb") as f:
+        live = [json.loads(m.data) for _s, _c, m in
+                make_reader(f).iter_messages(topics=["/derived/metrics"])]  # fmt: skip
+    got = replay(read_recording(path)).result.metrics
+    assert len(live) >= 10
+    assert got == {c: [row[c] for row in live] for c in METRIC_COLUMNS}
