@@ -161,6 +161,7 @@ class Relay:
         self.delivered = np.zeros((0, 0), dtype=np.int64)
         self.dropped_loss = np.zeros((0, 0), dtype=np.int64)
         self.dropped_partition = np.zeros((0, 0), dtype=np.int64)
+        self.partition_group = np.zeros(0, dtype=np.int64)  #: per robot: its partition group
         self.malformed: dict[str, int] = defaultdict(int)
         self.late_total: dict[int, int] = defaultdict(int)
         self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0}
@@ -212,6 +213,9 @@ class Relay:
         self.delivered = np.zeros((n, n), dtype=np.int64)
         self.dropped_loss = np.zeros((n, n), dtype=np.int64)
         self.dropped_partition = np.zeros((n, n), dtype=np.int64)
+        part = self.config.partition
+        if part is not None and part.groups:
+            self.partition_group = np.array([part.group_of(i) for i in range(n)], dtype=np.int64)
         if self.config.clock and spec.time_mode is TimeMode.LOCKSTEP:
             self.clock = Clock(spec)
         self.log(f"mission: n = {spec.n}, r = {self.r:.6g}, {spec.time_mode.value}")
@@ -311,7 +315,7 @@ class Relay:
         if part is not None and part.active(step):
             cut = np.zeros_like(ok)
             if part.groups:
-                group = np.array([part.group_of(int(i)) for i in range(self.spec_n)])
+                group = self.partition_group
                 cut |= group[recv][:, None] != group[send][None, :]
             if part.line is not None:
                 side = np.array([part.side(tuple(self.pos[i])) for i in range(self.spec_n)])
