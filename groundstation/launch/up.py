@@ -13,8 +13,10 @@ stalled run), 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child. 
 process that ends on its own (killed, crashed, or left because its vehicle is lost), or whose
 vehicle refused to arm, is a lost robot: the paper's failure, the swarm goes on without it
 and the summary names it and why (docs/failures.md); with ``--strict`` it ends the run, as a
-router, relay, vehicle emulator or recorder that dies always does.  Children also get SIGTERM
-from the kernel if this process dies (PR_SET_PDEATHSIG), so none is left behind.
+router, relay or vehicle emulator that dies always does.  A recorder that dies is restarted
+into the next segment of the recording, the gap marked (groundstation.launch.recording).
+Children also get SIGTERM from the kernel if this process dies (PR_SET_PDEATHSIG), so none is
+left behind.
 
 Secure by default (docs/security.md): a throwaway keystore per run (``LOG_DIR/keys``, or
 ``--keystore DIR``): every process connects with its own certificate over mutual TLS, the
@@ -62,6 +64,7 @@ from groundstation.args import (
     step_count,
 )
 from groundstation.launch.hosts import Hosts, HostsSpec, Loopback, Netns
+from groundstation.launch.recording import Recording, recorder_argv
 from groundstation.launch.supervisor import Child, Supervisor
 from groundstation.operator.mission_server import MissionServer, blocking_put
 from groundstation.record.monitor import Monitor
@@ -401,10 +404,12 @@ def run(config: UpConfig, log: Any) -> Outcome:
             f"up: {spec.n} agents, {spec.time_mode.value}, swarm {s}, router {ep}, "
             f"logs {config.log_dir}"
         )
-        watch = _Supervision(config, log, sup, session, server, q, agents, ack_pub, hosts)
+        watch = _Supervision(
+            config, log, sup, session, server, q, agents, ack_pub, hosts, recorder
+        )
         while not watch.monitor.done() and watch.step():
             pass
-        watch.stop_mission(recorder)
+        watch.stop_mission()
         return watch.outcome()
     finally:
         _ignore_signals()  # a second Ctrl-C must not interrupt the cleanup
@@ -540,8 +545,10 @@ class _Supervision:
         agents: dict[int, Child],
         ack_pub: zenoh.Publisher,
         hosts: Hosts,
+        recording: Recording | None = None,
     ) -> None:
         self.config = config
+        self.recording = recording
         self.log = log
         self.sup = sup
         self.session = session
@@ -616,6 +623,8 @@ class _Supervision:
         """One round of the supervision loop; False when the run must end now (a crash, the
         operator's abort, no start, a stall: the reason is in the outcome)."""
         config, outcome, monitor, server = self.config, self.result, self.monitor, self.server
+        if self.recording is not None:  # a dead recorder: a gap in the recording, not the end
+            self.recording.keep_going()
         crashed = [
             c for c in self.sup.crashed() if c.role != "agent" or c.index not in outcome.lost
         ]
@@ -692,7 +701,7 @@ class _Supervision:
         self.log(f"up: step {step}: SIGKILLed agents {self.killed}")
         return self.killed
 
-    def stop_mission(self, recorder: Child | None) -> None:
+    def stop_mission(self) -> None:
         """cmd/stop to every robot; their last counters come in while the agents and the relay
         stop; the recorder finishes its file."""
         self.lab_events(math.inf)  # the run is over: every cut healed, all hear the stop
@@ -715,10 +724,9 @@ class _Supervision:
             self.take_events(time.monotonic())
         time.sleep(0.05)
         self.take_events(time.monotonic())
-        if recorder is not None:  # SIGINT: it finishes the file (index, footer) and exits
-            sup.kill(recorder, signal.SIGINT)
-            if sup.wait([recorder], 20.0):
-                self.log("up: the recorder did not finish its file within 20 s")
+        if self.recording is not None:
+            self.recording.keep_going()  # one that died at the end: its gap is reported
+            self.recording.finish()
 
     def outcome(self) -> Outcome:
         """The run's result (as ``swarm sim`` gives it) and its report."""
@@ -739,6 +747,7 @@ class _Supervision:
             "wall_s": time.monotonic() - self.started,
             "exit_codes": {c.name: c.popen.poll() for c in self.sup.children},
             "lab": self.hosts.report(),
+            "recording": None if self.recording is None else self.recording.report(),
         }
         return outcome
 
@@ -773,19 +782,12 @@ def _losses(
 
 def _start_recorder(
     config: UpConfig, sup: Supervisor, session: zenoh.Session, s: str, zargs: list[str], log: Any
-) -> Child | None:
+) -> Recording | None:
     """``--record``: the recorder as a child, subscribed before anything else starts."""
     if config.record is None:
         return None
-    from groundstation.record.recorder import wait_ready  # mcap, foxglove: only with --record
-
-    argv = [sys.executable, "-m", "groundstation.record.recorder", "record", str(config.record)]
-    meta = [f"--meta={k}={v}" for k, v in _run_meta(config).items()]  # for swarm gs report
-    live = [] if config.live is None else ["--live", str(config.live)]
-    child = sup.start("recorder", None, [*argv, "--swarm", s, *meta, *live, *zargs])
-    if not wait_ready(session, s, 30.0, lambda: child.popen.poll() is None):
-        log(f"up: the recorder is not subscribed (see {child.log_path})")
-    return child
+    argv = recorder_argv(s, _run_meta(config), config.live, zargs)  # meta: for swarm gs report
+    return Recording.start(config.record, argv, sup, session, s, log)
 
 
 def _run_meta(config: UpConfig) -> dict[str, str]:

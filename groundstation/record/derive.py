@@ -111,6 +111,9 @@ class Derivation:
     removed_at: int | None = None  #: the step of the first removal
     pending_dead: dict[str, float] = field(default_factory=dict)  #: alive key -> end time
     pending_removed: list[tuple[int, list[int]]] = field(default_factory=list)
+    #: the recording began mid-mission (a restarted recorder's next segment,
+    #: groundstation.launch.recording): lockstep rows from its first whole step, not step 0
+    joined: bool = False
     #: liveliness seen before the mission (agents may declare theirs first): key -> (alive, t)
     early_alive: dict[str, tuple[bool, float]] = field(default_factory=dict)
 
@@ -180,6 +183,15 @@ class Derivation:
         if monitor is None:
             return []
         rows: list[Row] = []
+        if self.joined and monitor.lockstep and not monitor.result.metrics["step"]:
+            # rows from the first step the recording has whole (it began amid another): every
+            # robot that reported the next step (in lockstep, all live robots finished this
+            # one) has this one's telemetry and truth
+            tele, truth = monitor.telemetry_at, monitor.truth_at
+            whole = [k for k in tele if k + 1 in tele
+                     and set(tele[k + 1]) <= set(tele[k]) & set(truth.get(k, {}))]  # fmt: skip
+            if whole:
+                monitor.next_step = max(monitor.next_step, min(whole))
         while True:  # removals due first, then the rows they complete, until nothing changes
             due = [a for a in self.pending_removed if a[0] < monitor.next_step]
             for ack in due:

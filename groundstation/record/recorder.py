@@ -23,6 +23,8 @@ the swarm id is file metadata):
 * ``/scene/*``: the step as ``foxglove.SceneUpdate`` s (:mod:`groundstation.record.scene`), which
   ``--live PORT`` also serves on a Foxglove WebSocket server (:mod:`groundstation.record.live`).
 * ``/recorder/stats``: the recorder's counters at every flush (messages, dropped, undecodable);
+* ``/recorder/gap`` and metadata ``gap`` (``--continues FILE``): this file continues FILE,
+  whose recorder died; nothing was recorded from ``since_unix_s`` to ``until_unix_s``;
 * metadata ``run``: the ``--meta KEY=VALUE`` pairs (``swarm up`` passes the seed, step budget,
   CVT tolerance and fault: :class:`groundstation.record.derive.RunInfo`).
 
@@ -43,6 +45,7 @@ import argparse
 import contextlib
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -344,6 +347,16 @@ class Recorder:
 
     # -- output
 
+    def mark_gap(self, previous: str, since_unix_s: float) -> None:
+        """This file continues ``previous``, whose recorder died: nothing was recorded from
+        ``since_unix_s`` until now.  A message on ``/recorder/gap`` (what a viewer shows on
+        the timeline) and the metadata ``gap`` (what a script reads first)."""
+        now_ns = time.time_ns()
+        gap = {"previous": previous, "since_unix_s": since_unix_s, "until_unix_s": now_ns / 1e9}
+        self.writer.add_metadata("gap", {k: str(v) for k, v in gap.items()})
+        cid = self._json_channel("/recorder/gap", "cvt_swarm.RecorderGap")
+        self._write(cid, "/recorder/gap", dumps(gap), now_ns, now_ns)
+
     def maybe_flush(self, now_s: float, dropped: int = 0, queue_limit: int = 0) -> None:
         """Every :data:`FLUSH_S` of the monotonic ``now_s``: the counters on
         ``/recorder/stats`` (``dropped``: samples the full queue turned away), then the chunk
@@ -423,15 +436,18 @@ def record(
     derived: bool = True,
     run_meta: dict[str, str] | None = None,
     live: tuple[str, int] | None = None,
+    gap: tuple[str, float] | None = None,
 ) -> Recorder:
     """Record until ``stop`` is set; the file is finished on return (also on errors).
-    ``live``: (host, port) of a Foxglove WebSocket server for the derived channels."""
+    ``live``: (host, port) of a Foxglove WebSocket server for the derived channels.
+    ``gap``: (previous file, since when) when this file continues a dead recorder's."""
     try:
         stream = path.open("wb")
     except OSError as exc:
         raise UsageError(f"{path}: cannot write: {exc.strerror or exc}") from exc
     try:
         rec = Recorder(stream, swarm, derived=derived, run_meta=run_meta)
+        rec.derivation.joined = gap is not None
     except ValueError as exc:  # a bad --meta value
         stream.close()
         raise UsageError(f"--meta: {exc}") from None
@@ -455,6 +471,8 @@ def record(
         got = sample_callback(q, "s")
         session.get(topics.mission(swarm), lambda reply: reply.ok is not None and got(reply.ok))
         keep.append(session.liveliness().declare_token(topics.alive(swarm, READY_ROLE, 0)))
+        if gap is not None:  # recording again from here
+            rec.mark_gap(*gap)
         log(f"recorder: recording swarm {swarm} to {path}")
         cpu_start_s = time.process_time()
 
@@ -619,6 +637,17 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="run settings for the MCAP metadata 'run' (scenario, seed, max_steps, ...)",
     )
+    rec.add_argument(
+        "--continues",
+        metavar="FILE",
+        help="this file continues FILE, whose recorder died: mark the gap (/recorder/gap)",
+    )
+    rec.add_argument(
+        "--gap-since",
+        type=float,
+        metavar="UNIX_S",
+        help="with --continues: when FILE's recording ended (default: FILE's last change)",
+    )
     add_zenoh_args(rec)
     rcv = sub.add_parser("recover", help="rewrite a truncated MCAP file as a complete one")
     rcv.add_argument("input", type=Path)
@@ -649,13 +678,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.live is not None and args.no_derived:
             raise UsageError("--live serves the derived channels: not with --no-derived")
         live = None if args.live is None else (args.live_host, args.live)
+        gap = _gap(args.continues, args.gap_since)
         options = options_from_args(args)  # after the flags of its own: those are named first
-        return _run_record(args.file, args.swarm, options, not args.no_derived, meta, live)
+        return _run_record(args.file, args.swarm, options, not args.no_derived, meta, live, gap)
     except (UsageError, ZenohSetupError) as exc:
         print(f"swarm gs: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+
+
+def _gap(continues: str | None, since: float | None) -> tuple[str, float] | None:
+    if continues is None:
+        if since is not None:
+            raise UsageError("--gap-since: only with --continues FILE")
+        return None
+    if since is None:
+        try:  # the dead recorder's last flush is its file's last change
+            since = os.stat(continues).st_mtime
+        except OSError as exc:
+            raise UsageError(f"--continues: {continues}: {exc.strerror or exc}") from None
+    if not math.isfinite(since):
+        raise UsageError(f"--gap-since: not a time: {since}")
+    return continues, since
 
 
 def _key_value(text: str) -> tuple[str, str]:
@@ -672,6 +717,7 @@ def _run_record(
     derived: bool,
     meta: dict[str, str],
     live: tuple[str, int] | None,
+    gap: tuple[str, float] | None = None,
 ) -> int:
     stop = threading.Event()
     opened = threading.Event()
@@ -688,7 +734,7 @@ def _run_record(
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        rec = record(path, swarm, factory, stop, _log, derived, meta, live)
+        rec = record(path, swarm, factory, stop, _log, derived, meta, live, gap)
     except _Stop:
         _log(f"recorder: stopped before connecting; {path} finished empty")
         return 0

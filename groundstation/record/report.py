@@ -110,7 +110,7 @@ def replay(recording: Recording) -> Report:
         run = RunInfo.from_metadata(recording.metadata.get(RUN_METADATA, {}))
     except ValueError as exc:
         raise UsageError(f"{recording.path}: {exc}") from None
-    derivation = Derivation(run=run)
+    derivation = Derivation(run=run, joined="gap" in recording.metadata)
     for topic, log_ns, data in recording.messages:  # as the recorder took them live
         now_s = log_ns / 1e9
         if data is None:

@@ -60,6 +60,11 @@ DECODED: dict[str, dict[str, Any]] = {
     "cvt_swarm.RecorderStats": schema_object(
         messages=INTEGER, dropped=INTEGER, undecodable=INTEGER, queue_limit=INTEGER
     ),
+    # /recorder/gap, first in a segment that continues a recording whose recorder died: the
+    # time nothing was recorded (from the previous file's end, as its recorder last flushed)
+    "cvt_swarm.RecorderGap": schema_object(
+        previous=STRING, since_unix_s=NUMBER, until_unix_s=NUMBER
+    ),
     "cvt_swarm.Other": {"type": "object"},
 }
 

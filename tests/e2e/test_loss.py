@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
 import threading
 from pathlib import Path
 
@@ -140,3 +141,70 @@ def test_a_disarmed_vehicle_is_a_lost_robot_and_the_mission_completes(
     report = json.loads((tmp_path / "report.json").read_text())
     # no crawl: the relay waited out its step deadline for the lost robot once at most
     assert report["relay"]["late"].get(str(victim), 0) <= 1, report["relay"]["late"]
+
+
+def _recorder_pid(up_pid: int) -> int | None:
+    pids = [p for p in children_of(up_pid) if "groundstation.record.recorder" in cmdline(p)]
+    return pids[0] if len(pids) == 1 else None
+
+
+def _gs(s: str, endpoint: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """SIGKILL the recorder mid-mission: the mission completes as without it; a new recorder
+    writes ``run.1.mcap``, which marks the gap and carries the rest of the run (its metrics
+    rows up to the last step); the dead recorder's file is readable up to its death."""
+    from groundstation.record.recorder import recover, wait_ready
+    from groundstation.record.report import read_recording, replay
+
+    first, second = tmp_path / "run.mcap", tmp_path / "run.1.mcap"
+    up = _up(procs, endpoint, "recgap", tmp_path, "--record", str(first), "--wait-start")
+    # started paused: the robots step, the region waits on waypoint 0, so the mission cannot
+    # end while the new recorder starts (seconds of imports on a loaded machine)
+    wait_for(lambda: _gs("recgap", endpoint, "waypoint", "list").returncode == 0, 180,
+             "the mission server")  # fmt: skip
+    for op in ("pause", "start"):
+        done = _gs("recgap", endpoint, op)
+        assert done.returncode == 0, done.stdout + done.stderr
+    _at_step(endpoint, "recgap", 5)
+    dead = _recorder_pid(up.pid)
+    os.kill(dead, signal.SIGKILL)
+    with client(endpoint) as session:
+        wait_for(lambda: _recorder_pid(up.pid) not in (None, dead), 30, "a new recorder")
+        assert wait_ready(session, "recgap", 120.0)
+    _at_step(endpoint, "recgap", 10)  # rows in the new segment before and after the resume
+    assert _gs("recgap", endpoint, "resume").returncode == 0
+    assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == []
+    assert report["recording"]["segments"] == [str(first), str(second)]
+    (gap,) = report["recording"]["gaps"]
+    assert gap["previous"] == str(first) and gap["exit_code"] == -9
+
+    def rows(path: Path) -> list[int]:
+        with path.open("rb") as f:
+            return [json.loads(m.data)["step"] for _s, _c, m in
+                    make_reader(f).iter_messages(topics=["/derived/metrics"])]  # fmt: skip
+
+    assert not read_recording(first).complete  # cut by the SIGKILL: recovered, read up to there
+    recovered = recover(first, tmp_path / "run.recovered.mcap")
+    assert not recovered.complete and recovered.messages
+    with second.open("rb") as f:
+        (marked,) = [json.loads(m.data) for _s, _c, m in
+                     make_reader(f).iter_messages(topics=["/recorder/gap"])]  # fmt: skip
+    assert marked["previous"] == str(first)
+    assert marked["since_unix_s"] == gap["since_unix_s"] <= marked["until_unix_s"]
+    before, after = rows(tmp_path / "run.recovered.mcap"), rows(second)
+    assert before and after and before[-1] < after[0]  # the gap: steps in neither file
+    assert after == list(range(after[0], after[-1] + 1))
+    assert after[-1] + 1 == summary["steps"] or after[-1] == summary["steps"]
+    assert replay(read_recording(second)).result.metrics["step"] == after

@@ -298,6 +298,24 @@ def test_recover_rejects_bad_input(tmp_path: Path) -> None:
         assert len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 
+@pytest.mark.parametrize(
+    ("flags", "why"),
+    [
+        (["--gap-since", "5"], "--gap-since: only with --continues FILE"),
+        (["--continues", "/nonexistent/run.mcap"], "--continues: /nonexistent/run.mcap: No such"),
+        (["--continues", "x.mcap", "--gap-since", "nan"], "--gap-since: not a time: nan"),
+    ],
+)
+def test_a_bad_gap_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], flags: list[str],
+                               why: str) -> None:  # fmt: skip
+    from groundstation.record.recorder import main
+
+    assert main(["record", str(tmp_path / "o.mcap"), *flags, "--insecure-plain-tcp"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and why in err, err
+    assert not (tmp_path / "o.mcap").exists()
+
+
 def test_swarm_up_records_truth_and_telemetry(tmp_path: Path) -> None:
     path = tmp_path / "up.mcap"
     done = subprocess.run(
