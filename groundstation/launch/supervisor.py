@@ -37,6 +37,9 @@ class Child:
     popen: subprocess.Popen[bytes]
     log_path: Path
     killed: bool = False  #: we SIGKILLed it on purpose (fault injection)
+    argv: list[str] = field(default_factory=list)  #: as given to :meth:`Supervisor.start`
+    nice: int = 0
+    restarts: int = 0  #: how many times it was started again (:meth:`Supervisor.restart`)
 
     @property
     def name(self) -> str:
@@ -53,10 +56,12 @@ class Supervisor:
     #: the host a child runs on: its argv wrapped (groundstation.launch.hosts)
     place: Callable[[str, int | None, list[str]], list[str]] = lambda role, index, argv: argv
 
-    def start(self, role: str, index: int | None, argv: list[str], nice: int = 0) -> Child:
+    def start(
+        self, role: str, index: int | None, argv: list[str], nice: int = 0, append: bool = False
+    ) -> Child:
         name = role if index is None else f"{role}-{index}"
         log_path = self.log_dir / f"{name}.log"
-        out: IO[bytes] = log_path.open("wb")
+        out: IO[bytes] = log_path.open("ab" if append else "wb")
         try:
             popen = subprocess.Popen(
                 self.place(role, index, argv),
@@ -68,9 +73,19 @@ class Supervisor:
             )
         finally:
             out.close()
-        child = Child(role, index, popen, log_path)
+        child = Child(role, index, popen, log_path, argv=argv, nice=nice)
         self.children.append(child)
         return child
+
+    def restart(self, child: Child) -> Child:
+        """``child`` (exited) started again with the same command line; its log is kept
+        (appended to)."""
+        child.killed = True  # handled: no longer a crash
+        with child.log_path.open("ab") as out:
+            out.write(f"--- restarted (exit code {child.popen.returncode}) ---\n".encode())
+        again = self.start(child.role, child.index, child.argv, child.nice, append=True)
+        again.restarts = child.restarts + 1
+        return again
 
     def crashed(self) -> list[Child]:
         """Children that exited without being told to."""

@@ -13,8 +13,9 @@ stalled run), 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child. 
 process that ends on its own (killed, crashed, or left because its vehicle is lost), or whose
 vehicle refused to arm, is a lost robot: the paper's failure, the swarm goes on without it
 and the summary names it and why (docs/failures.md); with ``--strict`` it ends the run, as a
-router, relay or vehicle emulator that dies always does.  A recorder that dies is restarted
-into the next segment of the recording, the gap marked (groundstation.launch.recording).
+relay or vehicle emulator that dies always does.  A router that dies is started again (the
+sessions reconnect; docs/failures.md); a recorder that dies is restarted into the next segment
+of the recording, the gap marked (groundstation.launch.recording).
 Children also get SIGTERM from the kernel if this process dies (PR_SET_PDEATHSIG), so none is
 left behind.
 
@@ -625,6 +626,11 @@ class _Supervision:
         config, outcome, monitor, server = self.config, self.result, self.monitor, self.server
         if self.recording is not None:  # a dead recorder: a gap in the recording, not the end
             self.recording.keep_going()
+        for c in self.sup.crashed():
+            if c.role in RESTARTED and c.restarts < MAX_RESTARTS:
+                again = self.sup.restart(c)
+                self.log(f"up: the {c.name} exited with code {c.popen.returncode}; restarted "
+                         f"(restart {again.restarts})")  # fmt: skip
         crashed = [
             c for c in self.sup.crashed() if c.role != "agent" or c.index not in outcome.lost
         ]
@@ -746,10 +752,17 @@ class _Supervision:
             "log_dir": str(self.config.log_dir),
             "wall_s": time.monotonic() - self.started,
             "exit_codes": {c.name: c.popen.poll() for c in self.sup.children},
+            "restarted": {c.name: c.restarts for c in self.sup.children if c.restarts},
             "lab": self.hosts.report(),
             "recording": None if self.recording is None else self.recording.report(),
         }
         return outcome
+
+
+#: infrastructure started again when it exits: the others reconnect to it (Zenoh sessions
+#: retry their router; docs/failures.md)
+RESTARTED = ("router",)
+MAX_RESTARTS = 5
 
 
 def _settled(sup: Supervisor, crashed: list[Child], settle_s: float = 0.5) -> list[Child]:

@@ -71,7 +71,8 @@ class Monitor:
         self.n = spec.n
         self.lockstep = spec.time_mode is TimeMode.LOCKSTEP
         self.alive: set[int] = set()
-        self.dead: set[int] = set()
+        self.dead: set[int] = set()  #: lost or removed: out for good (mark_dead)
+        self.silent: set[int] = set()  #: liveliness token gone: out until it comes back
         self.truth_at: dict[int, dict[int, Point]] = defaultdict(dict)  #: lockstep
         self.truth_latest: dict[int, tuple[int, Point]] = {}
         self.telemetry_at: dict[int, dict[int, Telemetry]] = defaultdict(dict)  #: lockstep
@@ -82,6 +83,7 @@ class Monitor:
         self.prev_region: np.ndarray | None = None
         self.malformed: dict[str, int] = defaultdict(int)
         self.left_out: dict[int, int] = defaultdict(int)
+        self.skipped_rows: list[int] = []  #: lockstep steps of which nothing came
         self.latencies_ms: list[float] = []
         self.step_durations_s: list[float] = []
         self.schedule = (
@@ -111,9 +113,10 @@ class Monitor:
             return
         if deleted:
             self.alive.discard(parsed[1])
-            self.dead.add(parsed[1])
-        else:
+            self.silent.add(parsed[1])
+        else:  # back (its session reconnected after a router restart): counted again
             self.alive.add(parsed[1])
+            self.silent.discard(parsed[1])
 
     def mark_dead(self, robots: list[int]) -> None:
         self.dead.update(robots)
@@ -156,7 +159,7 @@ class Monitor:
     # -- rows
 
     def expected(self) -> set[int]:
-        return set(range(self.n)) - self.dead
+        return set(range(self.n)) - self.dead - self.silent
 
     def poll(self, now_s: float) -> list[Row]:
         """The rows that became computable."""
@@ -166,9 +169,19 @@ class Monitor:
                 k = self.next_step
                 tele = self.telemetry_at.get(k, {})
                 truth = self.truth_at.get(k, {})
-                members = [i for i in sorted(tele) if i in truth and i not in self.dead]
-                waiting = self.expected() - set(members)
+                expected = self.expected()
+                members = [i for i in sorted(tele) if i in truth and i in expected]
+                waiting = expected - set(members)
                 late = k in self.first_seen_s and now_s - self.first_seen_s[k] > self.row_deadline_s
+                if (not members and self._lost_whole(k, now_s)) or (
+                    waiting and late and self._reported_later(waiting, k)
+                ):  # what is missing of it was lost in flight (a router restart): a row of
+                    # part of the swarm would judge robots that did step on their absence
+                    self.skipped_rows.append(k)
+                    for kept in (self.telemetry_at, self.truth_at, self.first_seen_s):
+                        kept.pop(k, None)
+                    self.next_step = k + 1
+                    continue
                 if not members or (waiting and not late):
                     break
                 for i in waiting:
@@ -184,7 +197,7 @@ class Monitor:
             self.last_row_s = now_s
             members = [
                 i
-                for i in sorted(self.alive - self.dead)
+                for i in sorted(self.alive & self.expected())
                 if i in self.telemetry_latest and i in self.truth_latest
             ]
             if members and not self.result.metrics["step"]:  # the first row: everyone in
@@ -268,6 +281,19 @@ class Monitor:
         r.success, r.steps, r.failure = end.success, end.steps, end.failure
         return r
 
+    def _lost_whole(self, k: int, now_s: float) -> bool:
+        """Lockstep: whether step ``k`` is over with nothing of it heard: a later step's
+        telemetry came more than the row deadline ago (every telemetry or truth of ``k`` was
+        lost in flight; without this the rows would wait for it forever)."""
+        later = [s for s in self.first_seen_s if s > k]
+        return bool(later) and now_s - self.first_seen_s[min(later)] > self.row_deadline_s
+
+    def _reported_later(self, robots: set[int], k: int) -> bool:
+        """Lockstep: whether each of ``robots`` has reported a step after ``k`` (it stepped
+        on: its report of ``k`` was lost, it did not stall)."""
+        later = [tele for s, tele in self.telemetry_at.items() if s > k]
+        return all(any(i in tele for tele in later) for i in robots)
+
     def report(self) -> dict[str, Any]:
         """Counters beyond the summary: what was dropped, who was left out, agent counters."""
         lat = np.asarray(self.latencies_ms) if self.latencies_ms else None
@@ -278,6 +304,7 @@ class Monitor:
             "rows_per_s": (len(rows) - 1) / (rows[-1] - rows[0]) if len(rows) > 1 else 0.0,
             "monitor_malformed": dict(self.malformed),
             "left_out": {str(i): c for i, c in sorted(self.left_out.items())},
+            "skipped_rows": self.skipped_rows,
             "agent_counters": {
                 str(i): t.counters for i, t in sorted(self.telemetry_latest.items())
             },

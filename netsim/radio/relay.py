@@ -112,6 +112,11 @@ class RelayConfig:
     partition: Partition | None = None
     seed: int = 0
     step_deadline_s: float = 5.0  #: lockstep: wait this long for late robots
+    #: lockstep: while a step waits this long, the last step's batches and tick go out again
+    #: (what a router restart lost in flight: no robot then waits for a tick it never gets,
+    #: nor skips a step, which would fail its vehicle over; a robot that had them keeps one
+    #: message per sender and counts the tick as stale)
+    repeat_s: float = 1.0
     start_deadline_s: float = 120.0  #: lockstep step -1: wait this long for every robot
     stats_period_s: float = 1.0
     clock: bool = True  #: lockstep: run the clock in this process
@@ -164,7 +169,8 @@ class Relay:
         self.partition_group = np.zeros(0, dtype=np.int64)  #: per robot: its partition group
         self.malformed: dict[str, int] = defaultdict(int)
         self.late_total: dict[int, int] = defaultdict(int)
-        self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0}
+        self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0,
+                       "repeated": 0}  # fmt: skip
         self.last_report: dict[str, Any] = {}
         self.stopped = False
         self.first_forward_s: float | None = None  #: monotonic time of the first forwarding
@@ -173,6 +179,8 @@ class Relay:
         self.txs: dict[int, dict[int, _Pending]] = defaultdict(dict)
         self.delayed: dict[int, dict[int, list[_Pending]]] = defaultdict(lambda: defaultdict(list))
         self.step_started_s = 0.0
+        self.last_forward: list[Publish] = []  #: what the last forwarding published
+        self.repeats = 0  #: of ``last_forward`` while the current step waits
         self.clock: Clock | None = None
         # realtime
         self.outbox: list[tuple[float, int, int, bytes, int]] = []  #: heap (due, seq, i, ...)
@@ -418,6 +426,7 @@ class Relay:
             out.append(Publish(topics.clock(self.spec.swarm), self.clock.tick_after(s)))
         self.step = s + 1
         self.step_started_s = now_s
+        self.last_forward, self.repeats = out, 0
         for old in [k for k in self.txs if k < self.step]:
             del self.txs[old]
         return out
@@ -433,9 +442,18 @@ class Relay:
         out: list[Publish] = []
         while True:
             ready, waiting = self._complete(now_s)
-            if not ready:
-                return out
+            if not ready:  # (nobody awaited: nobody to repeat it for)
+                return out or (self._repeat_if_due(now_s) if waiting else [])
             out.extend(self._forward_lockstep(now_s, waiting))
+
+    def _repeat_if_due(self, now_s: float) -> list[Publish]:
+        """The last forwarding again, every ``repeat_s`` the current step waits."""
+        due_s = self.step_started_s + (self.repeats + 1) * self.config.repeat_s
+        if not self.last_forward or now_s < due_s:
+            return []
+        self.repeats += 1
+        self.counts["repeated"] += 1
+        return self.last_forward
 
     def wait_s(self, now_s: float) -> float:
         if self.spec is None:
@@ -443,7 +461,8 @@ class Relay:
         if self.spec.time_mode is TimeMode.REALTIME:
             return max(0.0, self.outbox[0][0] - now_s) if self.outbox else 0.5
         deadline = self.config.start_deadline_s if self.step < 0 else self.config.step_deadline_s
-        return max(0.0, min(0.5, self.step_started_s + deadline - now_s))
+        due = min(deadline, (self.repeats + 1) * self.config.repeat_s)
+        return max(0.0, min(0.5, self.step_started_s + due - now_s))
 
     def stats(self) -> dict[str, Any]:
         delivered = int(self.delivered.sum())

@@ -208,3 +208,24 @@ def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
     assert after == list(range(after[0], after[-1] + 1))
     assert after[-1] + 1 == summary["steps"] or after[-1] == summary["steps"]
     assert replay(read_recording(second)).result.metrics["step"] == after
+
+
+def test_a_killed_router_is_restarted_and_the_lockstep_mission_goes_on(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """SIGKILL the Zenoh router mid-mission: ``swarm up`` starts it again on its endpoint,
+    every session reconnects (Zenoh's own retry), the relay repeats the last step's batches
+    and tick until they are heard (what was in flight is lost), the Monitor skips a row of
+    which it lost part, and the mission succeeds with every robot."""
+    up = _up(procs, endpoint, "rtrkill", tmp_path)
+    _at_step(endpoint, "rtrkill", 5)
+    (router,) = [p for p in children_of(up.pid) if "groundstation.launch.router" in cmdline(p)]
+    os.kill(router, signal.SIGKILL)
+    assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
+    assert summary["collisions"] == 0 and summary["disconnected_steps"] == 0
+    assert "the router exited with code -9; restarted (restart 1)" in procs.log("up")
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and report["lost"] == {}
+    assert report["restarted"] == {"router": 1}

@@ -102,11 +102,14 @@ def test_a_late_robot_is_left_out_after_the_deadline() -> None:
     _truth(relay, 0)
     for i in range(4):
         _tx(relay, spec, i, -1)
-    relay.poll(1.0)
+    forwarded = relay.poll(1.0)
     _truth(relay, 1)
     for i in (0, 2, 3):
         _tx(relay, spec, i, 0)
-    assert relay.poll(2.9) == []
+    assert relay.poll(1.9) == []
+    # waiting: step -1's batches and tick 0 again every second (lost to a router restart?)
+    assert relay.poll(2.0) == forwarded and relay.poll(2.9) == []
+    assert relay.stats()["repeated"] == 1
     out = relay.poll(3.1)
     done = decode_done(next(p.payload for p in out if p.key.endswith("relay/done")))
     assert done.late == (1,) and done.included == (0, 2, 3)
