@@ -213,7 +213,7 @@ def issue(
     key = _new_key()
     now = datetime.datetime.now(datetime.UTC)
     usages = [ExtendedKeyUsageOID.CLIENT_AUTH]
-    if name.startswith(ROUTER):  # a router listens, and connects to other routers
+    if name.startswith(ROUTER) or hosts or ips:  # it listens: a router, or a robot as a peer
         usages.insert(0, ExtendedKeyUsageOID.SERVER_AUTH)
     cert = (
         x509.CertificateBuilder()
@@ -294,8 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     issue_.add_argument("dir", type=Path)
     issue_.add_argument("name", help="robot<i>, a service, or router-<host> for another router")
     for q in (init, issue_):
-        q.add_argument("--host", action="append", default=[], help="router: a DNS name to serve")
-        q.add_argument("--ip", action="append", default=[], help="router: an address to serve")
+        q.add_argument("--host", action="append", default=[], help="a DNS name it serves")
+        q.add_argument("--ip", action="append", default=[], help="an address it serves")
         q.add_argument("--days", type=int, default=DEFAULT_DAYS, help="validity")
     rev = sub.add_parser("revoke", help="deny an identity everything (a lost robot)")
     rev.add_argument("dir", type=Path)

@@ -81,12 +81,12 @@ def add_zenoh_args(parser: argparse.ArgumentParser, mode: str = "client") -> Non
         help="INSECURE: allow tcp/ endpoints, where anyone who reaches the port can publish "
         "and read everything (tests on one machine only)",
     )
-    if mode == "router":
-        group.add_argument(
-            "--access-control",
-            metavar="FILE",
-            help="router: the access-control rules, JSON (swarm keys acl); default deny",
-        )
+    group.add_argument(
+        "--access-control",
+        metavar="FILE",
+        help="router or peer: the access-control rules it enforces on what it receives and "
+        "sends, JSON (swarm keys acl); default deny",
+    )
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:
@@ -99,7 +99,7 @@ def options_from_args(args: argparse.Namespace) -> ZenohOptions:
     if any(files) and not all(files):
         raise ZenohSetupError("--tls-ca, --tls-certificate and --tls-key go together")
     tls = TlsFiles(*map(Path, files)) if all(files) else None
-    acl = getattr(args, "access_control", None)
+    acl = args.access_control
     options = ZenohOptions(
         mode, connect, listen, args.multicast_scouting, tls, args.insecure_plain_tcp,
         None if acl is None else Path(acl),
@@ -137,12 +137,14 @@ def check(options: ZenohOptions) -> None:
                 f"not be accessible by group or others (chmod 600 {options.tls.key})"
             )
     if options.access_control is not None:
-        if options.mode != "router":
-            raise ZenohSetupError("--access-control is the router's")
+        if options.mode == "client":
+            raise ZenohSetupError("--access-control is a router's or a peer's, not a client's")
         _access_control(options.access_control)
-    elif options.mode == "router" and not options.insecure_plain_tcp:
+    elif options.mode != "client" and not options.insecure_plain_tcp:
+        # a peer takes messages straight from other peers, past any router: it enforces the
+        # rules itself (robots as peers, docs/lab.md "Topologies")
         raise ZenohSetupError(
-            "a router needs --access-control FILE (swarm keys acl): without it every "
+            f"a {options.mode} needs --access-control FILE (swarm keys acl): without it every "
             "certificate of the swarm may publish anything; or say --insecure-plain-tcp"
         )
 

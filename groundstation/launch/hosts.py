@@ -1,36 +1,46 @@
 """Where ``swarm up`` runs its children: all on this host's loopback (``--hosts loopback``, the
 default), or every robot on a network host of its own (``--hosts netns``, :mod:`netsim.lab`).
 
-With ``netns`` (docs/lab.md): each agent runs in its robot's namespace and reaches the router
-over its radio link (``tcp/10.213.0.1:7448``, the ground host's bridge address); its vehicle's
-MAVLink socket is bound on that robot's own loopback (the emulator's ``--netns``).  The router,
-the relay, the vehicle emulator and the recorder run in the ground host's namespace; this
-process (the operator's) reaches the router through a Unix socket, which crosses namespaces.
-The topology is robots as clients of one router at the ground station.
+With ``netns`` (docs/lab.md): each agent runs in its robot's namespace and reaches Zenoh over
+its radio link; its vehicle's MAVLink socket is bound on that robot's own loopback (the
+emulator's ``--netns``).  The router, the relay, the vehicle emulator and the recorder run in
+the ground host's namespace (the router on ``tls/10.213.0.1:7448``, the bridge's address),
+and so does this process's (the operator's) own Zenoh session (:meth:`Netns.inside`): every
+link is the same mutual TLS as on one host, with the same access control.  Who connects to
+whom is the ``--topology`` (groundstation.launch.topology): robots as clients of the ground
+router (the default), as peers, or as clients of a router per group, each router on a host
+of its own (``P-h<k>``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from netsim.lab.hosts import GROUND_ADDRESS, ROBOT_DEV, STATE_DIR, Lab
+from groundstation.launch.topology import Topology, group_router_name
+from netsim.lab.hosts import GROUND_ADDRESS, ROBOT_DEV, Lab, robot_address, router_address
 from netsim.lab.netem import Impairment, queue_rules, shape
-from netsim.lab.netns import in_ns
+from netsim.lab.netns import entered, in_ns
 from netsim.lab.partition import Partition, Schedule
-
-#: the roles that run in the ground host (the rest: "agent", one per robot host)
-GROUND_ROLES = ("router", "vehicles", "netsim", "recorder")
-LAB_ROUTER_PORT = 7448
 
 
 @dataclass(frozen=True)
 class HostsSpec:
     kind: str = "loopback"  #: "loopback" or "netns"
-    impairment: Impairment = field(default_factory=Impairment)
+    impairment: Impairment = field(default_factory=Impairment)  #: every robot link's
     partitions: tuple[Partition, ...] = ()
+    topology: str = "client"  #: groundstation.launch.topology.KINDS
+    groups: int = 2  #: ``routers``: how many
+    #: robot -> its own link's impairment, instead of :attr:`impairment` (``--robot-link``)
+    robot_links: Mapping[int, Impairment] = field(default_factory=dict)
+
+    def impairment_of(self, robot: int) -> Impairment:
+        return self.robot_links.get(robot, self.impairment)
 
 
 class Starter(Protocol):  # groundstation.launch.up.Supervisor.start
@@ -38,10 +48,16 @@ class Starter(Protocol):  # groundstation.launch.up.Supervisor.start
 
 
 class Hosts(Protocol):
-    session_endpoint: str  #: this process's Zenoh endpoint
-    child_endpoint: str  #: every child's
-    listen: list[str]  #: the router's
+    endpoint: str  #: the ground router's: it listens there, the ground processes connect
+    #: identity -> the addresses its certificate must name (it listens there)
+    listeners: Mapping[str, tuple[str, ...]]
 
+    def inside(self) -> AbstractContextManager[None]:
+        """Where this process's own Zenoh session runs (enter before opening it)."""
+        ...
+
+    def robot_flags(self, robot: int, access_control: list[str]) -> list[str]: ...
+    def routers(self) -> list[tuple[int, str, list[str]]]: ...
     def wrap(self, role: str, index: int | None, argv: list[str]) -> list[str]: ...
     def vehicle_args(self, n: int) -> list[str]: ...
     def poll(self, elapsed_s: float) -> list[str]: ...
@@ -54,8 +70,17 @@ class Loopback:
     """Every process on this host, on one loopback endpoint."""
 
     def __init__(self, endpoint: str) -> None:
-        self.session_endpoint = self.child_endpoint = endpoint
-        self.listen = [endpoint]
+        self.endpoint = endpoint
+        self.listeners: Mapping[str, tuple[str, ...]] = {}
+
+    def inside(self) -> AbstractContextManager[None]:
+        return contextlib.nullcontext()
+
+    def robot_flags(self, robot: int, access_control: list[str]) -> list[str]:
+        return ["--connect", self.endpoint]
+
+    def routers(self) -> list[tuple[int, str, list[str]]]:
+        return []
 
     def wrap(self, role: str, index: int | None, argv: list[str]) -> list[str]:
         return argv
@@ -77,42 +102,71 @@ class Loopback:
 
 
 class Netns:
-    """The lab: a ground host and one host per robot (:class:`netsim.lab.hosts.Lab`)."""
+    """The lab: a ground host, one host per robot (:class:`netsim.lab.hosts.Lab`) and, for a
+    router per group, one host per group router."""
 
     def __init__(self, spec: HostsSpec, n: int, start: Starter, log: Callable[[str], None],
-                 wait_ready: Callable[[Any], bool]) -> None:  # fmt: skip
-        self.lab = Lab.create(n, log)
+                 wait_ready: Callable[[Any], bool], protocol: str) -> None:  # fmt: skip
+        """``protocol``: the links' (``tls``; ``tcp`` with --insecure-plain-tcp)."""
+        groups = spec.groups if spec.topology == "routers" else 0
+        self.topology = Topology(
+            spec.topology, protocol, GROUND_ADDRESS, tuple(robot_address(i) for i in range(n)),
+            tuple(router_address(g) for g in range(groups)),
+        )  # fmt: skip
+        self.lab = Lab.create(n, log, routers=groups)
+        self.spec = spec
         self.events: list[dict[str, Any]] = []
+        self.endpoint = self.topology.ground
+        self.listeners: Mapping[str, tuple[str, ...]] = self.topology.listeners()
         try:
-            sock = STATE_DIR / f"{self.lab.prefix}.sock"
-            self.session_endpoint = f"unixsock-stream/{sock}"
-            self.child_endpoint = f"tcp/{GROUND_ADDRESS}:{LAB_ROUTER_PORT}"
-            self.listen = [self.child_endpoint, self.session_endpoint]
-            imp = spec.impairment
-            if imp.delay_ms:  # the delay daemon first: a queued packet without it is dropped
+            delayed = {i: spec.impairment_of(i) for i in range(n) if spec.impairment_of(i).delay_ms}
+            if delayed:  # the delay daemon first: a queued packet without it is dropped
                 links = [f"--link={self.lab.robot(i)}:{imp.delay_ms}:{imp.jitter_ms}"
-                         for i in range(n)]  # fmt: skip
+                         for i, imp in delayed.items()]  # fmt: skip
                 daemon = start("netem", None, [sys.executable, "-m", "netsim.lab.netem", *links])
                 self.lab.add_helper(daemon.popen.pid)
                 if not wait_ready(daemon):
                     raise OSError(f"the link delay daemon did not start (see {daemon.log_path})")
             for i in range(n):
+                imp = spec.impairment_of(i)
                 if imp.delay_ms:
                     queue_rules(self.lab.robot(i), ROBOT_DEV)
                 shape(self.lab.robot(i), ROBOT_DEV, imp)
                 shape(self.lab.ground, self.lab.ground_port(i), imp)
             self.schedule = Schedule(spec.partitions, self.lab.set_link)
-            imp_text = f", links {imp}" if imp.any else ""
+            imp_text = f", links {spec.impairment}" if spec.impairment.any else ""
+            imp_text += "".join(f", robot {i} {imp}" for i, imp in sorted(spec.robot_links.items()))
         except BaseException:
             self.lab.close()
             raise
-        log(f"up: lab {self.lab.prefix}: {n} robot hosts + ground {GROUND_ADDRESS}{imp_text}")
+        routers = f", {groups} group routers" if groups else ""
+        log(f"up: lab {self.lab.prefix}: {n} robot hosts + ground {GROUND_ADDRESS}{routers}, "
+            f"topology {spec.topology}{imp_text}")  # fmt: skip
+
+    def inside(self) -> AbstractContextManager[None]:
+        """This process's thread in the ground host (netsim.lab.netns.entered): the Zenoh
+        runtime's threads, made when its session opens, are born there and stay there, so
+        this process is one more client on the ground host, with the ground station's
+        certificate, and no address is needed in the machine's own namespace.  Leave it
+        before :meth:`close` (the lab's removal kills what runs in the ground host)."""
+        return entered(self.lab.ground)
+
+    def robot_flags(self, robot: int, access_control: list[str]) -> list[str]:
+        return self.topology.robot_flags(robot, access_control)
+
+    def routers(self) -> list[tuple[int, str, list[str]]]:
+        """The group routers: (group, identity, Zenoh flags)."""
+        return [(g, group_router_name(g), self.topology.router_flags(g))
+                for g in range(len(self.topology.router_addresses))]  # fmt: skip
 
     def wrap(self, role: str, index: int | None, argv: list[str]) -> list[str]:
         if role == "netem":
             return argv
-        ns = self.lab.ground if role in GROUND_ROLES else self.lab.robot(index or 0)
-        return in_ns(ns, argv)
+        if role == "agent" and index is not None:
+            return in_ns(self.lab.robot(index), argv)
+        if role == "router" and index is not None:  # a group's router, on its own host
+            return in_ns(self.lab.router_host(index), argv)
+        return in_ns(self.lab.ground, argv)
 
     def vehicle_args(self, n: int) -> list[str]:
         return ["--netns", ",".join(self.lab.robot(i) for i in range(n))]
@@ -128,8 +182,10 @@ class Netns:
         self.events.append({"event": f"robot host {index} removed"})
 
     def report(self) -> dict[str, Any]:
-        return {"prefix": self.lab.prefix, "events": self.events}
+        links = {str(i): dataclasses.asdict(self.spec.impairment_of(i))
+                 for i in range(self.lab.n) if self.spec.impairment_of(i).any}  # fmt: skip
+        return {"prefix": self.lab.prefix, "topology": self.topology.kind, "links": links,
+                "events": self.events}  # fmt: skip
 
     def close(self) -> None:
         self.lab.close()
-

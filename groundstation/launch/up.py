@@ -206,10 +206,6 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     hosts = _hosts_spec(args, n)
     if hosts.kind == "netns" and args.endpoint:
         raise UsageError("--endpoint: the lab (--hosts netns) chooses its own endpoints")
-    if hosts.kind == "netns" and not insecure:
-        # the operator's session reaches the lab's router through a Unix socket, which carries
-        # no certificate, so access control would deny it: TLS in the lab is not done yet
-        raise UsageError("--hosts netns runs with --insecure-plain-tcp for now (docs/lab.md)")
     endpoint = args.endpoint or f"{'tcp' if insecure else 'tls'}/127.0.0.1:{free_tcp_port()}"
     try:
         check(ZenohOptions("client", (endpoint,), insecure_plain_tcp=insecure))
@@ -275,7 +271,8 @@ def build_config(args: argparse.Namespace) -> UpConfig:
 
 def _hosts_spec(args: argparse.Namespace, n: int) -> HostsSpec:
     """``--hosts`` and the lab's link flags (groundstation.launch.hosts, docs/lab.md)."""
-    from netsim.lab.netem import Impairment
+    from groundstation.launch.topology import groups_of
+    from netsim.lab.netem import Impairment, parse_robot_links
     from netsim.lab.partition import parse_partition
 
     try:
@@ -283,11 +280,18 @@ def _hosts_spec(args: argparse.Namespace, n: int) -> HostsSpec:
             args.link_loss, args.link_delay_ms, args.link_jitter_ms, args.link_rate
         )
         partitions = tuple(parse_partition(text, n) for text in args.partition or ())
+        robot_links = parse_robot_links(args.robot_link or (), impairment, n)
+        if args.topology == "routers":
+            groups_of(n, args.groups)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    if args.hosts != "netns" and (impairment.any or partitions):
-        raise UsageError("--link-* and --partition act on the lab's links: add --hosts netns")
-    return HostsSpec(args.hosts, impairment, partitions)
+    if args.hosts != "netns" and (impairment.any or partitions or robot_links):
+        raise UsageError(
+            "--link-*, --robot-link and --partition act on the lab's links: add --hosts netns"
+        )
+    if args.hosts != "netns" and args.topology != "client":
+        raise UsageError("--topology places robots on hosts of their own: add --hosts netns")
+    return HostsSpec(args.hosts, impairment, partitions, args.topology, args.groups, robot_links)
 
 
 # ----------------------------------------------------------------------------------------
@@ -319,6 +323,10 @@ class Security:
     store: Keystore | None  #: None: --insecure-plain-tcp
     acl: Path | None = None
 
+    def access_control(self) -> list[str]:
+        """``--access-control FILE`` for a process that enforces it (a router, a peer)."""
+        return [] if self.acl is None else ["--access-control", str(self.acl)]
+
     def zargs(self, name: str) -> list[str]:
         """The Zenoh flags of the client process that is ``name``: the router, its identity."""
         return ["--connect", self.endpoint, *self.identity(name)]
@@ -344,24 +352,44 @@ class Security:
         return ["--signing-key", str(self.store.signing_key(vehicle))]
 
 
-def make_security(config: UpConfig, endpoint: str, log: Any) -> Security:
-    """Insecure: nothing.  Else the keystore (made in LOG_DIR/keys unless --keystore), a
-    signing key per vehicle, and this swarm's access control (LOG_DIR/access_control.json)."""
+def make_security(config: UpConfig, hosts: Hosts, log: Any) -> Security:
+    """Insecure: nothing.  Else the keystore (made in LOG_DIR/keys unless --keystore; every
+    listener's certificate names the addresses ``hosts`` has it listen on), a signing key per
+    vehicle, and this swarm's access control (LOG_DIR/access_control.json)."""
+    endpoint = hosts.endpoint
     if config.insecure:
         return Security(endpoint, None)
-    from agent.net.access import access_control, roles
-    from groundstation.keys import Keystore, create_keystore, create_signing_keys, robots_of
+    from agent.net.access import ROUTER_SUBJECT, access_control, roles
+    from groundstation.keys import (
+        ROUTER,
+        Keystore,
+        create_keystore,
+        create_signing_keys,
+        issue,
+        robots_of,
+    )
 
     n = config.spec.n
+    listeners = hosts.listeners
     if config.keystore is None:
-        store = create_keystore(config.log_dir / "keys", n)
+        store = create_keystore(config.log_dir / "keys", n, ips=listeners.get(ROUTER, ()))
+        for name, ips in listeners.items():  # the lab's group routers, or robots as peers
+            if name != ROUTER:
+                issue(store, name, ips=ips)
     else:
         store = Keystore(config.keystore)
         missing = sorted(set(range(n)) - set(robots_of(store)))
         if missing:
             raise UsageError(f"--keystore {store.root}: no identity for robots {missing}")
+        absent = sorted(set(listeners) - set(store.names()))
+        if absent:
+            raise UsageError(f"--keystore {store.root}: no identity {absent[0]} (swarm keys "
+                             f"issue {store.root} {absent[0]} --ip ...)")  # fmt: skip
     create_signing_keys(store, range(n))
     table = roles(config.spec.swarm, range(n), direct=config.direct, revoked=store.revoked())
+    for name in listeners:  # a router trusts the other routers with everything of the swarm
+        if name.startswith(f"{ROUTER}-") and name not in store.revoked():
+            table[name] = table[ROUTER_SUBJECT]
     acl = config.log_dir / "access_control.json"
     acl.write_text(json.dumps(access_control(table), indent=1))
     log(
@@ -381,18 +409,21 @@ def run(config: UpConfig, log: Any) -> Outcome:
     session = None
     keep: list[Any] = []
     q = WakeQueue()
+    inside = contextlib.ExitStack()
     try:
         if config.hosts.kind == "netns":
-            hosts = Netns(config.hosts, spec.n, sup.start, log, lambda c: _ready(c, "ready", 30.0))
+            hosts = Netns(config.hosts, spec.n, sup.start, log, lambda c: _ready(c, "ready", 30.0),
+                          config.endpoint.split("/", 1)[0])  # fmt: skip
+        inside.enter_context(hosts.inside())  # where this process's Zenoh session runs
         sup.place = hosts.wrap
-        ep = hosts.session_endpoint
-        sec = make_security(config, hosts.child_endpoint, log)
+        ep = hosts.endpoint
+        sec = make_security(config, hosts, log)
         session = _start_router(config, hosts, sup, sec, log)
         s = spec.swarm
         recorder = _start_recorder(config, sup, session, s, sec.zargs("recorder"), log)
         server = _serve_mission(config, session, q, keep, log)
         ports = _start_world(config, sup, sec, hosts.vehicle_args(spec.n))
-        agents = _start_agents(config, sup, ports, sec)
+        agents = _start_agents(config, sup, ports, sec, hosts)
         ack_pub = session.declare_publisher(
             topics.ground_ack(s), congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -414,6 +445,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
         if session is not None:
             session.close()
         sup.stop_all()
+        inside.close()
         hosts.close()
         q.close()
 
@@ -424,18 +456,14 @@ def _start_router(
     """The embedded Zenoh router as a child (its identity and this swarm's access control,
     listening where ``hosts`` says), and this process's session to it (the ground station's
     identity)."""
-    acl = [] if sec.acl is None else ["--access-control", str(sec.acl)]
-    listen = [a for e in hosts.listen for a in ("--listen", e)]
-    sup.start(
-        "router",
-        None,
-        [sys.executable, "-m", "groundstation.launch.router", *listen,
-         *sec.identity("router"), *acl],
-    )  # fmt: skip
+    router = [sys.executable, "-m", "groundstation.launch.router"]
+    sup.start("router", None, [*router, "--listen", hosts.endpoint, *sec.identity("router"),
+                               *sec.access_control()])  # fmt: skip
+    for group, name, flags in hosts.routers():  # the lab's router per group (--topology)
+        sup.start("router", group, [*router, *flags, *sec.identity(name), *sec.access_control()])
     ground = ZenohOptions(
-        "client", (hosts.session_endpoint,), tls=sec.tls("ground"),
-        insecure_plain_tcp=config.insecure,
-    )  # fmt: skip
+        "client", (hosts.endpoint,), tls=sec.tls("ground"), insecure_plain_tcp=config.insecure
+    )
     return open_session(ground, lambda text: log(f"up: {text}"), give_up_s=30.0)
 
 
@@ -506,9 +534,10 @@ def _start_world(
 
 
 def _start_agents(
-    config: UpConfig, sup: Supervisor, ports: list[int], sec: Security
+    config: UpConfig, sup: Supervisor, ports: list[int], sec: Security, hosts: Hosts
 ) -> dict[int, Child]:
-    """The N robots, agent i on vehicle port ``ports[i]``; returns them by index."""
+    """The N robots, agent i on vehicle port ``ports[i]``, connected as ``hosts`` says;
+    returns them by index."""
     py = sys.executable
     s = config.spec.swarm
     for i in range(config.spec.n):
@@ -519,7 +548,7 @@ def _start_agents(
              "--vehicle", f"udpout:127.0.0.1:{ports[i]}",
              "--step-timeout-s", repr(config.step_timeout_s), "--arm",
              *(["--direct"] if config.direct else []), *sec.signing(i),
-             *sec.zargs(f"robot{i}")],
+             *hosts.robot_flags(i, sec.access_control()), *sec.identity(f"robot{i}")],
             nice=config.agent_nice,
         )  # fmt: skip
     return {c.index: c for c in sup.children if c.role == "agent" and c.index is not None}
@@ -901,6 +930,21 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     lab.add_argument("--link-delay-ms", type=float, default=0.0, help="one way, per robot link")
     lab.add_argument("--link-jitter-ms", type=float, default=0.0, help="delay +- this, uniform")
     lab.add_argument("--link-rate", help="rate limit per robot link and way, e.g. 1mbit")
+    lab.add_argument(
+        "--robot-link",
+        action="append",
+        metavar="ROBOTS:KEY=VALUE,...",
+        help="these robots' own links, e.g. 0-2:loss=0.2,delay_ms=30 (keys loss, delay_ms, "
+        "jitter_ms, rate; the rest from --link-*; repeatable)",
+    )
+    lab.add_argument(
+        "--topology",
+        choices=("client", "peer", "routers"),
+        default="client",
+        help="robots as clients of the ground router (default), as peers (a full mesh), or as "
+        "clients of a router per group (--groups) (docs/lab.md)",
+    )
+    lab.add_argument("--groups", type=int, default=2, help="--topology routers: how many")
     lab.add_argument(
         "--partition",
         action="append",

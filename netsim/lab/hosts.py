@@ -4,6 +4,8 @@ Layout of one lab (prefix ``P``, unique per run, e.g. ``swl3fa2c1``)::
 
     P-g   the ground host: bridge ``radio`` 10.213.0.1/16, loopback; one port ``r<i>`` per robot
     P-r<i> robot i: ``radio`` (veth to ``r<i>`` on the bridge) 10.213.<(i+2)//256>.<(i+2)%256>
+    P-h<k> router host k (only for a router per group): ``radio`` (veth to ``h<k>``),
+           10.213.255.<254-k>
 
 Every link is created *inside* the namespaces (``ip link add ... netns``), never in the
 machine's own namespace, and the addresses exist only inside them: deleting the namespaces
@@ -41,6 +43,14 @@ def robot_address(index: int) -> str:
 
 
 GROUND_ADDRESS = str(SUBNET.network_address + 1)
+MAX_ROUTER_HOSTS = 64  #: router hosts count down from the top of the subnet
+
+
+def router_address(index: int) -> str:
+    """Router host ``index``'s address (the top of the subnet, below the broadcast)."""
+    if not 0 <= index < MAX_ROUTER_HOSTS:
+        raise ValueError(f"router host {index}: at most {MAX_ROUTER_HOSTS}")
+    return str(SUBNET.broadcast_address - 1 - index)
 
 
 def new_prefix() -> str:
@@ -54,6 +64,7 @@ class Lab:
     prefix: str
     n: int
     log: Callable[[str], None]
+    routers: int = 0  #: router hosts (a router per group of robots)
     removed: set[int] = field(default_factory=set)  #: robot hosts deleted (massive failure)
     helpers: list[int] = field(default_factory=list)  #: pids outside the namespaces
     closed: bool = False
@@ -64,6 +75,9 @@ class Lab:
 
     def robot(self, index: int) -> str:
         return f"{self.prefix}-r{index}"
+
+    def router_host(self, index: int) -> str:
+        return f"{self.prefix}-h{index}"
 
     @staticmethod
     def ground_port(index: int) -> str:
@@ -77,10 +91,14 @@ class Lab:
     # -- building --------------------------------------------------------------------
 
     @classmethod
-    def create(cls, n: int, log: Callable[[str], None], prefix: str | None = None) -> Lab:
-        """The ground host and ``n`` robot hosts.  On any failure what was made is removed."""
+    def create(cls, n: int, log: Callable[[str], None], prefix: str | None = None,
+               routers: int = 0) -> Lab:  # fmt: skip
+        """The ground host, ``n`` robot hosts and ``routers`` router hosts.  On any failure
+        what was made is removed."""
         check_rights()
-        lab = cls(prefix or new_prefix(), n, log)
+        if n + 2 + MAX_ROUTER_HOSTS + 2 > SUBNET.num_addresses or routers > MAX_ROUTER_HOSTS:
+            raise ValueError(f"{n} robots and {routers} routers do not fit in {SUBNET}")
+        lab = cls(prefix or new_prefix(), n, log, routers)
         lab._save()
         try:
             lab._build()
@@ -100,16 +118,21 @@ class Lab:
         ip("-n", g, "addr", "add", f"{GROUND_ADDRESS}/{SUBNET.prefixlen}", "dev", GROUND_DEV)
         ip("-n", g, "link", "set", GROUND_DEV, "up")
         for i in range(self.n):
-            r = self.robot(i)
-            ip("netns", "add", r)
-            ip("-n", r, "link", "set", "lo", "up")
-            port = self.ground_port(i)
-            ip("link", "add", ROBOT_DEV, "netns", r, "type", "veth", "peer", "name", port,
-               "netns", g)  # fmt: skip
-            ip("-n", g, "link", "set", port, "master", GROUND_DEV)
-            ip("-n", g, "link", "set", port, "up")
-            ip("-n", r, "addr", "add", f"{robot_address(i)}/{SUBNET.prefixlen}", "dev", ROBOT_DEV)
-            ip("-n", r, "link", "set", ROBOT_DEV, "up")
+            self._host(self.robot(i), self.ground_port(i), robot_address(i))
+        for k in range(self.routers):
+            self._host(self.router_host(k), f"h{k}", router_address(k))
+
+    def _host(self, ns: str, port: str, address: str) -> None:
+        """Namespace ``ns`` on the radio: its ``radio`` veth, ``port`` on the ground bridge."""
+        g = self.ground
+        ip("netns", "add", ns)
+        ip("-n", ns, "link", "set", "lo", "up")
+        ip("link", "add", ROBOT_DEV, "netns", ns, "type", "veth", "peer", "name", port,
+           "netns", g)  # fmt: skip
+        ip("-n", g, "link", "set", port, "master", GROUND_DEV)
+        ip("-n", g, "link", "set", port, "up")
+        ip("-n", ns, "addr", "add", f"{address}/{SUBNET.prefixlen}", "dev", ROBOT_DEV)
+        ip("-n", ns, "link", "set", ROBOT_DEV, "up")
 
     def add_helper(self, pid: int) -> None:
         """A process outside the namespaces that belongs to this lab (removed with it)."""
@@ -171,13 +194,12 @@ def remove_lab(prefix: str, helpers: list[int]) -> list[str]:
     command line names it), then delete its namespaces (their links go with them).
     Returns the namespaces deleted."""
     _kill_all([pid for pid in helpers if prefix in _cmdline(pid)])
-    mine = [ns for ns in namespaces() if ns == f"{prefix}-g" or ns.startswith(f"{prefix}-r")]
+    mine = [ns for ns in namespaces() if ns.startswith(f"{prefix}-")]
     for ns in mine:
         _kill_all(pids_in(ns))
     for ns in mine:
         ip("netns", "del", ns, check=False)
-    # its files: the state record, and the router's Unix socket and lock, which a router
-    # killed (not stopped) leaves behind
+    # its files: the state record, and any other file named for it
     for path in STATE_DIR.glob(f"{prefix}.*") if STATE_DIR.is_dir() else []:
         with contextlib.suppress(OSError):
             path.unlink()
@@ -199,7 +221,7 @@ def leftovers() -> dict[str, list[str]]:
             if prefix not in live_owners:
                 found.setdefault(prefix, []).append(ns)
     for path in STATE_DIR.glob(f"{PREFIX_STEM}*.*") if STATE_DIR.is_dir() else []:
-        prefix = path.name.split(".", 1)[0]  # its record, or a killed router's socket files
+        prefix = path.name.split(".", 1)[0]  # its record, or another file named for it
         if prefix not in live_owners:
             found.setdefault(prefix, [])
     return found

@@ -34,7 +34,7 @@ import struct
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import FrameType
 
 from netsim.lab.netns import LabUnavailable, entered, in_ns, run, tc
@@ -67,6 +67,40 @@ class Impairment:
     @property
     def any(self) -> bool:
         return bool(self.loss or self.delay_ms or self.rate)
+
+
+ROBOT_LINK_KEYS = ("loss", "delay_ms", "jitter_ms", "rate")
+
+
+def parse_robot_links(
+    specs: Sequence[str], default: Impairment, n: int
+) -> dict[int, Impairment]:
+    """``--robot-link ROBOTS:KEY=VALUE,...`` (repeatable): robot -> its own link's impairment.
+    Keys not given keep ``default``'s (the ``--link-*`` flags); a later spec that names a
+    robot again changes only its keys.  Raises ValueError naming what is wrong."""
+    from netsim.lab.partition import parse_robots  # the same ROBOTS syntax as --partition
+
+    out: dict[int, Impairment] = {}
+    for spec in specs:
+        robots_text, sep, pairs = spec.partition(":")
+        robots = parse_robots(robots_text) if sep else ()
+        if not robots or not pairs.strip():
+            raise ValueError(f"--robot-link must look like 0-2:loss=0.2,delay_ms=30, got {spec!r}")
+        if robots[-1] >= n:
+            raise ValueError(f"--robot-link names robot {robots[-1]}, but there are {n} robots")
+        values: dict[str, float | str] = {}
+        for pair in pairs.split(","):
+            key, eq, value = (t.strip() for t in pair.partition("="))
+            if key not in ROBOT_LINK_KEYS or not eq:
+                raise ValueError(f"--robot-link {spec!r}: {pair.strip()!r} is not KEY=VALUE with "
+                                 f"KEY one of {', '.join(ROBOT_LINK_KEYS)}")  # fmt: skip
+            try:
+                values[key] = value if key == "rate" else float(value)
+            except ValueError:
+                raise ValueError(f"--robot-link {spec!r}: {key} must be a number") from None
+        for i in robots:
+            out[i] = replace(out.get(i, default), **values)  # type: ignore[arg-type]
+    return out
 
 
 def rate_bps(text: str) -> float:

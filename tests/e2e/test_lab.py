@@ -18,11 +18,10 @@ import pytest
 from harness import PY, ROOT, cmdline, simulate_corridor, swarm, up_corridor, wait_for
 
 from netsim.lab.hosts import STATE_DIR
-from netsim.lab.netns import LabUnavailable, check_rights, namespaces, pids_in
+from netsim.lab.netns import LabUnavailable, check_rights, namespaces, pids_in, run
 
-#: the lab runs without TLS for now (up.py: the operator's Unix-socket session has no
-#: certificate, docs/lab.md)
-LAB = ("--hosts", "netns", "--insecure-plain-tcp")
+#: secure by default, as on one host: TLS on every link, access control, MAVLink signing
+LAB = ("--hosts", "netns")
 
 
 def _unavailable() -> str | None:
@@ -214,3 +213,124 @@ def test_direct_hearing_across_hosts_through_delayed_links(tmp_path: Path) -> No
     latency = report["rx_latency_ms"]
     assert latency["count"] > 0 and latency["median"] >= 20.0
     assert lab_remains(report["lab"]["prefix"]) == []
+
+
+def _up(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[bytes], Path, str]:
+    """``swarm up corridor`` in the lab, running: the process, its stderr, its lab's prefix."""
+    proc, err = _start(
+        tmp_path, "--json", "--positions-out", str(tmp_path / "positions.npy"),
+        "--report", str(tmp_path / "report.json"), *args,
+    )  # fmt: skip
+    try:
+        return proc, err, _prefix(err)
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        raise
+
+
+def _finish(proc: subprocess.Popen[bytes], err: Path, tmp_path: Path) -> tuple[dict, dict]:
+    """Wait for ``swarm up`` to end: its summary and report."""
+    try:
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert out.strip(), err.read_text()
+    return json.loads(out), json.loads((tmp_path / "report.json").read_text())
+
+
+def _operator_start(tmp_path: Path, prefix: str, s: str) -> None:
+    """``swarm gs start`` as the operator runs it against a lab: inside the ground host, to
+    the router's TLS endpoint, with the ground station's identity (retried until every
+    robot is there to acknowledge)."""
+    keys = tmp_path / "logs" / "keys"
+    argv = ["ip", "netns", "exec", f"{prefix}-g", *swarm(
+        "gs", "start", "--swarm", s, "--timeout", "5", "--connect", "tls/10.213.0.1:7448",
+        "--tls-ca", str(keys / "ca.pem"), "--tls-certificate", str(keys / "ground.pem"),
+        "--tls-key", str(keys / "ground.key"),
+    )]  # fmt: skip
+
+    def started() -> bool:
+        return subprocess.run(argv, capture_output=True, timeout=60, cwd=ROOT).returncode == 0
+
+    wait_for(started, 120.0, "the operator's start to be acknowledged", poll_s=0.5)
+
+
+def _sessions(ns: str) -> set[str]:
+    """The peers' addresses of the established TCP sessions inside namespace ``ns``."""
+    out = subprocess.run(["ip", "netns", "exec", ns, "ss", "-Htn", "state", "established"],
+                         capture_output=True, text=True, timeout=30).stdout  # fmt: skip
+    return {line.split()[-1].rsplit(":", 1)[0] for line in out.splitlines() if line.strip()}
+
+
+@pytest.mark.skipif(shutil.which("iptables") is None, reason="a link delay needs iptables")
+def test_a_router_per_group_reproduces_the_simulator_with_one_robot_impaired(
+    tmp_path: Path,
+) -> None:
+    """``--topology routers --groups 2``: 4 robots, two groups, each group's router on a
+    host of its own, linked to the ground router; lockstep.  Robot 0's own link loses 10%
+    and waits 15 ms each way (``--robot-link``), the others are clean: the per-step positions
+    are still the simulator's, bit for bit (lockstep waits for every message), and the
+    impairment is on robot 0's link only."""
+    n, scale_m = 4, 211.5
+    proc, err, prefix = _up(
+        tmp_path, "-n", str(n), "--scale-m", repr(scale_m), "--no-fault", "--topology",
+        "routers", "--groups", "2", "--robot-link", "0:loss=0.1,delay_ms=15", "--wait-start",
+        "--swarm", "labgroups",
+    )  # fmt: skip
+    # each group's router in its router host, its robots connected to it over TLS
+    for group, robot in ((0, 1), (1, 3)):
+        ns = f"{prefix}-h{group}"
+        wait_for(lambda ns=ns: [p for p in pids_in(ns)
+                                if "groundstation.launch.router" in cmdline(p)],
+                 60.0, f"the router of group {group}")  # fmt: skip
+        address = f"10.213.255.{254 - group}"
+        wait_for(lambda r=robot, a=address: a in _sessions(f"{prefix}-r{r}"), 120.0,
+                 f"robot {robot}'s session with its group's router")  # fmt: skip
+    # the loss filter and the delay rules on robot 0's link, nothing on robot 1's
+    filters = {i: run(["tc", "-n", f"{prefix}-r{i}", "filter", "show", "dev", "radio", "egress"])
+               for i in (0, 1)}  # fmt: skip
+    assert "bpf" in filters[0] and "bpf" not in filters[1]
+    rules = {i: run(["ip", "netns", "exec", f"{prefix}-r{i}", "iptables", "-S"]) for i in (0, 1)}
+    assert "NFQUEUE" in rules[0] and "NFQUEUE" not in rules[1]
+    _operator_start(tmp_path, prefix, "labgroups")
+    summary, report = _finish(proc, err, tmp_path)
+    sim = simulate_corridor(n, False, scale_m)
+    assert proc.returncode == 0, err.read_text()
+    assert np.array_equal(np.load(tmp_path / "positions.npy"), np.array(sim.positions),
+                          equal_nan=True)  # fmt: skip
+    assert summary == sim.summary()
+    assert report["lab"]["topology"] == "routers"
+    assert report["lab"]["links"] == {
+        "0": {"loss": 0.1, "delay_ms": 15.0, "jitter_ms": 0.0, "rate": None}
+    }
+    assert report["crashed"] == []
+    assert lab_remains(prefix) == []
+
+
+def test_peers_hear_each_other_directly(tmp_path: Path) -> None:
+    """``--topology peer``, realtime, ``--direct``: every robot is a Zenoh peer with a TLS
+    session to every other robot (a full mesh), so a robot's tx goes to the others in one
+    hop, through no router, and each peer enforces the access control itself.  The mission
+    runs, the robots hear each other, nobody crashes."""
+    n = 4
+    proc, err, prefix = _up(
+        tmp_path, "-n", str(n), "--realtime", "--direct", "--no-fault", "--max-steps", "30",
+        "--topology", "peer", "--swarm", "labpeer", "--wait-start",
+    )  # fmt: skip
+    for i in range(n):  # robot i's sessions: the ground router and the three other robots
+        others = {f"10.213.0.{j + 2}" for j in range(n) if j != i}
+        wait_for(lambda i=i, o=others: o <= _sessions(f"{prefix}-r{i}"), 120.0,
+                 f"robot {i}'s sessions with its peers")  # fmt: skip
+        assert "10.213.0.1" in _sessions(f"{prefix}-r{i}")
+    _operator_start(tmp_path, prefix, "labpeer")
+    summary, report = _finish(proc, err, tmp_path)
+    assert proc.returncode in (0, 1) and summary["robots_end"] == n  # 30 steps may not finish
+    assert report["crashed"] == [] and report["lab"]["topology"] == "peer"
+    assert all(c == 0 for name, c in report["exit_codes"].items() if name.startswith("agent"))
+    assert report["rx_latency_ms"]["count"] > 0  # tx heard by other robots
+    for counters in report["agent_counters"].values():
+        assert counters["rx_spoofed"] == counters["rx_malformed"] == 0
+    assert lab_remains(prefix) == []

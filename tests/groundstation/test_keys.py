@@ -7,6 +7,7 @@ import ipaddress
 import json
 import stat
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from harness import ROOT, swarm
 
+from agent.net.zenoh_config import TlsFiles, ZenohOptions, ZenohSetupError, check
 from groundstation.keys import (
     SERVICES,
     Keystore,
@@ -142,3 +144,34 @@ def test_a_tls_router_without_access_control_is_refused(tmp_path: Path) -> None:
         "swarm router: a router needs --access-control FILE (swarm keys acl): without it every "
         "certificate of the swarm may publish anything; or say --insecure-plain-tcp"
     ]
+
+
+def test_a_robot_that_listens_as_a_peer_serves_its_address(tmp_path: Path) -> None:
+    """A robot issued with its address (robots as peers, --topology peer) may be dialled:
+    its certificate names the address and allows serving TLS; one without stays a client."""
+    store = create_keystore(tmp_path / "ks", 2)
+    issue(store, "robot1", ips=["10.213.0.3"])
+    peer, client = _cert(store, "robot1"), _cert(store, "robot0")
+    assert ExtendedKeyUsageOID.SERVER_AUTH in peer.extensions.get_extension_for_class(
+        x509.ExtendedKeyUsage
+    ).value
+    names = peer.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert names.get_values_for_type(x509.IPAddress) == [ipaddress.ip_address("10.213.0.3")]
+    assert ExtendedKeyUsageOID.SERVER_AUTH not in client.extensions.get_extension_for_class(
+        x509.ExtendedKeyUsage
+    ).value
+
+
+def test_a_peer_enforces_the_access_control_a_client_cannot(tmp_path: Path) -> None:
+    """A TLS peer takes messages from other peers past any router: without the rules it is
+    refused; a client given rules is refused (it has nothing to enforce them on)."""
+    store = create_keystore(tmp_path / "ks", 1)
+    acl = tmp_path / "acl.json"
+    acl.write_text(json.dumps({"default_permission": "deny"}))
+    tls = TlsFiles(store.ca_certificate, store.certificate("robot0"), store.key("robot0"))
+    peer = ZenohOptions("peer", (), ("tls/10.213.0.2:7448",), tls=tls)
+    with pytest.raises(ZenohSetupError, match="a peer needs --access-control FILE"):
+        check(peer)
+    check(replace(peer, access_control=acl))
+    with pytest.raises(ZenohSetupError, match="a router's or a peer's, not a client's"):
+        check(ZenohOptions("client", ("tls/10.213.0.1:7448",), tls=tls, access_control=acl))

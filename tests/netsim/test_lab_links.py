@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from netsim.lab.hosts import GROUND_ADDRESS, robot_address
-from netsim.lab.netem import Impairment, loss_bytecode, rate_bps
+from netsim.lab.hosts import GROUND_ADDRESS, robot_address, router_address
+from netsim.lab.netem import Impairment, loss_bytecode, parse_robot_links, rate_bps
 from netsim.lab.partition import Partition, Schedule, parse_partition, parse_robots
 
 
@@ -85,3 +85,39 @@ def test_addresses() -> None:
     ]  # fmt: skip
     with pytest.raises(ValueError, match="does not fit"):
         robot_address(65533)
+    assert [router_address(k) for k in (0, 1, 63)] == ["10.213.255.254", "10.213.255.253",
+                                                       "10.213.255.191"]  # fmt: skip
+    with pytest.raises(ValueError, match="at most 64"):
+        router_address(64)
+
+
+def test_robot_links_override_the_default_per_key() -> None:
+    """``--robot-link``: the robots named get their own values; keys not given keep the
+    ``--link-*`` default; a later spec changes only its own keys."""
+    default = Impairment(loss=0.05, delay_ms=20.0, jitter_ms=5.0)
+    links = parse_robot_links(["0-1,3:loss=0.3", "1:delay_ms=40,rate=1mbit"], default, 4)
+    assert links == {
+        0: Impairment(0.3, 20.0, 5.0),
+        1: Impairment(0.3, 40.0, 5.0, "1mbit"),
+        3: Impairment(0.3, 20.0, 5.0),
+    }
+    assert parse_robot_links([], default, 4) == {}
+
+
+@pytest.mark.parametrize(
+    ("spec", "why"),
+    [
+        ("0-1", "must look like 0-2:loss"),
+        ("0:", "must look like 0-2:loss"),
+        (":loss=0.1", "must look like 0-2:loss"),
+        ("5:loss=0.1", "names robot 5, but there are 4"),
+        ("0:los=0.1", "not KEY=VALUE with KEY one of loss, delay_ms"),
+        ("0:loss", "not KEY=VALUE"),
+        ("0:loss=x", "loss must be a number"),
+        ("0:loss=1.5", "loss must be in"),
+        ("0:jitter_ms=3", "jitter needs a link delay"),
+    ],
+)
+def test_bad_robot_links(spec: str, why: str) -> None:
+    with pytest.raises(ValueError, match=why):
+        parse_robot_links([spec], Impairment(), 4)
