@@ -100,7 +100,7 @@ class Sampler(threading.Thread):
         while not self.stop.wait(0.5):
             now = time.monotonic()
             for pid in [*_children(self.pid), self.pid]:
-                if pid not in self.roles:
+                if self.roles.get(pid, "?") == "?":  # "?" also before `ip netns exec` execs
                     self.roles[pid] = "monitor (swarm up)" if pid == self.pid else _role(pid)
                 rss, cpu = _rss_mb(pid), _cpu_s(pid)
                 if rss is not None:
@@ -167,7 +167,7 @@ def realtime(n: int, period_s: float, steps: int, extra: tuple[str, ...] = ()) -
             "tx_in": relay["tx_in"] / elapsed,
             "forwarded": relay["forwarded"] / elapsed,
             "rx_batches_out": relay["rx_out"] / elapsed,
-        },
+        } if relay else None,  # --direct: no relay
         "cpu_cores": sampler.cpu_by_role(),
         "mission": {k: summary[k] for k in ("success", "failure", "coverage_mean", "collisions")},
     }
@@ -197,14 +197,16 @@ def print_realtime(label: str, measure: Any) -> None:
         return
     lat = r["latency_ms"] or {}
     cpu = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["cpu_cores"].items()))
+    rates = r["relay_msgs_per_s"]
+    relay = "no relay" if rates is None else (
+        f"relay {rates['tx_in']:.0f} tx/s in, {rates['forwarded']:.0f} msgs/s forwarded in "
+        f"{rates['rx_batches_out']:.0f} batches/s"
+    )  # fmt: skip
     print(
         f"{label}: deadline met {100 * r['deadline_met']:6.2f}% of "
         f"{r['agent_steps']} agent steps | tx->rx latency median "
         f"{lat.get('median', float('nan')):.2f} ms p99 {lat.get('p99', float('nan')):.2f} ms"
-        f" | RSS/agent {r['rss_mb_per_agent']:.0f} MB | relay "
-        f"{r['relay_msgs_per_s']['tx_in']:.0f} tx/s in, "
-        f"{r['relay_msgs_per_s']['forwarded']:.0f} msgs/s forwarded in "
-        f"{r['relay_msgs_per_s']['rx_batches_out']:.0f} batches/s | cores: {cpu} | "
+        f" | RSS/agent {r['rss_mb_per_agent']:.0f} MB | {relay} | cores: {cpu} | "
         f"mission {r['mission']}",
         flush=True,
     )

@@ -337,7 +337,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             from agent.net.access import access_control, roles
 
-            table = roles(args.swarm, robots_of(store), args.direct, store.revoked())
+            others = [n for n in store.names() if n.startswith(f"{ROUTER}-")]
+            table = roles(args.swarm, robots_of(store), args.direct, store.revoked(), others)
             text = json.dumps(access_control(table), indent=1)
             if args.out is None:
                 print(text)

@@ -96,11 +96,14 @@ def roles(
     robots: Iterable[int],
     direct: bool = False,
     revoked: Collection[str] = (),
+    routers: Iterable[str] = (),
 ) -> dict[str, Grants]:
     """What every identity of swarm ``swarm`` may do (common name -> grants), from the
     topic registry: robots ``robots`` (``robot<i>``), ``ground``, ``relay``, ``vehicles``,
-    ``recorder``, ``router``.  ``direct``: robots hear every ``tx`` (real radios; without
-    it only the relay's ``rx`` for them).  A revoked name gets nothing."""
+    ``recorder``, ``router`` and the other routers ``routers`` (``router-<name>``, e.g. a
+    router per group: trusted with everything of the swarm, as the router is).  ``direct``:
+    robots hear every ``tx`` (real radios; without it only the relay's ``rx`` for them).
+    A revoked name gets nothing."""
     s = swarm
     told = (topics.everything(s),)
     table: dict[str, Grants] = {}
@@ -126,7 +129,8 @@ def roles(
     for role, name in IDENTITY.items():
         grant(name, role, None)
     every = {f.name: told for f in fields(Grants)}
-    table[ROUTER_SUBJECT] = Grants(**every)
+    for name in (ROUTER_SUBJECT, *routers):
+        table[name] = Grants(**every)
     return {name: grants for name, grants in table.items() if name not in revoked}
 
 

@@ -359,7 +359,7 @@ def make_security(config: UpConfig, hosts: Hosts, log: Any) -> Security:
     endpoint = hosts.endpoint
     if config.insecure:
         return Security(endpoint, None)
-    from agent.net.access import ROUTER_SUBJECT, access_control, roles
+    from agent.net.access import access_control, roles
     from groundstation.keys import (
         ROUTER,
         Keystore,
@@ -386,10 +386,8 @@ def make_security(config: UpConfig, hosts: Hosts, log: Any) -> Security:
             raise UsageError(f"--keystore {store.root}: no identity {absent[0]} (swarm keys "
                              f"issue {store.root} {absent[0]} --ip ...)")  # fmt: skip
     create_signing_keys(store, range(n))
-    table = roles(config.spec.swarm, range(n), direct=config.direct, revoked=store.revoked())
-    for name in listeners:  # a router trusts the other routers with everything of the swarm
-        if name.startswith(f"{ROUTER}-") and name not in store.revoked():
-            table[name] = table[ROUTER_SUBJECT]
+    others = [name for name in listeners if name.startswith(f"{ROUTER}-")]  # group routers
+    table = roles(config.spec.swarm, range(n), config.direct, store.revoked(), others)
     acl = config.log_dir / "access_control.json"
     acl.write_text(json.dumps(access_control(table), indent=1))
     log(

@@ -74,3 +74,11 @@ def test_a_revoked_identity_has_no_subject() -> None:
     acl = access_control(roles(S, range(3), revoked={"robot1", "recorder"}))
     names = {s["id"] for s in acl["subjects"]}
     assert "robot1" not in names and "recorder" not in names and "robot2" in names
+
+
+def test_other_routers_are_trusted_as_the_router_is() -> None:
+    """A router per group (``router-g<k>``) forwards its robots' traffic: it has the router's
+    grants; a revoked one has none."""
+    table = roles(S, range(2), routers=["router-g0", "router-g1"], revoked={"router-g1"})
+    assert table["router-g0"] == table["router"]
+    assert "router-g1" not in table

@@ -189,10 +189,31 @@ def test_without_root_one_line_and_exit_2() -> None:
     ]
 
 
-def test_link_flags_need_the_lab() -> None:
-    proc = subprocess.run(swarm("up", "corridor", "--link-loss", "0.05"), capture_output=True,
+@pytest.mark.parametrize(
+    "flags",
+    [("--link-loss", "0.05"), ("--robot-link", "0:loss=0.1"), ("--topology", "peer")],
+)
+def test_link_flags_need_the_lab(flags: tuple[str, ...]) -> None:
+    proc = subprocess.run(swarm("up", "corridor", *flags), capture_output=True,
                           text=True, timeout=60, cwd=ROOT)  # fmt: skip
     assert proc.returncode == 2 and "add --hosts netns" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("flags", "why"),
+    [
+        (("--robot-link", "9:loss=0.1"), "--robot-link names robot 9, but there are 4 robots"),
+        (("--robot-link", "0:speed=3"), "not KEY=VALUE with KEY one of loss"),
+        (("--topology", "routers", "--groups", "5"), "--groups must be in 1..4"),
+    ],
+)
+def test_bad_lab_flags_one_line_and_exit_2(flags: tuple[str, ...], why: str) -> None:
+    proc = subprocess.run(swarm("up", "corridor", "-n", "4", *LAB, *flags), capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and why in lines[0] and "Traceback" not in proc.stderr
 
 
 @pytest.mark.skipif(
