@@ -27,10 +27,18 @@ def _port() -> int:
         return int(s.getsockname()[1])
 
 
-@pytest.mark.parametrize("listener", ["robot0", "robot1"])
+@pytest.mark.parametrize(
+    ("listener", "rules"),
+    [("robot0", True), ("robot1", True), ("robot0", False)],
+    ids=["robot0-listens", "robot1-listens", "control-without-rules"],
+)
 def test_a_peer_refuses_a_peer_that_publishes_as_another_robot(
-    tmp_path: Path, listener: str
+    tmp_path: Path, listener: str, rules: bool
 ) -> None:
+    """Robot 1 publishes its own tx and a forged one as robot 0, straight to peer robot 0:
+    only its own arrives.  The control: the same two peers without the rules
+    (--insecure-plain-tcp lets a peer run without them) let the forgery through, so what
+    refuses it is robot 0's own access control."""
     store = create_keystore(tmp_path / "ks", 2)
     for name in ("robot0", "robot1"):  # each may be dialled: its certificate names 127.0.0.1
         issue(store, name, ips=["127.0.0.1"])
@@ -42,8 +50,8 @@ def test_a_peer_refuses_a_peer_that_publishes_as_another_robot(
         tls = TlsFiles(store.ca_certificate, store.certificate(name), store.key(name))
         listens = name == listener
         return ZenohOptions("peer", () if listens else (endpoint,),
-                            (endpoint,) if listens else (), tls=tls,
-                            access_control=acl)  # fmt: skip
+                            (endpoint,) if listens else (), tls=tls, insecure_plain_tcp=not rules,
+                            access_control=acl if rules else None)  # fmt: skip
 
     heard: list[str] = []
     lock = threading.Lock()
@@ -68,8 +76,9 @@ def test_a_peer_refuses_a_peer_that_publishes_as_another_robot(
                 return heard.count(f"swarm/{S}/agent/1/tx own") >= 3
 
         wait_for(own_heard, 60.0, "robot 1's own tx at robot 0", poll_s=0.1)
+        own, forged = f"swarm/{S}/agent/1/tx own", f"swarm/{S}/agent/0/tx forged"
         with lock:
-            assert set(heard) == {f"swarm/{S}/agent/1/tx own"}
+            assert set(heard) == ({own} if rules else {own, forged})
         sub.undeclare()
     finally:
         for session in sessions.values():
