@@ -51,6 +51,7 @@ class Hosts(Protocol):
     endpoint: str  #: the ground router's: it listens there, the ground processes connect
     #: identity -> the addresses its certificate must name (it listens there)
     listeners: Mapping[str, tuple[str, ...]]
+    operator: str  #: what an operator's command starts with to reach the router ("" or ip ...)
 
     def inside(self) -> AbstractContextManager[None]:
         """Where this process's own Zenoh session runs (enter before opening it)."""
@@ -72,6 +73,7 @@ class Loopback:
     def __init__(self, endpoint: str) -> None:
         self.endpoint = endpoint
         self.listeners: Mapping[str, tuple[str, ...]] = {}
+        self.operator = ""
 
     def inside(self) -> AbstractContextManager[None]:
         return contextlib.nullcontext()
@@ -118,6 +120,7 @@ class Netns:
         self.events: list[dict[str, Any]] = []
         self.endpoint = self.topology.ground
         self.listeners: Mapping[str, tuple[str, ...]] = self.topology.listeners()
+        self.operator = f"ip netns exec {self.lab.ground} "  # the router is in the ground host
         try:
             delayed = {i: spec.impairment_of(i) for i in range(n) if spec.impairment_of(i).delay_ms}
             if delayed:  # the delay daemon first: a queued packet without it is dropped

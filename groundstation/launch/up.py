@@ -391,7 +391,7 @@ def make_security(config: UpConfig, hosts: Hosts, log: Any) -> Security:
     acl = config.log_dir / "access_control.json"
     acl.write_text(json.dumps(access_control(table), indent=1))
     log(
-        f"up: TLS + access control, keystore {store.root} (operator: swarm gs ... "
+        f"up: TLS + access control, keystore {store.root} (operator: {hosts.operator}swarm gs ... "
         f"--connect {endpoint} --tls-ca {store.ca_certificate} "
         f"--tls-certificate {store.certificate('ground')} --tls-key {store.key('ground')})"
     )
