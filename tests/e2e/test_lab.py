@@ -342,10 +342,9 @@ def test_peers_hear_each_other_directly(tmp_path: Path) -> None:
         "--topology", "peer", "--swarm", "labpeer", "--wait-start",
     )  # fmt: skip
     for i in range(n):  # robot i's sessions: the ground router and the three other robots
-        others = {f"10.213.0.{j + 2}" for j in range(n) if j != i}
-        wait_for(lambda i=i, o=others: o <= _sessions(f"{prefix}-r{i}"), 120.0,
-                 f"robot {i}'s sessions with its peers")  # fmt: skip
-        assert "10.213.0.1" in _sessions(f"{prefix}-r{i}")
+        peers = {"10.213.0.1", *(f"10.213.0.{j + 2}" for j in range(n) if j != i)}
+        wait_for(lambda i=i, o=peers: o <= _sessions(f"{prefix}-r{i}"), 120.0,
+                 f"robot {i}'s sessions with the ground router and its peers")  # fmt: skip
     _operator_start(tmp_path, prefix, "labpeer")
     summary, report = _finish(proc, err, tmp_path)
     assert proc.returncode in (0, 1) and summary["robots_end"] == n  # 30 steps may not finish
