@@ -35,6 +35,7 @@ import socket
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -203,7 +204,7 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     if args.live is not None and args.record is None:
         raise UsageError("--live serves the recorder's channels: it needs --record FILE")
     insecure = args.insecure_plain_tcp
-    hosts = _hosts_spec(args, n)
+    hosts = _hosts_spec(args, n, scenario.lab, scenario.source)
     if hosts.kind == "netns" and args.endpoint:
         raise UsageError("--endpoint: the lab (--hosts netns) chooses its own endpoints")
     endpoint = args.endpoint or f"{'tcp' if insecure else 'tls'}/127.0.0.1:{free_tcp_port()}"
@@ -269,23 +270,33 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     )
 
 
-def _hosts_spec(args: argparse.Namespace, n: int) -> HostsSpec:
-    """``--hosts`` and the lab's link flags (groundstation.launch.hosts, docs/lab.md)."""
+def _hosts_spec(
+    args: argparse.Namespace, n: int, lab: Mapping[str, Any], source: str
+) -> HostsSpec:
+    """``--hosts`` and the lab's link flags (groundstation.launch.hosts, docs/lab.md), over
+    the scenario's [lab] table ``lab`` (netsim.scenario.loader.LAB_KEYS): a flag given wins
+    over the file's key, and the file's robot links come before the flags'."""
     from groundstation.launch.topology import groups_of
     from netsim.lab.netem import Impairment, parse_robot_links
     from netsim.lab.partition import parse_partition
 
+    links = ("link_loss", "link_delay_ms", "link_jitter_ms", "link_rate")
+    flagged = [key for key in links if getattr(args, key) is not None]
+    value = {key: getattr(args, key) if key in flagged else lab.get(key) for key in links}
     try:
         impairment = Impairment(
-            args.link_loss, args.link_delay_ms, args.link_jitter_ms, args.link_rate
+            value["link_loss"] or 0.0, value["link_delay_ms"] or 0.0,
+            value["link_jitter_ms"] or 0.0, value["link_rate"],
+        )  # fmt: skip
+        robot_links = parse_robot_links(
+            [*lab.get("robot_link", ()), *(args.robot_link or ())], impairment, n
         )
         partitions = tuple(parse_partition(text, n) for text in args.partition or ())
-        robot_links = parse_robot_links(args.robot_link or (), impairment, n)
         if args.topology == "routers":
             groups_of(n, args.groups)
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    if args.hosts != "netns" and (impairment.any or partitions or robot_links):
+        raise UsageError(f"{exc}{f' (the flags, or [lab] in {source})' if lab else ''}") from None
+    if args.hosts != "netns" and (flagged or partitions or args.robot_link):
         raise UsageError(
             "--link-*, --robot-link and --partition act on the lab's links: add --hosts netns"
         )
@@ -924,9 +935,10 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
         help="netns: every robot on a network host of its own, the ground station on another "
         "(needs root)",
     )
-    lab.add_argument("--link-loss", type=float, default=0.0, help="per robot link, each way")
-    lab.add_argument("--link-delay-ms", type=float, default=0.0, help="one way, per robot link")
-    lab.add_argument("--link-jitter-ms", type=float, default=0.0, help="delay +- this, uniform")
+    # the --link-* and --robot-link flags may also be in the scenario's [lab] table (a flag wins)
+    lab.add_argument("--link-loss", type=float, help="per robot link, each way (default 0)")
+    lab.add_argument("--link-delay-ms", type=float, help="one way, per robot link (default 0)")
+    lab.add_argument("--link-jitter-ms", type=float, help="delay +- this, uniform (default 0)")
     lab.add_argument("--link-rate", help="rate limit per robot link and way, e.g. 1mbit")
     lab.add_argument(
         "--robot-link",

@@ -34,6 +34,8 @@ LEG_SAMPLES = 64
 DEFAULT_MAX_STEPS = 3000
 DEFAULT_CVT_TOLERANCE = 0.05
 
+#: keys of the [lab] table: the lab's link flags of ``swarm up`` (docs/lab.md), ``-`` as ``_``
+LAB_KEYS = ("link_loss", "link_delay_ms", "link_jitter_ms", "link_rate", "robot_link")
 #: Params fields a [params] table may override (n and r come from [swarm])
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params) if f.name not in ("n", "r"))
 _BOOL_PARAMS = frozenset({"pose_consensus"})
@@ -82,6 +84,9 @@ class Scenario:
     radius: float | None  #: None: the paper's 3 sqrt(A / (n pi))
     fault: Fault | None
     params: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: the [lab] table: the network lab's link flags of ``swarm up --hosts netns`` (``link_loss``
+    #: is ``--link-loss``, ...; LAB_KEYS); types checked here, values where they are used
+    lab: Mapping[str, object] = field(default_factory=lambda: MappingProxyType({}))
     max_steps: int = DEFAULT_MAX_STEPS
     cvt_tolerance: float = DEFAULT_CVT_TOLERANCE
     source: str = "<string>"
@@ -90,6 +95,7 @@ class Scenario:
         # MappingProxyType does not pickle (process pools ship scenarios to workers)
         values = {f.name: getattr(self, f.name) for f in fields(self)}
         values["params"] = dict(self.params)
+        values["lab"] = dict(self.lab)
         return (_scenario_from_fields, (values,))
 
     def area(self) -> float:
@@ -108,7 +114,8 @@ class Scenario:
 
 def _scenario_from_fields(values: dict[str, object]) -> Scenario:
     params = MappingProxyType(dict(values.pop("params")))  # type: ignore[call-overload]
-    return Scenario(params=params, **values)  # type: ignore[arg-type]
+    lab = MappingProxyType(dict(values.pop("lab")))  # type: ignore[call-overload]
+    return Scenario(params=params, lab=lab, **values)  # type: ignore[arg-type]
 
 
 # ----------------------------------------------------------------------------------------
@@ -348,7 +355,7 @@ class _Parser:
         self.table(
             data,
             "",
-            ("name", "description", "swarm", "fault", "params", "run", "waypoint"),
+            ("name", "description", "swarm", "fault", "params", "run", "lab", "waypoint"),
             ("name", "swarm", "waypoint"),
         )
         name = self.string(data["name"], "name", nonempty=True)
@@ -388,10 +395,28 @@ class _Parser:
             radius=radius,
             fault=fault,
             params=MappingProxyType(params),
+            lab=MappingProxyType(self.lab(data.get("lab", {}))),
             max_steps=max_steps,
             cvt_tolerance=cvt_tolerance,
             source=self.source,
         )
+
+    def lab(self, value: Any) -> dict[str, object]:
+        """The [lab] table (LAB_KEYS): numbers, a rate string, a list of robot-link strings."""
+        table = self.table(value, "lab", LAB_KEYS)
+        out: dict[str, object] = {}
+        for key, item in table.items():
+            where = f"lab.{key}"
+            if key == "link_rate":
+                out[key] = self.string(item, where, nonempty=True)
+            elif key == "robot_link":
+                if not isinstance(item, list):
+                    raise self.fail(where, f"must be an array of strings, got {_describe(item)}")
+                out[key] = [self.string(x, f"{where}[{i}]", nonempty=True)
+                            for i, x in enumerate(item)]  # fmt: skip
+            else:
+                out[key] = self.number(item, where)
+        return out
 
     def trajectory(self, value: Any) -> tuple[Trajectory, float]:
         """The waypoints and the mission's extent L = sqrt(A) (agent.core.limits)."""

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import PY, ROOT, cmdline, simulate_corridor, swarm, up_corridor, wait_for
+from harness import CORRIDOR, PY, ROOT, cmdline, simulate_corridor, swarm, up_corridor, wait_for
 
 from netsim.lab.hosts import STATE_DIR
 from netsim.lab.netns import LabUnavailable, check_rights, namespaces, pids_in, run
@@ -73,11 +73,13 @@ def test_lockstep_in_namespaces_reproduces_the_simulator(tmp_path: Path, fault: 
     assert lab_remains(report["lab"]["prefix"]) == []
 
 
-def _start(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[bytes], Path]:
+def _start(
+    tmp_path: Path, *args: str, scenario: str = "corridor"
+) -> tuple[subprocess.Popen[bytes], Path]:
     err = tmp_path / "up.err"
     with err.open("wb") as stderr:
         proc = subprocess.Popen(
-            swarm("up", "corridor", *LAB, "--log-dir", str(tmp_path / "logs"),
+            swarm("up", scenario, *LAB, "--log-dir", str(tmp_path / "logs"),
                   *args),
             stdout=subprocess.PIPE, stderr=stderr, cwd=ROOT, start_new_session=True,
         )  # fmt: skip
@@ -216,6 +218,18 @@ def test_bad_lab_flags_one_line_and_exit_2(flags: tuple[str, ...], why: str) -> 
     assert len(lines) == 1 and why in lines[0] and "Traceback" not in proc.stderr
 
 
+def test_a_bad_lab_table_one_line_naming_the_file(tmp_path: Path) -> None:
+    """A [lab] value out of range in the scenario file: one line that names the file, exit 2."""
+    scenario = tmp_path / "lossy.toml"
+    scenario.write_text(CORRIDOR.read_text() + "\n[lab]\nlink_loss = 1.5\n")
+    proc = subprocess.run(swarm("up", str(scenario), "-n", "2", *LAB), capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"error: link loss must be in [0, 1), got 1.5 (the flags, or [lab] in {scenario})"
+    ]
+
+
 @pytest.mark.skipif(
     shutil.which("iptables") is None, reason="a link delay needs iptables (apt install iptables)"
 )
@@ -236,11 +250,13 @@ def test_direct_hearing_across_hosts_through_delayed_links(tmp_path: Path) -> No
     assert lab_remains(report["lab"]["prefix"]) == []
 
 
-def _up(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[bytes], Path, str]:
-    """``swarm up corridor`` in the lab, running: the process, its stderr, its lab's prefix."""
+def _up(
+    tmp_path: Path, *args: str, scenario: str = "corridor"
+) -> tuple[subprocess.Popen[bytes], Path, str]:
+    """``swarm up`` in the lab, running: the process, its stderr, its lab's prefix."""
     proc, err = _start(
         tmp_path, "--json", "--positions-out", str(tmp_path / "positions.npy"),
-        "--report", str(tmp_path / "report.json"), *args,
+        "--report", str(tmp_path / "report.json"), *args, scenario=scenario,
     )  # fmt: skip
     try:
         return proc, err, _prefix(err)
@@ -292,14 +308,17 @@ def test_a_router_per_group_reproduces_the_simulator_with_one_robot_impaired(
 ) -> None:
     """``--topology routers --groups 2``: 4 robots, two groups, each group's router on a
     host of its own, linked to the ground router; lockstep.  Robot 0's own link loses 10%
-    and waits 15 ms each way (``--robot-link``), the others are clean: the per-step positions
-    are still the simulator's, bit for bit (lockstep waits for every message), and the
-    impairment is on robot 0's link only."""
+    (the scenario file's [lab] table) and waits 15 ms each way (``--robot-link``, on top of
+    the file's), the others are clean: the per-step positions are still the simulator's,
+    bit for bit (lockstep waits for every message), and the impairment is on robot 0's link
+    only."""
     n, scale_m = 4, 211.5
+    scenario = tmp_path / "corridor-lab.toml"  # the corridor, and robot 0's loss
+    scenario.write_text(CORRIDOR.read_text() + '\n[lab]\nrobot_link = ["0:loss=0.1"]\n')
     proc, err, prefix = _up(
         tmp_path, "-n", str(n), "--scale-m", repr(scale_m), "--no-fault", "--topology",
-        "routers", "--groups", "2", "--robot-link", "0:loss=0.1,delay_ms=15", "--wait-start",
-        "--swarm", "labgroups",
+        "routers", "--groups", "2", "--robot-link", "0:delay_ms=15", "--wait-start",
+        "--swarm", "labgroups", scenario=str(scenario),
     )  # fmt: skip
     # each group's router in its router host, its robots connected to it over TLS
     for group, robot in ((0, 1), (1, 3)):

@@ -121,3 +121,24 @@ def test_robot_links_override_the_default_per_key() -> None:
 def test_bad_robot_links(spec: str, why: str) -> None:
     with pytest.raises(ValueError, match=why):
         parse_robot_links([spec], Impairment(), 4)
+
+
+def test_flags_win_over_the_scenarios_lab_table() -> None:
+    """``swarm up``'s lab settings: the scenario's [lab] keys, each replaced by its flag when
+    the flag is given; the file's robot links first, then the flags' (a later one wins)."""
+    import argparse
+
+    from groundstation.launch.up import _hosts_spec, add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["corridor", "--hosts", "netns", "--link-loss", "0.1",
+                              "--robot-link", "1:loss=0.4"])  # fmt: skip
+    lab = {"link_loss": 0.5, "link_delay_ms": 20.0, "robot_link": ["0-1:loss=0.2,jitter_ms=5"]}
+    spec = _hosts_spec(args, 3, lab, "f.toml")
+    assert spec.impairment == Impairment(loss=0.1, delay_ms=20.0)
+    assert dict(spec.robot_links) == {
+        0: Impairment(0.2, 20.0, 5.0),
+        1: Impairment(0.4, 20.0, 5.0),
+    }
+    assert spec.impairment_of(2) == spec.impairment

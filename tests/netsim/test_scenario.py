@@ -4,6 +4,7 @@ validation."""
 from __future__ import annotations
 
 import math
+import pickle
 import re
 from pathlib import Path
 
@@ -170,6 +171,16 @@ def test_mission_params_with_radius_and_params() -> None:
     assert sc.mission_params(r=0.5).r == 0.5
     with pytest.raises(TypeError):
         sc.params["eta"] = 1.0  # type: ignore[index]
+
+
+def test_lab_table_keeps_the_lab_flags() -> None:
+    """[lab]: the lab's link flags, types checked (their values are checked by swarm up)."""
+    sc = parse_scenario(doc('[lab]\nlink_loss = 0.05\nlink_delay_ms = 20\nlink_rate = "1mbit"\n'
+                            'robot_link = ["0-1:loss=0.3"]\n'))  # fmt: skip
+    assert dict(sc.lab) == {"link_loss": 0.05, "link_delay_ms": 20.0, "link_rate": "1mbit",
+                            "robot_link": ["0-1:loss=0.3"]}  # fmt: skip
+    assert pickle.loads(pickle.dumps(sc)).lab == sc.lab
+    assert dict(parse_scenario(doc()).lab) == {}
 
 
 def test_defaults_and_source() -> None:
@@ -506,6 +517,15 @@ BAD = {
         "must be an integer",
     ),
     "run-steps-zero": (doc("[run]\nmax_steps = 0\n"), "run.max_steps", ">= 1, got 0"),
+    "lab-unknown": (doc("[lab]\nlink_speed = 1\n"), "lab.link_speed", "unknown key"),
+    "lab-loss-text": (doc('[lab]\nlink_loss = "5%"\n'), "lab.link_loss", "must be a number"),
+    "lab-rate-number": (doc("[lab]\nlink_rate = 1\n"), "lab.link_rate", "must be a string"),
+    "lab-robot-link-string": (
+        doc('[lab]\nrobot_link = "0:loss=0.1"\n'), "lab.robot_link", "must be an array"
+    ),
+    "lab-robot-link-item": (
+        doc("[lab]\nrobot_link = [3]\n"), "lab.robot_link[0]", "must be a string"
+    ),
     "run-tol-negative": (
         doc("[run]\ncvt_tolerance = -0.05\n"),
         "run.cvt_tolerance",
