@@ -15,14 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import PY, ROOT, cmdline, simulate_corridor, swarm, up_corridor, wait_for
+from harness import CORRIDOR, PY, ROOT, cmdline, simulate_corridor, swarm, up_corridor, wait_for
 
 from netsim.lab.hosts import STATE_DIR
-from netsim.lab.netns import LabUnavailable, check_rights, namespaces, pids_in
+from netsim.lab.netns import LabUnavailable, check_rights, namespaces, pids_in, run
 
-#: the lab runs without TLS for now (up.py: the operator's Unix-socket session has no
-#: certificate, docs/lab.md)
-LAB = ("--hosts", "netns", "--insecure-plain-tcp")
+#: secure by default, as on one host: TLS on every link, access control, MAVLink signing
+LAB = ("--hosts", "netns")
 
 
 def _unavailable() -> str | None:
@@ -74,11 +73,13 @@ def test_lockstep_in_namespaces_reproduces_the_simulator(tmp_path: Path, fault: 
     assert lab_remains(report["lab"]["prefix"]) == []
 
 
-def _start(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[bytes], Path]:
+def _start(
+    tmp_path: Path, *args: str, scenario: str = "corridor"
+) -> tuple[subprocess.Popen[bytes], Path]:
     err = tmp_path / "up.err"
     with err.open("wb") as stderr:
         proc = subprocess.Popen(
-            swarm("up", "corridor", *LAB, "--log-dir", str(tmp_path / "logs"),
+            swarm("up", scenario, *LAB, "--log-dir", str(tmp_path / "logs"),
                   *args),
             stdout=subprocess.PIPE, stderr=stderr, cwd=ROOT, start_new_session=True,
         )  # fmt: skip
@@ -190,10 +191,43 @@ def test_without_root_one_line_and_exit_2() -> None:
     ]
 
 
-def test_link_flags_need_the_lab() -> None:
-    proc = subprocess.run(swarm("up", "corridor", "--link-loss", "0.05"), capture_output=True,
+@pytest.mark.parametrize(
+    "flags",
+    [("--link-loss", "0.05"), ("--robot-link", "0:loss=0.1"), ("--topology", "peer")],
+)
+def test_link_flags_need_the_lab(flags: tuple[str, ...]) -> None:
+    proc = subprocess.run(swarm("up", "corridor", *flags), capture_output=True,
                           text=True, timeout=60, cwd=ROOT)  # fmt: skip
     assert proc.returncode == 2 and "add --hosts netns" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("flags", "why"),
+    [
+        (("--robot-link", "9:loss=0.1"), "--robot-link names robot 9, but there are 4 robots"),
+        (("--robot-link", "0:speed=3"), "not KEY=VALUE with KEY one of loss"),
+        (("--topology", "routers", "--groups", "5"), "--groups must be in 1..4"),
+    ],
+)
+def test_bad_lab_flags_one_line_and_exit_2(flags: tuple[str, ...], why: str) -> None:
+    proc = subprocess.run(swarm("up", "corridor", "-n", "4", *LAB, *flags), capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and why in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_a_bad_lab_table_one_line_naming_the_file(tmp_path: Path) -> None:
+    """A [lab] value out of range in the scenario file: one line that names the file, exit 2."""
+    scenario = tmp_path / "lossy.toml"
+    scenario.write_text(CORRIDOR.read_text() + "\n[lab]\nlink_loss = 1.5\n")
+    proc = subprocess.run(swarm("up", str(scenario), "-n", "2", *LAB), capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"error: link loss must be in [0, 1), got 1.5 (the flags, or [lab] in {scenario})"
+    ]
 
 
 @pytest.mark.skipif(
@@ -214,3 +248,128 @@ def test_direct_hearing_across_hosts_through_delayed_links(tmp_path: Path) -> No
     latency = report["rx_latency_ms"]
     assert latency["count"] > 0 and latency["median"] >= 20.0
     assert lab_remains(report["lab"]["prefix"]) == []
+
+
+def _up(
+    tmp_path: Path, *args: str, scenario: str = "corridor"
+) -> tuple[subprocess.Popen[bytes], Path, str]:
+    """``swarm up`` in the lab, running: the process, its stderr, its lab's prefix."""
+    proc, err = _start(
+        tmp_path, "--json", "--positions-out", str(tmp_path / "positions.npy"),
+        "--report", str(tmp_path / "report.json"), *args, scenario=scenario,
+    )  # fmt: skip
+    try:
+        return proc, err, _prefix(err)
+    except BaseException:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        raise
+
+
+def _finish(proc: subprocess.Popen[bytes], err: Path, tmp_path: Path) -> tuple[dict, dict]:
+    """Wait for ``swarm up`` to end: its summary and report."""
+    try:
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert out.strip(), err.read_text()
+    return json.loads(out), json.loads((tmp_path / "report.json").read_text())
+
+
+def _operator_start(tmp_path: Path, prefix: str, s: str) -> None:
+    """``swarm gs start`` as the operator runs it against a lab: inside the ground host, to
+    the router's TLS endpoint, with the ground station's identity (retried until every
+    robot is there to acknowledge)."""
+    keys = tmp_path / "logs" / "keys"
+    argv = ["ip", "netns", "exec", f"{prefix}-g", *swarm(
+        "gs", "start", "--swarm", s, "--timeout", "5", "--connect", "tls/10.213.0.1:7448",
+        "--tls-ca", str(keys / "ca.pem"), "--tls-certificate", str(keys / "ground.pem"),
+        "--tls-key", str(keys / "ground.key"),
+    )]  # fmt: skip
+
+    def started() -> bool:
+        return subprocess.run(argv, capture_output=True, timeout=60, cwd=ROOT).returncode == 0
+
+    wait_for(started, 120.0, "the operator's start to be acknowledged", poll_s=0.5)
+
+
+def _sessions(ns: str) -> set[str]:
+    """The peers' addresses of the established TCP sessions inside namespace ``ns``."""
+    out = subprocess.run(["ip", "netns", "exec", ns, "ss", "-Htn", "state", "established"],
+                         capture_output=True, text=True, timeout=30).stdout  # fmt: skip
+    return {line.split()[-1].rsplit(":", 1)[0] for line in out.splitlines() if line.strip()}
+
+
+@pytest.mark.skipif(shutil.which("iptables") is None, reason="a link delay needs iptables")
+def test_a_router_per_group_reproduces_the_simulator_with_one_robot_impaired(
+    tmp_path: Path,
+) -> None:
+    """``--topology routers --groups 2``: 4 robots, two groups, each group's router on a
+    host of its own, linked to the ground router; lockstep.  Robot 0's own link loses 10%
+    (the scenario file's [lab] table) and waits 15 ms each way (``--robot-link``, on top of
+    the file's), the others are clean: the per-step positions are still the simulator's,
+    bit for bit (lockstep waits for every message), and the impairment is on robot 0's link
+    only."""
+    n, scale_m = 4, 211.5
+    scenario = tmp_path / "corridor-lab.toml"  # the corridor, and robot 0's loss
+    scenario.write_text(CORRIDOR.read_text() + '\n[lab]\nrobot_link = ["0:loss=0.1"]\n')
+    proc, err, prefix = _up(
+        tmp_path, "-n", str(n), "--scale-m", repr(scale_m), "--no-fault", "--topology",
+        "routers", "--groups", "2", "--robot-link", "0:delay_ms=15", "--wait-start",
+        "--swarm", "labgroups", scenario=str(scenario),
+    )  # fmt: skip
+    # each group's router in its router host, its robots connected to it over TLS
+    for group, robot in ((0, 1), (1, 3)):
+        ns = f"{prefix}-h{group}"
+        wait_for(lambda ns=ns: [p for p in pids_in(ns)
+                                if "groundstation.launch.router" in cmdline(p)],
+                 60.0, f"the router of group {group}")  # fmt: skip
+        address = f"10.213.255.{254 - group}"
+        wait_for(lambda r=robot, a=address: a in _sessions(f"{prefix}-r{r}"), 120.0,
+                 f"robot {robot}'s session with its group's router")  # fmt: skip
+    # the loss filter and the delay rules on robot 0's link, nothing on robot 1's
+    filters = {i: run(["tc", "-n", f"{prefix}-r{i}", "filter", "show", "dev", "radio", "egress"])
+               for i in (0, 1)}  # fmt: skip
+    assert "bpf" in filters[0] and "bpf" not in filters[1]
+    rules = {i: run(["ip", "netns", "exec", f"{prefix}-r{i}", "iptables", "-S"]) for i in (0, 1)}
+    assert "NFQUEUE" in rules[0] and "NFQUEUE" not in rules[1]
+    _operator_start(tmp_path, prefix, "labgroups")
+    summary, report = _finish(proc, err, tmp_path)
+    sim = simulate_corridor(n, False, scale_m)
+    assert proc.returncode == 0, err.read_text()
+    assert np.array_equal(np.load(tmp_path / "positions.npy"), np.array(sim.positions),
+                          equal_nan=True)  # fmt: skip
+    assert summary == sim.summary()
+    assert report["lab"]["topology"] == "routers"
+    assert report["lab"]["links"] == {
+        "0": {"loss": 0.1, "delay_ms": 15.0, "jitter_ms": 0.0, "rate": None}
+    }
+    assert report["crashed"] == []
+    assert lab_remains(prefix) == []
+
+
+def test_peers_hear_each_other_directly(tmp_path: Path) -> None:
+    """``--topology peer``, realtime, ``--direct``: every robot is a Zenoh peer with a TLS
+    session to every other robot (a full mesh), so a robot's tx goes to the others in one
+    hop, through no router, and each peer enforces the access control itself.  The mission
+    runs, the robots hear each other, nobody crashes."""
+    n = 4
+    proc, err, prefix = _up(
+        tmp_path, "-n", str(n), "--realtime", "--direct", "--no-fault", "--max-steps", "30",
+        "--topology", "peer", "--swarm", "labpeer", "--wait-start",
+    )  # fmt: skip
+    for i in range(n):  # robot i's sessions: the ground router and the three other robots
+        peers = {"10.213.0.1", *(f"10.213.0.{j + 2}" for j in range(n) if j != i)}
+        wait_for(lambda i=i, o=peers: o <= _sessions(f"{prefix}-r{i}"), 120.0,
+                 f"robot {i}'s sessions with the ground router and its peers")  # fmt: skip
+    _operator_start(tmp_path, prefix, "labpeer")
+    summary, report = _finish(proc, err, tmp_path)
+    assert proc.returncode in (0, 1) and summary["robots_end"] == n  # 30 steps may not finish
+    assert report["crashed"] == [] and report["lab"]["topology"] == "peer"
+    assert all(c == 0 for name, c in report["exit_codes"].items() if name.startswith("agent"))
+    assert report["rx_latency_ms"]["count"] > 0  # tx heard by other robots
+    for counters in report["agent_counters"].values():
+        assert counters["rx_spoofed"] == counters["rx_malformed"] == 0
+    assert lab_remains(prefix) == []
