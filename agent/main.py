@@ -95,6 +95,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=3.0,
         help="realtime: hold position after this long without HEARTBEAT or position (3)",
     )
+    safety.add_argument(
+        "--stuck-s",
+        type=float,
+        default=5.0,
+        help="the robot is lost as stuck when its vehicle, sent setpoints farther than 1%% of "
+        "r, has not moved that far for this long of its clock (5; 0: never; agent.core.stuck)",
+    )
     add_zenoh_args(p)
     return p
 
@@ -115,6 +122,8 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
     signing_state = args.signing_state
     if args.signing_key is not None and signing_state is None:
         signing_state = f"{args.signing_key}.{args.robot}.timestamp"
+    if not (args.stuck_s >= 0 and math.isfinite(args.stuck_s)):
+        raise UsageError(f"--stuck-s must be a number >= 0, got {args.stuck_s}")
     for name in ("step_timeout_s", "mission_timeout_s"):
         if not getattr(args, name) >= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 0")
@@ -140,6 +149,7 @@ def config_from_args(args: argparse.Namespace) -> AgentConfig:
         zenoh_timeout_s=args.zenoh_timeout_s,
         vehicle_timeout_s=args.vehicle_timeout_s,
         arm=args.arm,
+        stuck_s=args.stuck_s,
     )
 
 

@@ -61,6 +61,7 @@ from agent.core.safety import (
     mission_fence,
     safe_target,
 )
+from agent.core.stuck import StuckWatch
 from agent.core.units import from_ned_m, to_ned_m
 from agent.net import topics
 from agent.net.counters import Counters
@@ -109,6 +110,11 @@ class AgentConfig:
     #: the vehicle, once it has been heard
     vehicle_lost_s: float = 10.0
     arm: bool = False  #: arm and switch to offboard / GUIDED itself (agent.mavlink.autopilot)
+    #: the robot is lost as stuck (agent.core.stuck) when its vehicle, sent setpoints at
+    #: least ``stuck_tolerance_r`` (of the mission's r) away, has not moved that far for
+    #: this long of the vehicle's clock; 0: never
+    stuck_s: float = 5.0
+    stuck_tolerance_r: float = 0.01
 
 
 class VehicleIO(Protocol):
@@ -217,6 +223,9 @@ class AgentRuntime:
         self._zenoh_heard_s: float | None = None
         self._own_tx_key = topics.tx(config.swarm, config.robot)  #: our broadcasts' echo
         self._last_setpoint: Point | None = None
+        self.stuck: StuckWatch | None = None  #: agent.core.stuck, in metres (NED)
+        self._sent_ned_m: Point | None = None  #: the last setpoint sent, (north_m, east_m)
+        self._stuck_reason: str | None = None
 
     # -- setup
 
@@ -288,6 +297,9 @@ class AgentRuntime:
         self.spec = spec
         self.mission_bytes = event.payload
         self._safety_limits(spec)
+        if self.config.stuck_s > 0:
+            tolerance_m = self.config.stuck_tolerance_r * spec.mission.params.r * spec.scale_m
+            self.stuck = StuckWatch(self.config.stuck_s, tolerance_m)
         self.state = initial_state(self.config.robot, spec.mission)
         plan = Plan(spec.revision, spec.mission.trajectory)
         # a flooded plan is passed on as long as a flooded n, d, e entry lives: more hops
@@ -456,6 +468,7 @@ class AgentRuntime:
             state = replace(state, step=plan.step)
         mission = spec.mission
         position = from_ned_m(plan.position_ned[0], plan.position_ned[1], spec.scale_m)
+        self._watch_stuck(plan.position_ned)
         broadcast = None
         if mission.method is Method.LLOYD or (
             mission.method is Method.FF14 and self.config.robot == mission.leader
@@ -468,6 +481,7 @@ class AgentRuntime:
         down = self.link.down_m()
         self.link.send_target(north_m, east_m, down if down is not None else 0.0,
                               plan.target_time_boot_ms)  # fmt: skip
+        self._sent_ned_m = (north_m, east_m)
         self._publish_message(out.message)
         pacer.taken(plan, c)
         done_s = self.clock.monotonic()
@@ -477,6 +491,19 @@ class AgentRuntime:
         self.telemetry_pub.put(self._telemetry(plan, position, state, out, done_s - now_s))
         self.state = out.state
         self.memory = out.memory
+
+    def _watch_stuck(self, position_ned: tuple[float, float, int]) -> None:
+        """agent.core.stuck on the vehicle's report (its own clock, time_boot_ms) against the
+        last setpoint sent; a verdict makes :meth:`lost_reason` say why."""
+        if self.stuck is None or self._stuck_reason is not None:
+            return
+        north_m, east_m, time_boot_ms = position_ned
+        stuck_for = self.stuck.observe((north_m, east_m), self._sent_ned_m, time_boot_ms / 1000)
+        if stuck_for is not None:
+            self._stuck_reason = (
+                f"stuck: moved less than {self.stuck.tolerance:.3g} m in {stuck_for:g} s of "
+                f"vehicle time while sent setpoints up to {self.stuck.asked:.1f} m away"
+            )
 
     def _telemetry(
         self, plan: StepPlan, position: Point, state: RobotState, out: StepOutput, took_s: float
@@ -598,14 +625,17 @@ class AgentRuntime:
 
     def lost_reason(self, now_s: float) -> str | None:
         """Why this robot can no longer fly the mission, once it has it and has begun: its
-        vehicle disarmed, failed safe or taken over (the autopilot released it), or silent
-        for ``vehicle_lost_s``; None while it can.  The paper's robot failure: the agent
+        vehicle disarmed, failed safe or taken over (the autopilot released it), stuck (alive
+        but not moving to its setpoints, agent.core.stuck), or silent for
+        ``vehicle_lost_s``; None while it can.  The paper's robot failure: the agent
         leaves, the relay and the ground station stop waiting for it."""
         if self.spec is None or self.pacer is None or not self.pacer.started():
             return None
         released = self.link.autopilot_status().get("released")
         if released:
             return f"vehicle released: {released}"
+        if self._stuck_reason is not None:
+            return self._stuck_reason
         heard = self.link.last_heard_monotonic
         if heard is not None and now_s - heard > self.config.vehicle_lost_s:
             return f"vehicle link lost: silent for more than {self.config.vehicle_lost_s:g} s"

@@ -69,6 +69,8 @@ from netsim.lab.netns import LabError, LabUnavailable, check_rights
 from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
+from netsim.vehicle.main import UsageError as VehicleUsageError
+from netsim.vehicle.main import parse_freeze
 
 if TYPE_CHECKING:  # the keystore needs `cryptography`: imported when a run makes one
     from groundstation.keys import Keystore
@@ -233,6 +235,14 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         if value:
             relay_args += [flag, repr(value)]
     vehicle_args: list[str] = []
+    for text in args.freeze or ():  # a stuck robot, on purpose (docs/failures.md)
+        try:
+            index, _ = parse_freeze(text)
+        except VehicleUsageError as exc:
+            raise UsageError(str(exc)) from None
+        if index >= n:
+            raise UsageError(f"--freeze {text!r}: no robot {index} in a swarm of {n}")
+        vehicle_args += ["--freeze", text]
     if time_mode is TimeMode.REALTIME:
         speed = args.max_speed_mps or 2.0 * params.r * scale_m / period_s
         vehicle_args += [
@@ -847,6 +857,13 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     )
     up.add_argument("--kill-at", type=int, metavar="STEP", help="SIGKILL agents at this step")
     up.add_argument("--kill-fraction", type=float, default=0.1)
+    up.add_argument(
+        "--freeze",
+        action="append",
+        metavar="ROBOT@S",
+        help="fault: ROBOT's vehicle stops moving at S s of its clock (lockstep: step S/T) but "
+        "stays armed; its agent finds it stuck and leaves (repeatable; docs/failures.md)",
+    )
     up.add_argument("--no-fault", action="store_true", help="ignore the scenario's [fault]")
     add_radio_arguments(up, realtime=True)
     up.add_argument("--direct", action="store_true", help="realtime: agents hear tx directly")

@@ -56,6 +56,9 @@ class VehiclesConfig:
     #: the network lab (netsim.lab): vehicle i's socket is bound inside robot host
     #: ``netns[i - first_index]``, so its MAVLink stays on that host's own loopback
     netns: tuple[str, ...] | None = None
+    #: fault injection: (vehicle index, vehicle time in ms) from which that vehicle no longer
+    #: moves, though it stays armed, in offboard and reporting (a stuck robot, docs/failures.md)
+    freeze: tuple[tuple[int, int], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.initial_m:
@@ -90,6 +93,9 @@ class VehiclesConfig:
                 raise ValueError(f"{name} must be a positive number, got {value}")
         if not math.isfinite(self.down_m):
             raise ValueError("down_m must be finite")
+        for index, at_ms in self.freeze:
+            if not (self.first_index <= index < self.first_index + self.count and at_ms >= 0):
+                raise ValueError(f"freeze: no vehicle {index} here, or a negative time")
         if not SWARM_ID.fullmatch(self.swarm):
             raise ValueError(f"swarm id {self.swarm!r}: 1..64 of A-Z a-z 0-9 _ . -")
 
@@ -97,6 +103,10 @@ class VehiclesConfig:
     def count(self) -> int:
         """How many vehicles this process runs."""
         return len(self.initial_m)
+
+    def freeze_ms(self, index: int) -> float:
+        """The vehicle time (ms) from which vehicle ``index`` is frozen (inf: never)."""
+        return min((float(ms) for i, ms in self.freeze if i == index), default=math.inf)
 
     def port_for(self, index: int) -> int:
         """The UDP port vehicle ``index`` binds (0: ephemeral, chosen by the OS)."""

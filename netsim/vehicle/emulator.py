@@ -194,6 +194,10 @@ class VehicleEmulator:
         self._pos[:, 2] = config.down_m
         self._vel = np.zeros((n, 3))
         self._target = self._pos.copy()
+        #: fault injection: the vehicle time (ms) from which each slot no longer moves
+        self._freeze_ms = np.array(
+            [config.freeze_ms(config.first_index + slot) for slot in range(n)]
+        )
         self._selector = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -202,6 +206,7 @@ class VehicleEmulator:
         self._stopping = False
         self._closed = False
         self._truth_batch: dict[int, list[TruthItem]] = {}
+        self._frozen_logged: set[int] = set()
         self.vehicles: list[_Vehicle] = []
         try:
             for slot in range(n):
@@ -441,6 +446,9 @@ class VehicleEmulator:
         vehicle.stats.setpoints += 1
         slot = vehicle.slot
         new = np.asarray(target)
+        if vehicle.time_ms >= self._freeze_ms[slot]:  # frozen: its time goes on, it stays
+            self._frozen_notice(vehicle)
+            new = self._pos[slot].copy()
         self._vel[slot] = (new - self._pos[slot]) / (cfg.period_ms / 1000.0)  # mean over T
         self._pos[slot] = new
         self._target[slot] = new
@@ -448,7 +456,14 @@ class VehicleEmulator:
         self._lockstep_ms = max(self._lockstep_ms, msg.time_boot_ms)
         vehicle.started = True
         self._send_position(vehicle)
-        self._truth_batch.setdefault(step, []).append((vehicle.index, target[0], target[1]))
+        north, east = float(new[0]), float(new[1])  # the setpoint's values, bit for bit
+        self._truth_batch.setdefault(step, []).append((vehicle.index, north, east))
+
+    def _frozen_notice(self, vehicle: _Vehicle) -> None:
+        """Log, once, that a vehicle froze (``--freeze``: a stuck robot, by design)."""
+        if vehicle.index not in self._frozen_logged:
+            self._frozen_logged.add(vehicle.index)
+            self._log(f"vehicle {vehicle.index} frozen (fault injected): armed, not moving")
 
     def _tick(self, now: float) -> None:
         if now - self._start_s >= self.config.autopilot.estimate_delay_s:
@@ -478,6 +493,8 @@ class VehicleEmulator:
         target_ms = int((now - self._start_s) * 1000.0)
         while self._sim_ms < target_ms:
             dt_ms = min(target_ms - self._sim_ms, round(MAX_SUBSTEP_S * 1000))
+            frozen = self._sim_ms >= self._freeze_ms
+            held = self._pos[frozen]
             self._pos, self._vel = kinematic_step(
                 self._pos,
                 self._vel,
@@ -486,6 +503,9 @@ class VehicleEmulator:
                 cfg.max_speed_mps,
                 cfg.max_accel_mps2,
             )
+            self._pos[frozen], self._vel[frozen] = held, 0.0  # fault: frozen where it is
+            for slot in np.flatnonzero(frozen):
+                self._frozen_notice(self.vehicles[slot])
             self._sim_ms += dt_ms
 
     def _heartbeats(self, now: float) -> None:

@@ -27,7 +27,7 @@ from netsim.vehicle.autopilot import add_autopilot_arguments, autopilot_options_
 from netsim.vehicle.config import TimeMode, VehiclesConfig
 from netsim.vehicle.emulator import Log, Publish, VehicleEmulator
 
-__all__ = ["UsageError", "add_arguments", "config_from_args", "main", "run"]
+__all__ = ["UsageError", "add_arguments", "config_from_args", "main", "parse_freeze", "run"]
 
 _log = logging.getLogger(__name__)
 
@@ -87,6 +87,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--netns",
         metavar="NS,NS,...",
         help="network lab: bind vehicle i's socket inside namespace NS_i (one per vehicle here)",
+    )
+    g.add_argument(
+        "--freeze",
+        action="append",
+        metavar="I@S",
+        help="fault: vehicle I stops moving at S seconds of its clock (lockstep k*T, realtime "
+        "since this process started) but stays armed, in offboard and reporting (repeatable)",
     )
     add_autopilot_arguments(parser)
     add_zenoh_args(parser)
@@ -150,6 +157,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             signing_keys = tuple(load_key(f) for f in files)
         except SigningError as exc:
             raise UsageError(str(exc)) from None
+    freeze = tuple(parse_freeze(text) for text in args.freeze or ())
     period_ms = args.period_s * 1000.0
     if (
         not (math.isfinite(period_ms) and period_ms >= 1)
@@ -175,9 +183,22 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             signing_keys=signing_keys,
             autopilot=autopilot_options_from_args(args),
             netns=tuple(args.netns.split(",")) if args.netns else None,
+            freeze=freeze,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+
+
+def parse_freeze(text: str) -> tuple[int, int]:
+    """``--freeze I@S`` as (vehicle index, ms)."""
+    index, _, at = text.partition("@")
+    try:
+        i, at_s = int(index), float(at)
+    except ValueError:
+        raise UsageError(f"--freeze {text!r}: expected VEHICLE@SECONDS, e.g. 3@20") from None
+    if i < 0 or not (at_s >= 0 and math.isfinite(at_s)):
+        raise UsageError(f"--freeze {text!r}: a vehicle index >= 0 and seconds >= 0")
+    return i, round(at_s * 1000.0)
 
 
 class _Shutdown(Exception):

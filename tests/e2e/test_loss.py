@@ -140,3 +140,29 @@ def test_a_disarmed_vehicle_is_a_lost_robot_and_the_mission_completes(
     report = json.loads((tmp_path / "report.json").read_text())
     # no crawl: the relay waited out its step deadline for the lost robot once at most
     assert report["relay"]["late"].get(str(victim), 0) <= 1, report["relay"]["late"]
+
+
+def test_a_stuck_vehicle_is_a_lost_robot_named_in_summary_and_recording(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """Vehicle 3 frozen at step 4 (armed, in offboard, reporting, not moving): its agent finds
+    it stuck after 5 s of vehicle time (5 steps) and leaves; the others finish."""
+    up = _up(procs, endpoint, "stuck", tmp_path, "--freeze", "3@4",
+             "--record", str(tmp_path / "run.mcap"))  # fmt: skip
+    assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N - 1
+    (why,) = summary["lost"].values()
+    assert list(summary["lost"]) == ["3"]
+    assert why.startswith("stuck: ") and why.endswith("(exit code 3)"), why
+    assert "vehicle 3 frozen" in procs.log("logs/vehicles")
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and report["lost"] == summary["lost"]
+    assert report["relay"]["late"].get("3", 0) <= 1, report["relay"]["late"]
+    with (tmp_path / "run.mcap").open("rb") as f:
+        (recorded,) = [
+            json.loads(m.data)
+            for _s, _c, m in make_reader(f).iter_messages(topics=["/ground/lost"])
+        ]
+    assert recorded["robot"] == 3 and recorded["reason"] == why
+    assert " in 5 s of vehicle time " in why  # lockstep: exactly 5 steps of T = 1 s

@@ -271,6 +271,50 @@ def test_lockstep_initial_position_and_truth_repeat_until_the_first_setpoint() -
             gcs.close()
 
 
+def test_a_frozen_lockstep_vehicle_keeps_its_time_and_its_place() -> None:
+    """--freeze 0@0.2 (T = 0.1 s): steps 0 and 1 move it; from vehicle time 200 ms on it
+    answers every setpoint at the next step's time, where it was (a stuck robot)."""
+    truth: list[bytes] = []
+    cfg = config((0.0, 0.0), freeze=((0, 2 * T_MS),))
+    with emulator_thread(cfg, publish_truth=truth.append) as emu:
+        gcs = Gcs(emu.ports[0])
+        try:
+            gcs.hello()
+            gcs.recv("LOCAL_POSITION_NED")
+            seen = []
+            for k in range(5):
+                gcs.setpoint(10.0 * (k + 1), 0.0, t_ms=k * T_MS)
+                m = gcs.recv("LOCAL_POSITION_NED")
+                while m.time_boot_ms != (k + 1) * T_MS:  # re-sends of the previous answer
+                    m = gcs.recv("LOCAL_POSITION_NED")
+                seen.append((m.time_boot_ms, m.x, m.vx))
+        finally:
+            gcs.close()
+        wait_for(lambda: bool(truth) and decode_truth(truth[-1])[0] == 5)
+    assert seen == [(100, 10.0, 100.0), (200, 20.0, 100.0), (300, 20.0, 0.0),
+                    (400, 20.0, 0.0), (500, 20.0, 0.0)]  # fmt: skip
+    assert decode_truth(truth[-1]) == (5, [(0, 20.0, 0.0)])
+
+
+def test_a_frozen_realtime_vehicle_does_not_move() -> None:
+    cfg = config((0.0, 0.0), time_mode=TimeMode.REALTIME, rate_hz=100.0, freeze=((0, 0),))
+    with emulator_thread(cfg) as emu:
+        gcs = Gcs(emu.ports[0])
+        try:
+            gcs.hello()
+            for _ in range(30):  # 0.3 s of a setpoint stream 50 m away
+                gcs.setpoint(50.0, 0.0, 0.0)
+                m = gcs.recv("LOCAL_POSITION_NED")
+                assert (m.x, m.y, m.vx, m.vy) == (0.0, 0.0, 0.0, 0.0)
+        finally:
+            gcs.close()
+
+
+def test_freeze_flags_are_checked() -> None:
+    with pytest.raises(ValueError, match="freeze: no vehicle 3 here"):
+        config((0.0, 0.0), freeze=((3, 0),))
+
+
 def test_realtime_trajectory_respects_max_speed_and_acceleration() -> None:
     v_max, a_max = 5.0, 20.0
     cfg = config(
