@@ -15,7 +15,7 @@ from agent.net.inbox import InboxMode
 from agent.net.zenoh_config import ZenohSetupError, add_zenoh_args, open_session, options_from_args
 from agent.runtime.config_file import ConfigFileError, apply_config_file
 from agent.runtime.loop import AgentConfig, AgentRuntime, SessionPublishers
-from agent.runtime.process import sigterm_as_interrupt, stderr_log
+from agent.runtime.process import sigterm_as_interrupt, stderr_log, supervised
 
 DEFAULT_VEHICLE_BASE_PORT = 14600  #: vehicle i listens on this + i (``swarm vehicles``)
 
@@ -168,6 +168,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    supervised()  # first: die with swarm up, at its niceness
     try:
         config = config_from_args(parse_args(argv))
     except (UsageError, ZenohSetupError) as exc:

@@ -2,11 +2,46 @@
 
 from __future__ import annotations
 
+import ctypes
+import os
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from types import FrameType
+
+#: set by a supervisor (``swarm up``) in a child's environment: the supervisor's pid, and the
+#: child's niceness; :func:`supervised` acts on them in the child's own main
+PARENT_PID_ENV = "SWARM_SUPERVISOR_PID"
+NICE_ENV = "SWARM_NICE"
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def supervised_env(nice: int = 0) -> dict[str, str]:
+    """What a supervisor adds to a child's environment (read by :func:`supervised`)."""
+    return {PARENT_PID_ENV: str(os.getpid()), **({NICE_ENV: str(nice)} if nice else {})}
+
+
+def supervised(environ: MutableMapping[str, str] = os.environ) -> None:
+    """The first thing every process entry point does.  Started by a supervisor (its pid in
+    ``SWARM_SUPERVISOR_PID``): ask the kernel for SIGTERM when the supervisor dies
+    (PR_SET_PDEATHSIG, in this process's own main: no ``preexec_fn`` between fork and exec,
+    which Python documents as unsafe once threads exist), then check that it is still our
+    parent (it may have died before we asked: then we leave now), then lower our priority
+    by ``SWARM_NICE``.  Both variables are removed, so our own children are not bound to it.
+    Without them (a process started by hand) nothing changes."""
+    parent = environ.pop(PARENT_PID_ENV, None)
+    nice = environ.pop(NICE_ENV, None)
+    if parent is not None:
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):  # not Linux: no parent-death signal to ask for
+            pass
+        if str(os.getppid()) != parent:
+            sys.exit(f"{os.path.basename(sys.argv[0])}: its supervisor (pid {parent}) is gone")
+    if nice:
+        os.nice(int(nice))
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:

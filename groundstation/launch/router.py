@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from types import FrameType
 
 from agent.net.zenoh_config import ZenohSetupError, add_zenoh_args, options_from_args
+from agent.runtime.process import supervised
 
 
 class _Parser(argparse.ArgumentParser):
@@ -30,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    supervised()  # first: die with swarm up, at its niceness
     try:
         args = build_parser().parse_args(argv)
     except ValueError as exc:

@@ -1,10 +1,11 @@
 """The process supervisor of ``swarm up``: children in their own process groups, their logs, their
-crashes, and a stop that leaves none behind (PR_SET_PDEATHSIG covers our own death)."""
+crashes, and a stop that leaves none behind.  Our own death is covered by each child: it asks
+the kernel for SIGTERM when we die, and takes its niceness, itself, first thing in its main
+(``agent.runtime.process.supervised``, told our pid through its environment)."""
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import signal
 import subprocess
@@ -14,20 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from agent.runtime.process import supervised_env
+
 __all__ = ["Child", "Supervisor"]
-
-
-def _pdeathsig() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: die with the parent
-    except OSError:
-        pass
-
-
-def _pdeathsig_niced(nice: int) -> None:  # the same, then a lower priority
-    _pdeathsig()
-    os.nice(nice)
 
 
 @dataclass
@@ -64,7 +54,7 @@ class Supervisor:
                 stdout=out,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # its own process group: Ctrl-C reaches only us
-                preexec_fn=_pdeathsig if not nice else lambda: _pdeathsig_niced(nice),
+                env={**os.environ, **supervised_env(nice)},  # it dies with us, at this nice
             )
         finally:
             out.close()

@@ -70,6 +70,7 @@ from agent.net.zenoh_config import (
     open_session,
     options_from_args,
 )
+from agent.runtime.process import supervised
 from groundstation.record.derive import Derivation, RunInfo
 from groundstation.record.live import LiveError, LiveView
 from groundstation.record.schemas import dumps, schema_bytes
@@ -631,6 +632,7 @@ def _log(text: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    supervised()  # first: die with swarm up, at its niceness
     try:
         args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
         if args.command == "recover":

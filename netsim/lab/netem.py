@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from types import FrameType
 
+from agent.runtime.process import supervised
 from netsim.lab.netns import LabUnavailable, entered, in_ns, run, tc
 
 RATE = re.compile(r"^(\d+(?:\.\d+)?)(bit|kbit|mbit|gbit)$")
@@ -243,6 +244,7 @@ def serve(links: dict[str, tuple[float, float]], seed: int, ready: object = None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    supervised()  # first: die with swarm up, at its niceness
     parser = argparse.ArgumentParser(prog="python -m netsim.lab.netem", description=__doc__)
     parser.add_argument("--link", action="append", required=True, metavar="NS:DELAY_MS:JITTER_MS")
     parser.add_argument("--seed", type=int, default=0)

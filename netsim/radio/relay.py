@@ -61,7 +61,7 @@ from agent.net.zenoh_config import (
     open_session,
     options_from_args,
 )
-from agent.runtime.process import sigterm_as_interrupt, stderr_log
+from agent.runtime.process import sigterm_as_interrupt, stderr_log, supervised
 from netsim.radio.clock import Clock
 from netsim.sim.impairment import Impairment, LinkDraws
 
@@ -650,6 +650,7 @@ def config_from_args(args: argparse.Namespace) -> RelayConfig:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    supervised()  # first: die with swarm up, at its niceness
     try:
         config = config_from_args(build_parser().parse_args(argv))
     except (UsageError, ZenohSetupError) as exc:

@@ -23,6 +23,7 @@ from agent.mavlink.codec import finite
 from agent.mavlink.signing import SigningError, load_key
 from agent.net import topics
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
+from agent.runtime.process import supervised
 from netsim.vehicle.autopilot import add_autopilot_arguments, autopilot_options_from_args
 from netsim.vehicle.config import TimeMode, VehiclesConfig
 from netsim.vehicle.emulator import Log, Publish, VehicleEmulator
@@ -305,6 +306,7 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``swarm vehicles``: parse flags, run, return the exit code (2 on bad input)."""
+    supervised()  # first: die with swarm up, at its niceness
     parser = _Parser(prog="swarm vehicles", description=__doc__.splitlines()[0])
     add_arguments(parser)
     logging.basicConfig(

@@ -118,3 +118,14 @@ def test_a_crashing_child_brings_the_run_down(procs: Procs, endpoint: str, tmp_p
     assert up.wait(timeout=30) == 1
     assert [k for k in kids if alive(k)] == []
     assert "netsim exited with code -9" in procs.log("up")
+
+
+def test_sigkill_of_swarm_up_takes_every_child_down(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """SIGKILL leaves ``swarm up`` no cleanup: each child asked the kernel itself, first thing
+    in its main, for SIGTERM when its supervisor dies (agent.runtime.process.supervised)."""
+    up, kids = _up_long(procs, endpoint, "kill9", tmp_path)
+    os.kill(up.pid, signal.SIGKILL)
+    assert up.wait(timeout=30) == -signal.SIGKILL
+    wait_for(lambda: not [k for k in kids if alive(k)], 60, "every child of swarm up to exit")
