@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.launch.up import DEFAULT_RANGE_M, free_tcp_port
+from groundstation.launch.up import DEFAULT_RANGE_M
 from netsim.sim.metrics import hop_counts
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,14 +45,17 @@ def main() -> int:
     p.add_argument("-n", type=int, default=30)
     args = p.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-flood-"))
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     s = "benchflood"
     up = subprocess.Popen(
         swarm("up", "corridor", "-n", str(args.n), "--no-fault", "--wait-start", "--swarm", s,
-              "--endpoint", endpoint, "--insecure-plain-tcp", "--log-dir", str(tmp / "logs")),
+              "--insecure-plain-tcp", "--log-dir", str(tmp / "logs")),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
     )  # fmt: skip
     try:
+        ready = tmp / "logs" / "router-ready.json"  # the port the router chose
+        while not ready.exists():
+            time.sleep(0.2)
+        endpoint = json.loads(ready.read_text())["listen"][0]
         while gs(s, endpoint, "waypoint", "list").returncode != 0:
             time.sleep(0.5)
         while json.loads(gs(s, endpoint, "status", "--once", "--json").stdout)["alive"] < args.n:

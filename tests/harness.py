@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -22,7 +23,6 @@ from typing import Any
 import pytest
 
 from agent.net.zenoh_config import TlsFiles, ZenohOptions, open_session
-from groundstation.launch.up import free_tcp_port, free_udp_ports
 from netsim.scenario.shipped import SCENARIO_DIR
 
 PY = sys.executable
@@ -40,6 +40,28 @@ __all__ = [
     "free_udp_ports",
     "wait_for",
 ]
+
+
+def free_tcp_port() -> int:
+    """A port free now, for a router a test starts by hand (``swarm up`` itself lets its
+    router choose; a test that starts its own processes probes, and may rarely lose it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_ports(count: int) -> list[int]:
+    """``count`` distinct UDP ports free now (for vehicles a test starts by hand)."""
+    socks = []
+    try:
+        for _ in range(count):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 def wait_for(

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import ctypes
+import json
 import os
 import signal
 import sys
 import time
 from collections.abc import Callable, MutableMapping
+from pathlib import Path
 from types import FrameType
+from typing import Any
 
 #: set by a supervisor (``swarm up``) in a child's environment: the supervisor's pid, and the
 #: child's niceness; :func:`supervised` acts on them in the child's own main
@@ -42,6 +45,15 @@ def supervised(environ: MutableMapping[str, str] = os.environ) -> None:
             sys.exit(f"{os.path.basename(sys.argv[0])}: its supervisor (pid {parent}) is gone")
     if nice:
         os.nice(int(nice))
+
+
+def report_ready(path: Path, doc: dict[str, Any]) -> None:
+    """Tell the supervisor what this process bound (ports, endpoints): ``doc`` as JSON in
+    ``path``, whole or not at all (written aside, then renamed), so the one who binds a port
+    is the one who chooses it and nobody has to guess a free one."""
+    part = path.with_name(path.name + ".part")
+    part.write_text(json.dumps(doc))
+    os.replace(part, path)
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:

@@ -6,6 +6,7 @@ the kernel for SIGTERM when we die, and takes its niceness, itself, first thing 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -61,6 +62,17 @@ class Supervisor:
         child = Child(role, index, popen, log_path)
         self.children.append(child)
         return child
+
+    def wait_ready(self, child: Child, path: Path, timeout_s: float) -> dict[str, Any] | None:
+        """What ``child`` reported in ``path`` (agent.runtime.process.report_ready) once it
+        did; None when it exited first or the timeout passed."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and child.popen.poll() is None:
+            with contextlib.suppress(FileNotFoundError):
+                doc: dict[str, Any] = json.loads(path.read_text())
+                return doc
+            time.sleep(0.02)
+        return None
 
     def crashed(self) -> list[Child]:
         """Children that exited without being told to."""

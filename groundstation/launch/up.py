@@ -31,11 +31,10 @@ import json
 import math
 import os
 import signal
-import socket
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
@@ -77,29 +76,6 @@ if TYPE_CHECKING:  # the keystore needs `cryptography`: imported when a run make
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
-
-
-# ----------------------------------------------------------------------------------------
-# ports
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_ports(count: int) -> list[int]:
-    socks = []
-    try:
-        for _ in range(count):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [int(s.getsockname()[1]) for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 # ----------------------------------------------------------------------------------------
@@ -212,7 +188,8 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         # the operator's session reaches the lab's router through a Unix socket, which carries
         # no certificate, so access control would deny it: TLS in the lab is not done yet
         raise UsageError("--hosts netns runs with --insecure-plain-tcp for now (docs/lab.md)")
-    endpoint = args.endpoint or f"{'tcp' if insecure else 'tls'}/127.0.0.1:{free_tcp_port()}"
+    # port 0: the router binds a port the kernel chooses and reports it (_start_router)
+    endpoint = args.endpoint or f"{'tcp' if insecure else 'tls'}/127.0.0.1:0"
     try:
         check(ZenohOptions("client", (endpoint,), insecure_plain_tcp=insecure))
     except ZenohSetupError as exc:
@@ -308,6 +285,10 @@ class _Interrupted(Exception):
     pass
 
 
+class _ChildFailed(Exception):
+    """A child of the world did not come up (it exited, or never reported what it bound)."""
+
+
 def _on_signal(signum: int, frame: FrameType | None) -> None:
     raise _Interrupted
 
@@ -354,7 +335,7 @@ class Security:
         return ["--signing-key", str(self.store.signing_key(vehicle))]
 
 
-def make_security(config: UpConfig, endpoint: str, log: Any) -> Security:
+def make_security(config: UpConfig, endpoint: str) -> Security:
     """Insecure: nothing.  Else the keystore (made in LOG_DIR/keys unless --keystore), a
     signing key per vehicle, and this swarm's access control (LOG_DIR/access_control.json)."""
     if config.insecure:
@@ -374,12 +355,19 @@ def make_security(config: UpConfig, endpoint: str, log: Any) -> Security:
     table = roles(config.spec.swarm, range(n), direct=config.direct, revoked=store.revoked())
     acl = config.log_dir / "access_control.json"
     acl.write_text(json.dumps(access_control(table), indent=1))
+    return Security(endpoint, store, acl)
+
+
+def _operator_hint(sec: Security, log: Any) -> None:
+    """How an operator connects (swarm gs ...), once the router's endpoint is known."""
+    if sec.store is None:
+        return
+    store = sec.store
     log(
         f"up: TLS + access control, keystore {store.root} (operator: swarm gs ... "
-        f"--connect {endpoint} --tls-ca {store.ca_certificate} "
+        f"--connect {sec.endpoint} --tls-ca {store.ca_certificate} "
         f"--tls-certificate {store.certificate('ground')} --tls-key {store.key('ground')})"
     )
-    return Security(endpoint, store, acl)
 
 
 def run(config: UpConfig, log: Any) -> Outcome:
@@ -395,9 +383,18 @@ def run(config: UpConfig, log: Any) -> Outcome:
         if config.hosts.kind == "netns":
             hosts = Netns(config.hosts, spec.n, sup.start, log, lambda c: _ready(c, "ready", 30.0))
         sup.place = hosts.wrap
+        sec = make_security(config, hosts.child_endpoint)
+        bound = _start_router(config, hosts, sup, sec)
+        if config.hosts.kind == "loopback":  # the port the router chose
+            hosts = Loopback(bound[0])
+            sup.place = hosts.wrap
         ep = hosts.session_endpoint
-        sec = make_security(config, hosts.child_endpoint, log)
-        session = _start_router(config, hosts, sup, sec, log)
+        sec = replace(sec, endpoint=hosts.child_endpoint)
+        _operator_hint(sec, log)
+        ground = ZenohOptions(
+            "client", (ep,), tls=sec.tls("ground"), insecure_plain_tcp=config.insecure
+        )
+        session = open_session(ground, lambda text: log(f"up: {text}"), give_up_s=30.0)
         s = spec.swarm
         recorder = _start_recorder(config, sup, session, s, sec.zargs("recorder"), log)
         server = _serve_mission(config, session, q, keep, log)
@@ -428,25 +425,24 @@ def run(config: UpConfig, log: Any) -> Outcome:
         q.close()
 
 
-def _start_router(
-    config: UpConfig, hosts: Hosts, sup: Supervisor, sec: Security, log: Any
-) -> zenoh.Session:
+def _start_router(config: UpConfig, hosts: Hosts, sup: Supervisor, sec: Security) -> list[str]:
     """The embedded Zenoh router as a child (its identity and this swarm's access control,
-    listening where ``hosts`` says), and this process's session to it (the ground station's
-    identity)."""
+    listening where ``hosts`` says); returns the endpoints it listens on, as it reported them
+    once bound (a port 0 filled in with the port the kernel gave it)."""
     acl = [] if sec.acl is None else ["--access-control", str(sec.acl)]
     listen = [a for e in hosts.listen for a in ("--listen", e)]
-    sup.start(
+    ready = config.log_dir / "router-ready.json"
+    ready.unlink(missing_ok=True)
+    child = sup.start(
         "router",
         None,
         [sys.executable, "-m", "groundstation.launch.router", *listen,
-         *sec.identity("router"), *acl],
+         *sec.identity("router"), *acl, "--ready-file", str(ready)],
     )  # fmt: skip
-    ground = ZenohOptions(
-        "client", (hosts.session_endpoint,), tls=sec.tls("ground"),
-        insecure_plain_tcp=config.insecure,
-    )  # fmt: skip
-    return open_session(ground, lambda text: log(f"up: {text}"), give_up_s=30.0)
+    doc = sup.wait_ready(child, ready, 60.0)
+    if doc is None:
+        raise _ChildFailed(f"the router did not start listening (see {child.log_path})")
+    return [str(e) for e in doc["listen"]]
 
 
 def _ready(child: Child, text: str, timeout_s: float) -> bool:
@@ -488,23 +484,29 @@ def _start_world(
 ) -> list[int]:
     """The simulated world: the vehicle emulator (at the deployment's positions) and, unless
     ``--direct``, the relay.  ``placed``: where the lab binds each vehicle.  Returns the
-    vehicles' UDP ports, by robot index."""
+    vehicles' UDP ports, by robot index, as the emulator reported them once bound (ephemeral:
+    the kernel chooses, so no other process can take one between a probe and the bind)."""
     spec = config.spec
     py = sys.executable
     s = spec.swarm
     positions_m = [list(to_ned_m(tuple(p), spec.scale_m)) for p in config.start_positions]
     positions_file = config.log_dir / "positions.json"
     positions_file.write_text(json.dumps(positions_m))
-    ports = free_udp_ports(spec.n)
+    ready = config.log_dir / "vehicles-ready.json"
+    ready.unlink(missing_ok=True)
     mode_flag = "--lockstep" if spec.time_mode is TimeMode.LOCKSTEP else "--realtime"
-    sup.start(
+    vehicles = sup.start(
         "vehicles",
         None,
         [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
-         "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
-         "--swarm", s, *config.vehicle_args, *placed, *sec.signing("{i}"),
-         *sec.zargs("vehicles")],
+         "--base-port", "0", "--ready-file", str(ready), mode_flag,
+         "--period-s", repr(spec.period_s), "--swarm", s, *config.vehicle_args, *placed,
+         *sec.signing("{i}"), *sec.zargs("vehicles")],
     )  # fmt: skip
+    doc = sup.wait_ready(vehicles, ready, 60.0)
+    if doc is None:
+        raise _ChildFailed(f"the vehicles did not bind their ports (see {vehicles.log_path})")
+    ports = [int(p) for p in doc["ports"]]
     if not config.direct:
         sup.start(
             "netsim",
@@ -884,7 +886,11 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--step-timeout-s", type=float, default=5.0)
     up.add_argument("--stall-s", type=float, default=60.0)
     up.add_argument("--swarm", help="swarm id (default up<pid>)")
-    up.add_argument("--endpoint", help="router endpoint (default tls/127.0.0.1:<free port>)")
+    up.add_argument(
+        "--endpoint",
+        help="router endpoint (default tls/127.0.0.1:0: a port the router chooses, in the log "
+        "and in LOG_DIR/router-ready.json)",
+    )
     up.add_argument(
         "--insecure-plain-tcp",
         action="store_true",
@@ -953,6 +959,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     except LabError as exc:  # the machine refused a namespace, link or rule: nothing is left
         log(f"up: network lab: {exc}")
         return 2 if isinstance(exc, LabUnavailable) else 1
+    except _ChildFailed as exc:
+        log(f"up: {exc}")
+        return 1
     finally:
         for s, h in previous.items():
             signal.signal(s, h)

@@ -23,7 +23,7 @@ from agent.mavlink.codec import finite
 from agent.mavlink.signing import SigningError, load_key
 from agent.net import topics
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
-from agent.runtime.process import supervised
+from agent.runtime.process import report_ready, supervised
 from netsim.vehicle.autopilot import add_autopilot_arguments, autopilot_options_from_args
 from netsim.vehicle.config import TimeMode, VehiclesConfig
 from netsim.vehicle.emulator import Log, Publish, VehicleEmulator
@@ -88,6 +88,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--netns",
         metavar="NS,NS,...",
         help="network lab: bind vehicle i's socket inside namespace NS_i (one per vehicle here)",
+    )
+    g.add_argument(
+        "--ready-file",
+        type=Path,
+        metavar="FILE",
+        help='once the sockets are bound, write {"ports": [...]} here (with --base-port 0: '
+        "the ports the kernel chose)",
     )
     g.add_argument(
         "--freeze",
@@ -224,12 +231,13 @@ def _zenoh_put(put: Callable[[bytes], object], what: str, say: Log) -> Publish:
     return publish
 
 
-def run(config: VehiclesConfig, log: Log | None = None) -> int:
+def run(config: VehiclesConfig, log: Log | None = None, ready_file: Path | None = None) -> int:
     """Run the vehicles until SIGINT/SIGTERM (must be called from the main thread).
 
     Returns the exit code: 0 after a clean stop, 2 when a socket cannot be bound (a port is
     taken).  Logs one ``ready`` line, with the ports, once the sockets are bound and Zenoh is
-    connected, and the counters on exit."""
+    connected, and the counters on exit.  ``ready_file``: the bound ports are written there
+    as soon as the sockets are bound (agent.runtime.process.report_ready)."""
     say = log or _log.info
     try:
         emulator = VehicleEmulator(config, log=say)
@@ -248,6 +256,8 @@ def run(config: VehiclesConfig, log: Log | None = None) -> int:
     session = None
     tokens = []
     try:
+        if ready_file is not None:
+            report_ready(ready_file, {"ports": emulator.ports})
         if config.zenoh is not None:
             import zenoh  # here, so that --no-zenoh never needs a router
 
@@ -318,7 +328,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         sys.stderr.write(f"swarm vehicles: {exc}\n")
         return 2
-    return run(config)
+    return run(config, ready_file=args.ready_file)
 
 
 if __name__ == "__main__":

@@ -129,3 +129,24 @@ def test_sigkill_of_swarm_up_takes_every_child_down(
     os.kill(up.pid, signal.SIGKILL)
     assert up.wait(timeout=30) == -signal.SIGKILL
     wait_for(lambda: not [k for k in kids if alive(k)], 60, "every child of swarm up to exit")
+
+
+def test_two_launches_at_once_bind_their_own_ports(procs: Procs, tmp_path: Path) -> None:
+    """No --endpoint: each router binds port 0 and reports the port, each vehicle emulator
+    binds ephemeral ports and reports them; two swarms started together both finish."""
+    ups = {}
+    for name in ("left", "right"):
+        ups[name] = procs.start(
+            name,
+            swarm("up", "corridor", "-n", "4", "--no-fault", "--swarm", name, "--json",
+                  "--insecure-plain-tcp", "--log-dir", str(tmp_path / name)),
+        )  # fmt: skip
+    for name, up in ups.items():
+        assert procs.exit_code(up, 600) == 0, procs.log(name)[-3000:]
+        assert json.loads(procs.log(name).strip().splitlines()[-1])["success"]
+    routers = [json.loads((tmp_path / n / "router-ready.json").read_text()) for n in ups]
+    vehicles = [json.loads((tmp_path / n / "vehicles-ready.json").read_text()) for n in ups]
+    assert routers[0]["listen"] != routers[1]["listen"]
+    assert not set(vehicles[0]["ports"]) & set(vehicles[1]["ports"])
+    for name, doc in zip(ups, routers, strict=True):  # what it reported is what all used
+        assert f"router {doc['listen'][0]}," in procs.log(name)
