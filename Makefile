@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench fig3 clean
+.PHONY: demo test stress lint bench fig3 clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -20,6 +20,10 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 	$(PY) -m pytest
+
+# the whole suite beside two CPU-bound processes, three runs in a row (~15 min a run)
+stress: $(STAMP)
+	$(PY) bench/stress.py --runs 3
 
 bench: $(STAMP)
 	$(PY) bench/bench_step.py
