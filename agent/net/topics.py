@@ -508,6 +508,15 @@ GROUND_LOST = Topic(
     _json_object("lost robot"),
     Schema.json("cvt_swarm.Lost", schema_object(robot=INTEGER, step=INTEGER, reason=STRING)),
 )
+GROUND_REJOINED = Topic(
+    "ground/rejoined",
+    (GROUND,),
+    (RECORDER,),
+    "a lost robot back (its agent restarted): who, and the step it rejoined at"
+    " (docs/failures.md)",
+    _json_object("rejoined robot"),
+    Schema.json("cvt_swarm.Rejoined", schema_object(robot=INTEGER, step=INTEGER)),
+)
 CMD = Topic(
     "cmd/{name}",
     (GROUND,),
@@ -553,6 +562,7 @@ TOPICS: tuple[Topic, ...] = (
     VEHICLE_STATS,
     GROUND_ACK,
     GROUND_LOST,
+    GROUND_REJOINED,
     CMD,
     LAB_EVENT,
     ALIVE,
@@ -650,6 +660,10 @@ def ground_ack(s: str) -> str:
 
 def ground_lost(s: str) -> str:
     return GROUND_LOST.at(s)
+
+
+def ground_rejoined(s: str) -> str:
+    return GROUND_REJOINED.at(s)
 
 
 def cmd(s: str, name: str) -> str:

@@ -52,6 +52,7 @@ from agent.core.controller import (
 )
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
+from agent.core.rejoin import rejoined_state
 from agent.core.safety import (
     DEFAULT_MARGIN_R,
     DEFAULT_MAX_STEP_R,
@@ -226,6 +227,7 @@ class AgentRuntime:
         self.stuck: StuckWatch | None = None  #: agent.core.stuck, in metres (NED)
         self._sent_ned_m: Point | None = None  #: the last setpoint sent, (north_m, east_m)
         self._stuck_reason: str | None = None
+        self._joining_alone = False  #: restarted mid-mission, not stepping until it hears one
 
     # -- setup
 
@@ -463,7 +465,12 @@ class AgentRuntime:
         spec, state, pacer = self.spec, self.state, self.pacer
         assert spec is not None and state is not None and pacer is not None
         c = self.counters
-        if plan.step != state.step:  # the swarm went on without us: catch up
+        if c.steps == 0 and (plan.step > 0 or pacer.joined_late()):  # (re)started mid-mission
+            state = rejoined_state(state, plan.step, plan.inbox)  # agent.core.rejoin
+            self._joining_alone = False
+            self.log(f"joined the running mission at step {plan.step}: region estimate "
+                     f"{state.progress!r} from {len(plan.inbox)} messages heard")  # fmt: skip
+        elif plan.step != state.step:  # the swarm went on without us: catch up
             c.skipped_steps += max(0, plan.step - state.step)
             state = replace(state, step=plan.step)
         mission = spec.mission
@@ -605,6 +612,14 @@ class AgentRuntime:
             return False
         plan = self.pacer.due(now_s, self.state, self.link)
         if plan is None:
+            return False
+        joining = self.counters.steps == 0 and (plan.step > 0 or self.pacer.joined_late())
+        if joining and not plan.inbox:  # (re)started mid-mission, nobody heard yet
+            if not self._joining_alone:
+                self.log(f"restarted mid-mission (step {plan.step}): hearing nobody, no word "
+                         "on where the region is; not stepping until a neighbour is heard")
+            self._joining_alone = True
+            self.pacer.pass_over(plan)
             return False
         self._step(plan, now_s)
         return True

@@ -52,6 +52,8 @@ class Pacer(Protocol):
     def due(self, now_s: float, state: RobotState, link: PositionSource) -> StepPlan | None: ...
     def wait_s(self, now_s: float) -> float: ...
     def deadline_met(self, plan: StepPlan, done_s: float) -> bool: ...
+    def joined_late(self) -> bool: ...
+    def pass_over(self, plan: StepPlan) -> None: ...
 
 
 class LockstepPacer:
@@ -107,7 +109,9 @@ class LockstepPacer:
         k = tick.step
         want_ms = (k * self.period_ms) % _UINT32
         pos = link.position()
-        have_pos = pos is not None and pos[2] >= want_ms
+        # the first step of a robot that (re)started mid-mission: its vehicle is at the time
+        # it was last driven to, earlier than k*T; this step's setpoint brings it to (k+1)*T
+        have_pos = pos is not None and (pos[2] >= want_ms or self.last_step < 0)
         have_batch = (k - 1) in self.batches or not self.needs_batch
         timed_out = now_s >= self.tick_deadline_s
         if not ((have_pos and have_batch) or timed_out) or pos is None:
@@ -121,6 +125,17 @@ class LockstepPacer:
             scheduled_s=now_s,
             batch_missing=not have_batch,
         )
+
+    def joined_late(self) -> bool:
+        """Whether the first step is after step 0 (its step says so: never, separately)."""
+        return False
+
+    def pass_over(self, plan: StepPlan) -> None:
+        """Let this tick go by without a step (a restarted robot that has heard nobody yet):
+        still never stepped, so its next first step takes its vehicle as it is."""
+        self.tick = None
+        for s in [s for s in self.batches if s < plan.step]:
+            del self.batches[s]
 
     def taken(self, plan: StepPlan, counters: Counters) -> None:
         if plan.batch_missing:
@@ -205,6 +220,15 @@ class RealtimePacer:
             broadcast=None,
             scheduled_s=scheduled,
         )
+
+    def joined_late(self) -> bool:
+        """Whether the robot started after the swarm's step 0 (cmd/start long past)."""
+        return self.index > 0
+
+    def pass_over(self, plan: StepPlan) -> None:
+        """Let this period go by without a step (a restarted robot that has heard nobody)."""
+        self.index = max(self.index + 1, math.floor((self.clock.monotonic() - self.t0_s)
+                                                    / self.period_s) + 1)  # fmt: skip
 
     def time_boot_ms(self, now_s: float) -> int:
         """The setpoint stamp at monotonic time ``now_s``: ms since this pacer began (uint32)."""

@@ -30,6 +30,8 @@ def format_summary(summary: Summary) -> str:
     ]
     for robot, why in summary.get("lost", {}).items():
         lines.append(f"{'lost robot ' + robot:<18} {why}")
+    for robot, step in summary.get("rejoined", {}).items():
+        lines.append(f"{'rejoined robot ' + robot:<18} at step {step}")
     if not summary["success"]:
         lines.append(f"figures up to step {summary['until_step']}")
     if "csv" in summary:

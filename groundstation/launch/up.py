@@ -300,6 +300,8 @@ class Outcome:
     crashed: list[str] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)
     lost: dict[int, str] = field(default_factory=dict)  #: robot -> why it was lost
+    rejoined: dict[int, int] = field(default_factory=dict)  #: robot -> step it came back at
+    out: set[int] = field(default_factory=set)  #: lost and not back: the removed robots
 
 
 @dataclass(frozen=True)
@@ -581,6 +583,12 @@ class _Supervision:
             topics.ground_lost(config.spec.swarm), congestion_control=zenoh.CongestionControl.BLOCK
         )
         self.newly_lost: list[int] = []  #: for the next ack (paced: the relay stops waiting)
+        self.rejoined_pub = session.declare_publisher(
+            topics.ground_rejoined(config.spec.swarm),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        self.returning: set[int] = set()  #: lost robots whose agent's token came back
+        self.stopping = False  #: cmd/stop sent: agents leave, none of them is lost
 
     def take_events(self, now: float) -> None:
         """Everything the subscriptions queued: to the mission server, then to the monitor,
@@ -591,8 +599,10 @@ class _Supervision:
                 self.monitor.on_truth(event.payload)
             elif event.kind == "telemetry":
                 self.monitor.on_telemetry(event.key, event.payload, now)
+                self.rejoin_if_back(topics.agent_of(event.key))
             elif event.kind == "alive":
                 self.monitor.on_alive(event.key, event.deleted)
+                self.on_agent_token(event.key, event.deleted)
             elif event.kind == "stats":
                 with contextlib.suppress(ValueError):
                     self.relay_stats = json.loads(event.payload)
@@ -640,7 +650,8 @@ class _Supervision:
             outcome.failure = "crashed: " + "; ".join(outcome.crashed)
             return False
         self.take_events(time.monotonic())
-        self.lose(_losses(crashed, self.statuses, outcome.lost, config.spec.n))
+        exited = {c.index for c in crashed if c.role == "agent" and c.index is not None}
+        self.lose(_losses(crashed, self.statuses, outcome.lost, config.spec.n), exited)
         server.poll()
         if server.ended():
             outcome.failure = "aborted by the operator"
@@ -680,16 +691,51 @@ class _Supervision:
                 topics.lab_event(self.config.spec.swarm), topics.LAB_EVENT.encode(event)
             )
 
-    def lose(self, lost: dict[int, str]) -> None:
+    def lose(self, lost: dict[int, str], exited: set[int]) -> None:
         """Robots lost (robot -> why): out of the monitor's and the relay's awaited sets,
-        named on ``ground/lost`` (so the recording has them) and in the outcome."""
+        named on ``ground/lost`` (so the recording has them) and in the outcome.  Those whose
+        agent is still up (``exited`` lists those that are not) are removed by the next ack;
+        the relay dropped the others when their liveliness token went, and an ack naming one
+        could reach it after the token of the robot restarted (:meth:`rejoin_if_back`)."""
         step = max(self.monitor.result.metrics["step"], default=-1)
         for i, why in lost.items():
             self.result.lost[i] = why
-            self.newly_lost.append(i)
+            self.result.out.add(i)
+            if i not in exited:
+                self.newly_lost.append(i)
             self.monitor.mark_dead([i])
             self.lost_pub.put(json.dumps({"robot": i, "step": step, "reason": why}).encode())
             self.log(f"up: robot {i} lost: {why}; the swarm goes on without it")
+
+    def on_agent_token(self, key: str, deleted: bool) -> None:
+        """A lost robot's agent declared its token again: restarted (a companion computer
+        that rebooted).  A robot that rejoined and whose token goes again is lost again."""
+        parsed = topics.alive_of(key)
+        if parsed is None or parsed[0] != "agent":
+            return
+        i = parsed[1]
+        if not deleted and i in self.result.out:
+            self.returning.add(i)
+        elif deleted:
+            self.returning.discard(i)
+            if i in self.result.rejoined and i not in self.result.out and not self.stopping:
+                self.lose({i: "agent process ended after it rejoined (its token went)"}, {i})
+
+    def rejoin_if_back(self, robot: int | None) -> None:
+        """The first telemetry of a restarted lost robot: it takes part again.  The monitor
+        expects it from its next step (the first whose truth its vehicle has), the relay has
+        taken it back on its token, and ``ground/rejoined`` records it."""
+        if robot is None or robot not in self.returning:
+            return
+        t = self.monitor.telemetry_latest.get(robot)
+        if t is None:
+            return
+        self.returning.discard(robot)
+        self.result.out.discard(robot)
+        self.result.rejoined[robot] = t.step
+        self.monitor.revive(robot, t.step + 1)
+        self.rejoined_pub.put(json.dumps({"robot": robot, "step": t.step}).encode())
+        self.log(f"up: robot {robot} rejoined at step {t.step}; the swarm takes it back")
 
     def inject_fault(self, step: int, true_sigma: float, live: list[int]) -> list[int]:
         """The fault, once, when due at this row: SIGKILL the victims; returns them (or [])."""
@@ -708,6 +754,7 @@ class _Supervision:
         """cmd/stop to every robot; their last counters come in while the agents and the relay
         stop; the recorder finishes its file."""
         self.lab_events(math.inf)  # the run is over: every cut healed, all hear the stop
+        self.stopping = True
         self.session.put(
             topics.cmd(self.config.spec.swarm, "stop"),
             encode_command(Command("stop", "mission ended")),
@@ -735,10 +782,11 @@ class _Supervision:
     def outcome(self) -> Outcome:
         """The run's result (as ``swarm sim`` gives it) and its report."""
         outcome = self.result
-        removed = [*self.killed, *outcome.lost]
+        removed = [*self.killed, *sorted(outcome.out)]
         outcome.result = self.monitor.finish(removed, self.removed_at, outcome.failure)
         with contextlib.suppress(zenoh.ZError):
             self.lost_pub.undeclare()
+            self.rejoined_pub.undeclare()
         outcome.report = {
             "agent_status": self.statuses,
             **self.monitor.report(),
@@ -746,6 +794,7 @@ class _Supervision:
             "removed_at": self.removed_at,
             "crashed": outcome.crashed,
             "lost": {str(i): why for i, why in sorted(outcome.lost.items())},
+            "rejoined": {str(i): k for i, k in sorted(outcome.rejoined.items())},
             "relay": self.relay_stats,
             "log_dir": str(self.config.log_dir),
             "wall_s": time.monotonic() - self.started,
@@ -981,5 +1030,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             log(f"up: {line}")
     if outcome.lost:
         summary["lost"] = {str(i): why for i, why in sorted(outcome.lost.items())}
+    if outcome.rejoined:
+        summary["rejoined"] = {str(i): k for i, k in sorted(outcome.rejoined.items())}
     print(json.dumps(summary) if config.json_output else format_summary(summary))
     return 0 if result.success else 1

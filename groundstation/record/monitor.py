@@ -72,6 +72,7 @@ class Monitor:
         self.lockstep = spec.time_mode is TimeMode.LOCKSTEP
         self.alive: set[int] = set()
         self.dead: set[int] = set()
+        self.joined_at: dict[int, int] = {}  #: a robot back (restarted): expected from then
         self.truth_at: dict[int, dict[int, Point]] = defaultdict(dict)  #: lockstep
         self.truth_latest: dict[int, tuple[int, Point]] = {}
         self.telemetry_at: dict[int, dict[int, Telemetry]] = defaultdict(dict)  #: lockstep
@@ -119,6 +120,13 @@ class Monitor:
         self.dead.update(robots)
         self.alive.difference_update(robots)
 
+    def revive(self, robot: int, from_step: int) -> None:
+        """A lost robot back (its agent restarted): a member again, expected in the rows of
+        ``from_step`` on (lockstep: the step after its first, whose truth it has)."""
+        self.dead.discard(robot)
+        self.alive.add(robot)
+        self.joined_at[robot] = from_step
+
     def on_truth(self, payload: bytes) -> None:
         try:
             stamp, items = decode_truth(payload)
@@ -155,8 +163,10 @@ class Monitor:
 
     # -- rows
 
-    def expected(self) -> set[int]:
-        return set(range(self.n)) - self.dead
+    def expected(self, step: int | None = None) -> set[int]:
+        """Who a row waits for (of ``step``; None: the next one)."""
+        k = self.next_step if step is None else step
+        return {i for i in range(self.n) if i not in self.dead and self.joined_at.get(i, 0) <= k}
 
     def poll(self, now_s: float) -> list[Row]:
         """The rows that became computable."""
@@ -167,7 +177,7 @@ class Monitor:
                 tele = self.telemetry_at.get(k, {})
                 truth = self.truth_at.get(k, {})
                 members = [i for i in sorted(tele) if i in truth and i not in self.dead]
-                waiting = self.expected() - set(members)
+                waiting = self.expected(k) - set(members)
                 late = k in self.first_seen_s and now_s - self.first_seen_s[k] > self.row_deadline_s
                 if not members or (waiting and not late):
                     break

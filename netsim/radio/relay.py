@@ -217,13 +217,19 @@ class Relay:
         self.log(f"mission: n = {spec.n}, r = {self.r:.6g}, {spec.time_mode.value}")
 
     def on_alive(self, key: str, deleted: bool) -> None:
+        """An agent's token: its process is up (put) or gone (delete).  A token that comes
+        back after it went is the robot restarted (a companion computer that rebooted): it
+        is taken back in, awaited again once it sends a tx of the current step."""
         parsed = topics.alive_of(key)
         if parsed is None or parsed[0] != "agent":
             return
+        i = parsed[1]
         if deleted:
-            self.alive.discard(parsed[1])
-        elif parsed[1] not in self.removed:
-            self.alive.add(parsed[1])
+            self.alive.discard(i)
+            self.removed.discard(i)  # the ground's removal was of the process that went
+            self.participants.discard(i)
+        elif i not in self.removed:
+            self.alive.add(i)
 
     def on_ack(self, payload: bytes) -> None:
         try:
@@ -231,8 +237,9 @@ class Relay:
         except ControlError:
             self.malformed["ack"] += 1
             return
-        self.removed.update(ack.removed)
-        self.alive.difference_update(ack.removed)
+        gone = set(ack.removed) & self.alive  # a robot whose token went is gone already
+        self.removed.update(gone)
+        self.alive.difference_update(gone)
         self.acked = max(self.acked, ack.step)
 
     def on_truth(self, payload: bytes) -> None:
@@ -279,13 +286,14 @@ class Relay:
             if attachment is not None and len(attachment) == 8
             else 0
         )
-        self.participants.add(message.sender)
         if self.spec.time_mode is TimeMode.LOCKSTEP:
-            if message.step < self.step:
+            if message.step < self.step:  # (a restarted robot's step -1 announcement, too)
                 self.counts["stale_tx"] += 1
                 return
+            self.participants.add(message.sender)
             self.txs[message.step][message.sender] = _Pending(payload, sent_ns)
         else:
+            self.participants.add(message.sender)
             self._forward_realtime(message.sender, payload, sent_ns, now_s)
 
     # -- gating

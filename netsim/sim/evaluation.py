@@ -77,6 +77,7 @@ class Summary(TypedDict):
     md: NotRequired[str]  #: the Markdown report (``swarm gs report``)
     note: NotRequired[str]  #: what the recording could not tell (``swarm gs report``)
     lost: NotRequired[dict[str, str]]  #: robot -> why it was lost (``swarm up``)
+    rejoined: NotRequired[dict[str, int]]  #: robot -> the step it came back at (``swarm up``)
 
 
 @dataclass(frozen=True, slots=True)

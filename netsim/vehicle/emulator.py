@@ -392,6 +392,10 @@ class VehicleEmulator:
     def _command(self, vehicle: _Vehicle, msg: mavlink.MAVLink_message, addr: tuple) -> None:
         """COMMAND_LONG / SET_MODE: the autopilot answers the sender (netsim.vehicle.autopilot)."""
         now_ms = self._autopilot_ms()
+        if self.config.time_mode is TimeMode.LOCKSTEP and not vehicle.autopilot.following:
+            # not driven, its own time stands still: the stream before offboard that an agent
+            # restarted mid-mission sends, stamped with that time, is a stream at it
+            now_ms = vehicle.time_ms
         down = float(self._pos[vehicle.slot, 2])
         replies = vehicle.autopilot.handle(now_ms, msg, down, vehicle.home)
         self._send(vehicle, b"".join(vehicle.codec.encode(m) for m in replies), only_to=addr)
@@ -417,6 +421,10 @@ class VehicleEmulator:
             self._send(vehicle, b"".join(vehicle.codec.encode(m) for m in texts))
         if ap.following != vehicle.following:
             vehicle.following = ap.following
+            if ap.following and self.config.time_mode is TimeMode.LOCKSTEP:
+                # engaged now: the failsafe counts from the swarm's step, not from the one its
+                # vehicle was left at (the same at a start: both 0)
+                ap.last_setpoint_ms = max(ap.last_setpoint_ms or 0, self._lockstep_ms)
             if ap.following and ap.target is not None:
                 self._target[slot] = ap.target
             else:  # hold (or disarmed): stop here

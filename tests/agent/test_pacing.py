@@ -28,10 +28,32 @@ def _message(sender: int, step: int) -> RobotMessage:
 
 
 def _lockstep(needs_batch: bool = True) -> tuple[LockstepPacer, FakeVehicle, Counters]:
+    """A pacer that has taken step 0 (its vehicle then answers each setpoint at (k+1) T)."""
     pacer = LockstepPacer(corridor_spec(TimeMode.LOCKSTEP, period_s=0.1), 5.0, needs_batch)
     vehicle = FakeVehicle(pos=(1.0, 2.0, 0))
     assert pacer.start(0.0, vehicle) and pacer.started()
+    counters = Counters()
+    pacer.on_heard(Heard(-1, ()), 0.0, counters)
+    pacer.on_tick(Tick(0), 0.0, counters)
+    plan = pacer.due(0.0, initial_state(0, corridor_spec().mission), vehicle)
+    assert plan is not None and plan.step == 0
+    pacer.taken(plan, counters)
     return pacer, vehicle, Counters()
+
+
+def test_the_first_step_of_a_restarted_robot_takes_its_vehicle_as_it_is() -> None:
+    """Tick 40 is its first: its vehicle was last driven (by the process before the restart)
+    to step 12; no setpoint of this process is on its way, so it steps at once."""
+    pacer = LockstepPacer(corridor_spec(TimeMode.LOCKSTEP, period_s=0.1), 5.0, True)
+    vehicle = FakeVehicle(pos=(1.0, 2.0, 1200))
+    counters = Counters()
+    assert pacer.start(0.0, vehicle)
+    pacer.on_heard(Heard(39, (_message(1, 39),)), 10.0, counters)
+    pacer.on_tick(Tick(40), 10.0, counters)
+    plan = pacer.due(10.0, initial_state(0, corridor_spec().mission), vehicle)
+    assert plan == StepPlan(40, [_message(1, 39)], (1.0, 2.0, 1200), 4000, None, 10.0, False)
+    pacer.taken(plan, counters)
+    assert counters.timeouts_position == 1  # stepped on an older position: counted
 
 
 def test_lockstep_starts_once_the_vehicle_reports_a_position() -> None:

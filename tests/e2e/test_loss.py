@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
+import subprocess
 import threading
 from pathlib import Path
 
@@ -166,3 +168,52 @@ def test_a_stuck_vehicle_is_a_lost_robot_named_in_summary_and_recording(
         ]
     assert recorded["robot"] == 3 and recorded["reason"] == why
     assert " in 5 s of vehicle time " in why  # lockstep: exactly 5 steps of T = 1 s
+
+
+def _gs(s: str, endpoint: str, *args: str) -> None:
+    done = subprocess.run(
+        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """A companion computer that reboots: the operator pauses the swarm at step 3 (the region
+    holds where it got to, so the robot's neighbours are still in radio range when it is back:
+    a lockstep swarm is faster than a process restart), agent 5's process is SIGKILLed, lost,
+    and started again with the same command line.  It rejoins the running mission (its region
+    estimate from its neighbours), the relay and the monitor take it back; resumed, the
+    mission ends with all N robots.  eta 0.05: a mission of about 290 steps."""
+    s = "rejoin"
+    up = _up(procs, endpoint, s, tmp_path, "--record", str(tmp_path / "run.mcap"),
+             "--eta", "0.05")  # fmt: skip
+    victim = _victims(_at_step(endpoint, s, 3))[1]
+    _gs(s, endpoint, "pause")
+    pid = _agents(up.pid)[victim]
+    argv = cmdline(pid)[:-1]  # /proc's cmdline ends with a NUL
+    os.kill(pid, signal.SIGKILL)
+    wait_for(lambda: f"robot {victim} lost" in procs.log("up"), 120, "the loss", 0.2)
+    again = procs.start("again", argv)
+    wait_for(lambda: f"robot {victim} rejoined" in procs.log("up"), 180, "the rejoin", 0.2)
+    _gs(s, endpoint, "resume")
+    assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+    assert procs.exit_code(again, 60) == 0, procs.log("again")[-3000:]  # stopped with the rest
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N, summary
+    assert summary["lost"] == {str(victim): "agent process ended (killed by signal 9)"}
+    (back,) = summary["rejoined"].items()
+    assert back[0] == str(victim) and 3 < back[1] < summary["steps"]
+    joined = re.search(rf"joined the running mission at step {back[1]}: region estimate "
+                       r"(\S+) from (\d+) messages heard", procs.log("again"))  # fmt: skip
+    assert joined is not None and float(joined[1]) > 0.0 and int(joined[2]) > 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and victim in report["relay"]["alive"]
+    with (tmp_path / "run.mcap").open("rb") as f:
+        recorded = [
+            json.loads(m.data)
+            for _s, _c, m in make_reader(f).iter_messages(topics=["/ground/rejoined"])
+        ]
+    assert recorded == [{"robot": victim, "step": back[1]}]

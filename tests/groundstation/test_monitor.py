@@ -23,3 +23,16 @@ def test_low_mean_coverage_fails_as_in_the_simulator() -> None:
         monitor.cvt_reached_at = 1  # the swarm reached the CVT over the final region
         result = monitor.finish([], None)
         assert (result.failure, result.success) == (failure, not failure)
+
+
+def test_a_robot_back_is_expected_from_the_step_it_rejoined_at() -> None:
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+    params = sc.mission_params(n=3)
+    spec = MissionSpec(Mission(sc.trajectory, params, Method.PROPOSED, 0), "m", TimeMode.LOCKSTEP,
+                       1.0, 100.0)  # fmt: skip
+    monitor = Monitor(spec, SimConfig(sc.trajectory, params))
+    monitor.mark_dead([1])
+    assert monitor.expected(5) == {0, 2}
+    monitor.revive(1, 8)
+    assert [monitor.expected(k) for k in (7, 8, 9)] == [{0, 2}, {0, 1, 2}, {0, 1, 2}]
+    assert 1 in monitor.alive and 1 not in monitor.dead

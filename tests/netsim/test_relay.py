@@ -203,3 +203,37 @@ def test_poll_returns_when_every_participant_has_died() -> None:
         relay.on_alive(topics.alive(S, "agent", i), True)
     assert relay.poll(2.0) == [] and relay.poll(100.0) == []  # returns, forwards nothing
     assert relay.step == 0
+
+
+def test_a_restarted_robot_is_taken_back_and_awaited_once_it_steps_again() -> None:
+    """Robot 1's process dies at step 0 (its token goes) and comes back at step 2 (a new
+    token): it gets its batch at once, and is awaited again from its first tx of a current
+    step on; its step -1 announcements are stale.  An ack naming it once its token went
+    removes nothing (``swarm up`` names only robots whose agent is still up, so no ack of a
+    process gone can overtake the new token)."""
+    relay, spec = _relay()
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    relay.poll(1.0)  # step -1 forwarded
+    relay.on_alive(topics.alive(S, "agent", 1), True)  # robot 1 killed
+    _truth(relay, 1, ids=[0, 2, 3])
+    for i in (0, 2, 3):
+        _tx(relay, spec, i, 0)
+    assert 1 not in _batches(relay.poll(1.1))  # step 0, without it
+    relay.on_ack(encode_ack(Ack(0, (1,))))  # the ground's word on the process that went
+    relay.on_alive(topics.alive(S, "agent", 1), False)  # restarted: a new token
+    assert 1 in relay.alive
+    _tx(relay, spec, 1, -1)  # its announcement, stale
+    _truth(relay, 2, ids=[0, 2, 3])
+    for i in (0, 2, 3):
+        _tx(relay, spec, i, 1)
+    out = relay.poll(1.2)  # step 1: not awaited (it has not stepped yet), but it hears
+    assert _batches(out) == {0: [], 1: [0], 2: [3], 3: [2]}
+    assert relay.counts["stale_tx"] == 1
+    _truth(relay, 3, ids=[0, 2, 3])
+    for i in (0, 1, 2, 3):
+        _tx(relay, spec, i, 2)
+    assert relay.poll(1.3) == []  # step 2: its vehicle's truth at stamp 3 is awaited now
+    _truth(relay, 3, ids=[1])
+    assert _batches(relay.poll(1.4)) == {0: [1], 1: [0], 2: [3], 3: [2]}

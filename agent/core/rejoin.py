@@ -1,0 +1,54 @@
+"""A robot that starts after step 0: a companion computer that rebooted mid-mission.
+
+Its fresh state (``controller.initial_state``) is the swarm's at step 0: region estimate
+sigma = 0, velocity and overspeed 0, knowing nobody.  Stepping from it would deploy it on the
+region where the mission began and, through the pose consensus (Alg. 2 l.3), pull its
+neighbours' estimates back toward it.  :func:`rejoined_state` gives it its neighbours' word
+instead, from the first messages it hears: each message of step k-1 carries the sender's
+region estimate for step k, so their mean is where the swarm believes the region is now.  The
+consensus estimates ``x`` of v and o take their neighbours' mean too; the integral states
+``z`` start at 0, as every robot's did at step 0, which keeps the sum of the z over the swarm
+(the invariant of dynamic average consensus) what it was.  For ff14 it takes the most recent
+region pose its neighbours know (Alg. 1 l.6 extrapolates from it).  Hearing nobody, it can
+only keep its own state, at the swarm's step.
+
+Pure: messages in, state out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import replace
+
+from agent.core.consensus import ConsensusState
+from agent.core.controller import RobotState, latest_by_sender
+from agent.core.messages import RobotMessage
+
+__all__ = ["rejoined_state"]
+
+
+def rejoined_state(state: RobotState, step: int, inbox: Iterable[RobotMessage]) -> RobotState:
+    """``state`` (its own, as it started) for step ``step``, from what it heard (module doc)."""
+    heard = latest_by_sender(inbox, state.robot)  # sender order: the same sums everywhere
+    if not heard:
+        return replace(state, step=step)
+    progress = math.fsum(m.progress for m in heard) / len(heard)
+    v = math.fsum(m.velocity.x for m in heard) / len(heard)
+    o = math.fsum(m.overspeed.x for m in heard) / len(heard)
+    newest = max(heard, key=lambda m: m.region_stamp)
+    if newest.region_stamp > state.region_stamp:  # ff14: the most recent pose known
+        state = replace(
+            state,
+            region_stamp=newest.region_stamp,
+            region_progress=newest.region_progress,
+            region_progress_prev=newest.region_progress_prev,
+        )
+    return replace(
+        state,
+        step=step,
+        progress=progress,
+        progress_prev=progress,  # no motion known yet: no feedforward on its first step
+        velocity=ConsensusState(v, 0.0),
+        overspeed=ConsensusState(o, 0.0),
+    )

@@ -1,0 +1,63 @@
+"""agent.core.rejoin: a robot that starts late takes its neighbours' word for the region, v
+and o; the integral states start at 0; hearing nobody it keeps its own state."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from harness import robot_message
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agent.core.consensus import ConsensusState, FloodTable
+from agent.core.controller import RobotState
+from agent.core.rejoin import rejoined_state
+
+N = 6
+
+
+def _fresh(robot: int = 0) -> RobotState:
+    return RobotState(robot, 0, 0.0, 0.0, ConsensusState(), ConsensusState(), FloodTable.empty(N))
+
+
+def _heard(sender: int, progress: float, v: float, o: float, step: int = 11):
+    base = robot_message(N, sender)
+    return replace(base, step=step, progress=progress, velocity=ConsensusState(v, 9.0),
+                   overspeed=ConsensusState(o, 9.0))  # fmt: skip
+
+
+def test_the_neighbours_mean_estimates_and_zero_integrals() -> None:
+    inbox = [_heard(2, 1.0, 0.125, 0.25), _heard(4, 2.0, 0.375, 0.75),
+             _heard(0, 99.0, 9.0, 9.0)]  # fmt: skip  # its own echo: ignored
+    got = rejoined_state(_fresh(), 12, inbox)
+    assert (got.step, got.progress, got.progress_prev) == (12, 1.5, 1.5)
+    assert got.velocity == ConsensusState(0.25, 0.0)
+    assert got.overspeed == ConsensusState(0.5, 0.0)
+    assert got.flood == FloodTable.empty(N)  # the flood comes in with the first step
+
+
+def test_the_newest_message_of_each_sender_counts_once() -> None:
+    old, new = _heard(3, 1.0, 0.0, 0.0, step=10), _heard(3, 3.0, 0.0, 0.0, step=11)
+    assert rejoined_state(_fresh(), 12, [new, old, _heard(5, 1.0, 0.0, 0.0)]).progress == 2.0
+
+
+def test_hearing_nobody_keeps_its_own_state_at_the_swarm_s_step() -> None:
+    assert rejoined_state(_fresh(), 40, []) == replace(_fresh(), step=40)
+
+
+def test_ff14_takes_the_most_recent_region_pose() -> None:
+    a = replace(_heard(1, 1.0, 0.0, 0.0), region_stamp=8, region_progress=0.8,
+                region_progress_prev=0.7)  # fmt: skip
+    b = replace(_heard(2, 1.0, 0.0, 0.0), region_stamp=9, region_progress=0.9,
+                region_progress_prev=0.8)  # fmt: skip
+    got = rejoined_state(_fresh(), 12, [a, b])
+    assert (got.region_stamp, got.region_progress, got.region_progress_prev) == (9, 0.9, 0.8)
+
+
+@given(st.permutations(range(1, N)), st.lists(st.floats(-10, 10), min_size=N, max_size=N))
+def test_the_order_of_the_inbox_changes_nothing(order: list[int], values: list[float]) -> None:
+    inbox = [_heard(j, values[j], values[j - 1], values[(j + 1) % N]) for j in order]
+    assert rejoined_state(_fresh(), 5, inbox) == rejoined_state(_fresh(), 5, sorted(
+        inbox, key=lambda m: m.sender))  # fmt: skip
+    got = rejoined_state(_fresh(), 5, inbox)
+    assert min(values[1:]) <= got.progress <= max(values[1:])
