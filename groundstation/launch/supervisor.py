@@ -1,10 +1,12 @@
 """The process supervisor of ``swarm up``: children in their own process groups, their logs, their
-crashes, and a stop that leaves none behind (PR_SET_PDEATHSIG covers our own death)."""
+crashes, and a stop that leaves none behind.  Our own death is covered by each child: it asks
+the kernel for SIGTERM when we die, and takes its niceness, itself, first thing in its main
+(``agent.runtime.process.supervised``, told our pid through its environment)."""
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
+import json
 import os
 import signal
 import subprocess
@@ -14,20 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from agent.runtime.process import supervised_env
+
 __all__ = ["Child", "Supervisor"]
-
-
-def _pdeathsig() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG: die with the parent
-    except OSError:
-        pass
-
-
-def _pdeathsig_niced(nice: int) -> None:  # the same, then a lower priority
-    _pdeathsig()
-    os.nice(nice)
 
 
 @dataclass
@@ -69,7 +60,7 @@ class Supervisor:
                 stdout=out,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # its own process group: Ctrl-C reaches only us
-                preexec_fn=_pdeathsig if not nice else lambda: _pdeathsig_niced(nice),
+                env={**os.environ, **supervised_env(nice)},  # it dies with us, at this nice
             )
         finally:
             out.close()
@@ -86,6 +77,17 @@ class Supervisor:
         again = self.start(child.role, child.index, child.argv, child.nice, append=True)
         again.restarts = child.restarts + 1
         return again
+
+    def wait_ready(self, child: Child, path: Path, timeout_s: float) -> dict[str, Any] | None:
+        """What ``child`` reported in ``path`` (agent.runtime.process.report_ready) once it
+        did; None when it exited first or the timeout passed."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and child.popen.poll() is None:
+            with contextlib.suppress(FileNotFoundError):
+                doc: dict[str, Any] = json.loads(path.read_text())
+                return doc
+            time.sleep(0.02)
+        return None
 
     def crashed(self) -> list[Child]:
         """Children that exited without being told to."""

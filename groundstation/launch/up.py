@@ -34,12 +34,11 @@ import json
 import math
 import os
 import signal
-import socket
 import sys
 import tempfile
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
@@ -74,35 +73,14 @@ from netsim.lab.netns import LabError, LabUnavailable, check_rights
 from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
 from netsim.sim.simulator import SimConfig, SimResult, initial_deployment, write_metrics_csv
+from netsim.vehicle.main import UsageError as VehicleUsageError
+from netsim.vehicle.main import parse_freeze
 
 if TYPE_CHECKING:  # the keystore needs `cryptography`: imported when a run makes one
     from groundstation.keys import Keystore
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
-
-
-# ----------------------------------------------------------------------------------------
-# ports
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_ports(count: int) -> list[int]:
-    socks = []
-    try:
-        for _ in range(count):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [int(s.getsockname()[1]) for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 # ----------------------------------------------------------------------------------------
@@ -211,7 +189,8 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     hosts = _hosts_spec(args, n, scenario.lab, scenario.source)
     if hosts.kind == "netns" and args.endpoint:
         raise UsageError("--endpoint: the lab (--hosts netns) chooses its own endpoints")
-    endpoint = args.endpoint or f"{'tcp' if insecure else 'tls'}/127.0.0.1:{free_tcp_port()}"
+    # port 0: the router binds a port the kernel chooses and reports it (_start_router)
+    endpoint = args.endpoint or f"{'tcp' if insecure else 'tls'}/127.0.0.1:0"
     try:
         check(ZenohOptions("client", (endpoint,), insecure_plain_tcp=insecure))
     except ZenohSetupError as exc:
@@ -234,6 +213,14 @@ def build_config(args: argparse.Namespace) -> UpConfig:
         if value:
             relay_args += [flag, repr(value)]
     vehicle_args: list[str] = []
+    for text in args.freeze or ():  # a stuck robot, on purpose (docs/failures.md)
+        try:
+            index, _ = parse_freeze(text)
+        except VehicleUsageError as exc:
+            raise UsageError(str(exc)) from None
+        if index >= n:
+            raise UsageError(f"--freeze {text!r}: no robot {index} in a swarm of {n}")
+        vehicle_args += ["--freeze", text]
     if time_mode is TimeMode.REALTIME:
         speed = args.max_speed_mps or 2.0 * params.r * scale_m / period_s
         vehicle_args += [
@@ -317,6 +304,10 @@ class _Interrupted(Exception):
     pass
 
 
+class _ChildFailed(Exception):
+    """A child of the world did not come up (it exited, or never reported what it bound)."""
+
+
 def _on_signal(signum: int, frame: FrameType | None) -> None:
     raise _Interrupted
 
@@ -328,6 +319,8 @@ class Outcome:
     crashed: list[str] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)
     lost: dict[int, str] = field(default_factory=dict)  #: robot -> why it was lost
+    rejoined: dict[int, int] = field(default_factory=dict)  #: robot -> step it came back at
+    out: set[int] = field(default_factory=set)  #: lost and not back: the removed robots
 
 
 @dataclass(frozen=True)
@@ -367,7 +360,7 @@ class Security:
         return ["--signing-key", str(self.store.signing_key(vehicle))]
 
 
-def make_security(config: UpConfig, hosts: Hosts, log: Any) -> Security:
+def make_security(config: UpConfig, hosts: Hosts) -> Security:
     """Insecure: nothing.  Else the keystore (made in LOG_DIR/keys unless --keystore; every
     listener's certificate names the addresses ``hosts`` has it listen on), a signing key per
     vehicle, and this swarm's access control (LOG_DIR/access_control.json)."""
@@ -405,12 +398,20 @@ def make_security(config: UpConfig, hosts: Hosts, log: Any) -> Security:
     table = roles(config.spec.swarm, range(n), config.direct, store.revoked(), others)
     acl = config.log_dir / "access_control.json"
     acl.write_text(json.dumps(access_control(table), indent=1))
+    return Security(endpoint, store, acl)
+
+
+def _operator_hint(sec: Security, operator: str, log: Any) -> None:
+    """How an operator connects (swarm gs ...), once the router's endpoint is known
+    (``operator``: what the command starts with to reach it, ``ip netns exec ...`` in the lab)."""
+    if sec.store is None:
+        return
+    store = sec.store
     log(
-        f"up: TLS + access control, keystore {store.root} (operator: {hosts.operator}swarm gs ... "
-        f"--connect {endpoint} --tls-ca {store.ca_certificate} "
+        f"up: TLS + access control, keystore {store.root} (operator: {operator}swarm gs ... "
+        f"--connect {sec.endpoint} --tls-ca {store.ca_certificate} "
         f"--tls-certificate {store.certificate('ground')} --tls-key {store.key('ground')})"
     )
-    return Security(endpoint, store, acl)
 
 
 def run(config: UpConfig, log: Any) -> Outcome:
@@ -429,9 +430,18 @@ def run(config: UpConfig, log: Any) -> Outcome:
                           config.endpoint.split("/", 1)[0])  # fmt: skip
         inside.enter_context(hosts.inside())  # where this process's Zenoh session runs
         sup.place = hosts.wrap
+        sec = make_security(config, hosts)
+        bound = _start_router(config, hosts, sup, sec)
+        if config.hosts.kind == "loopback":  # the port the router chose
+            hosts = Loopback(bound[0])
+            sup.place = hosts.wrap
         ep = hosts.endpoint
-        sec = make_security(config, hosts, log)
-        session = _start_router(config, hosts, sup, sec, log)
+        sec = replace(sec, endpoint=ep)
+        _operator_hint(sec, hosts.operator, log)
+        ground = ZenohOptions(
+            "client", (ep,), tls=sec.tls("ground"), insecure_plain_tcp=config.insecure
+        )
+        session = open_session(ground, lambda text: log(f"up: {text}"), give_up_s=30.0)
         s = spec.swarm
         recorder = _start_recorder(config, sup, session, s, sec.zargs("recorder"), log)
         server = _serve_mission(config, session, q, keep, log)
@@ -465,21 +475,25 @@ def run(config: UpConfig, log: Any) -> Outcome:
         q.close()
 
 
-def _start_router(
-    config: UpConfig, hosts: Hosts, sup: Supervisor, sec: Security, log: Any
-) -> zenoh.Session:
+def _start_router(config: UpConfig, hosts: Hosts, sup: Supervisor, sec: Security) -> list[str]:
     """The embedded Zenoh router as a child (its identity and this swarm's access control,
-    listening where ``hosts`` says), and this process's session to it (the ground station's
-    identity)."""
+    listening where ``hosts`` says, and the lab's routers per group); returns the endpoints
+    the ground router listens on, as it reported them once bound (a port 0 filled in with the
+    port the kernel gave it: a restart listens there again)."""
     router = [sys.executable, "-m", "groundstation.launch.router"]
-    sup.start("router", None, [*router, "--listen", hosts.endpoint, *sec.identity("router"),
-                               *sec.access_control()])  # fmt: skip
+    ready = config.log_dir / "router-ready.json"
+    ready.unlink(missing_ok=True)
+    child = sup.start("router", None, [*router, "--listen", hosts.endpoint,
+                                       *sec.identity("router"), *sec.access_control(),
+                                       "--ready-file", str(ready)])  # fmt: skip
+    doc = sup.wait_ready(child, ready, 60.0)
+    if doc is None:
+        raise _ChildFailed(f"the router did not start listening (see {child.log_path})")
+    bound = [str(e) for e in doc["listen"]]
+    child.argv = [bound[0] if a == hosts.endpoint else a for a in child.argv]
     for group, name, flags in hosts.routers():  # the lab's router per group (--topology)
         sup.start("router", group, [*router, *flags, *sec.identity(name), *sec.access_control()])
-    ground = ZenohOptions(
-        "client", (hosts.endpoint,), tls=sec.tls("ground"), insecure_plain_tcp=config.insecure
-    )
-    return open_session(ground, lambda text: log(f"up: {text}"), give_up_s=30.0)
+    return bound
 
 
 def _ready(child: Child, text: str, timeout_s: float) -> bool:
@@ -521,23 +535,29 @@ def _start_world(
 ) -> list[int]:
     """The simulated world: the vehicle emulator (at the deployment's positions) and, unless
     ``--direct``, the relay.  ``placed``: where the lab binds each vehicle.  Returns the
-    vehicles' UDP ports, by robot index."""
+    vehicles' UDP ports, by robot index, as the emulator reported them once bound (ephemeral:
+    the kernel chooses, so no other process can take one between a probe and the bind)."""
     spec = config.spec
     py = sys.executable
     s = spec.swarm
     positions_m = [list(to_ned_m(tuple(p), spec.scale_m)) for p in config.start_positions]
     positions_file = config.log_dir / "positions.json"
     positions_file.write_text(json.dumps(positions_m))
-    ports = free_udp_ports(spec.n)
+    ready = config.log_dir / "vehicles-ready.json"
+    ready.unlink(missing_ok=True)
     mode_flag = "--lockstep" if spec.time_mode is TimeMode.LOCKSTEP else "--realtime"
-    sup.start(
+    vehicles = sup.start(
         "vehicles",
         None,
         [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
-         "--ports", ",".join(map(str, ports)), mode_flag, "--period-s", repr(spec.period_s),
-         "--swarm", s, *config.vehicle_args, *placed, *sec.signing("{i}"),
-         *sec.zargs("vehicles")],
+         "--base-port", "0", "--ready-file", str(ready), mode_flag,
+         "--period-s", repr(spec.period_s), "--swarm", s, *config.vehicle_args, *placed,
+         *sec.signing("{i}"), *sec.zargs("vehicles")],
     )  # fmt: skip
+    doc = sup.wait_ready(vehicles, ready, 60.0)
+    if doc is None:
+        raise _ChildFailed(f"the vehicles did not bind their ports (see {vehicles.log_path})")
+    ports = [int(p) for p in doc["ports"]]
     if not config.direct:
         sup.start(
             "netsim",
@@ -615,6 +635,12 @@ class _Supervision:
             topics.ground_lost(config.spec.swarm), congestion_control=zenoh.CongestionControl.BLOCK
         )
         self.newly_lost: list[int] = []  #: for the next ack (paced: the relay stops waiting)
+        self.rejoined_pub = session.declare_publisher(
+            topics.ground_rejoined(config.spec.swarm),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        self.returning: set[int] = set()  #: lost robots whose agent's token came back
+        self.stopping = False  #: cmd/stop sent: agents leave, none of them is lost
 
     def take_events(self, now: float) -> None:
         """Everything the subscriptions queued: to the mission server, then to the monitor,
@@ -625,8 +651,10 @@ class _Supervision:
                 self.monitor.on_truth(event.payload)
             elif event.kind == "telemetry":
                 self.monitor.on_telemetry(event.key, event.payload, now)
+                self.rejoin_if_back(topics.agent_of(event.key))
             elif event.kind == "alive":
                 self.monitor.on_alive(event.key, event.deleted)
+                self.on_agent_token(event.key, event.deleted)
             elif event.kind == "stats":
                 with contextlib.suppress(ValueError):
                     self.relay_stats = json.loads(event.payload)
@@ -681,7 +709,8 @@ class _Supervision:
             outcome.failure = "crashed: " + "; ".join(outcome.crashed)
             return False
         self.take_events(time.monotonic())
-        self.lose(_losses(crashed, self.statuses, outcome.lost, config.spec.n))
+        exited = {c.index for c in crashed if c.role == "agent" and c.index is not None}
+        self.lose(_losses(crashed, self.statuses, outcome.lost, config.spec.n), exited)
         server.poll()
         if server.ended():
             outcome.failure = "aborted by the operator"
@@ -721,16 +750,51 @@ class _Supervision:
                 topics.lab_event(self.config.spec.swarm), topics.LAB_EVENT.encode(event)
             )
 
-    def lose(self, lost: dict[int, str]) -> None:
+    def lose(self, lost: dict[int, str], exited: set[int]) -> None:
         """Robots lost (robot -> why): out of the monitor's and the relay's awaited sets,
-        named on ``ground/lost`` (so the recording has them) and in the outcome."""
+        named on ``ground/lost`` (so the recording has them) and in the outcome.  Those whose
+        agent is still up (``exited`` lists those that are not) are removed by the next ack;
+        the relay dropped the others when their liveliness token went, and an ack naming one
+        could reach it after the token of the robot restarted (:meth:`rejoin_if_back`)."""
         step = max(self.monitor.result.metrics["step"], default=-1)
         for i, why in lost.items():
             self.result.lost[i] = why
-            self.newly_lost.append(i)
+            self.result.out.add(i)
+            if i not in exited:
+                self.newly_lost.append(i)
             self.monitor.mark_dead([i])
             self.lost_pub.put(json.dumps({"robot": i, "step": step, "reason": why}).encode())
             self.log(f"up: robot {i} lost: {why}; the swarm goes on without it")
+
+    def on_agent_token(self, key: str, deleted: bool) -> None:
+        """A lost robot's agent declared its token again: restarted (a companion computer
+        that rebooted).  A robot that rejoined and whose token goes again is lost again."""
+        parsed = topics.alive_of(key)
+        if parsed is None or parsed[0] != "agent":
+            return
+        i = parsed[1]
+        if not deleted and i in self.result.out:
+            self.returning.add(i)
+        elif deleted:
+            self.returning.discard(i)
+            if i in self.result.rejoined and i not in self.result.out and not self.stopping:
+                self.lose({i: "agent process ended after it rejoined (its token went)"}, {i})
+
+    def rejoin_if_back(self, robot: int | None) -> None:
+        """The first telemetry of a restarted lost robot: it takes part again.  The monitor
+        expects it from its next step (the first whose truth its vehicle has), the relay has
+        taken it back on its token, and ``ground/rejoined`` records it."""
+        if robot is None or robot not in self.returning:
+            return
+        t = self.monitor.telemetry_latest.get(robot)
+        if t is None:
+            return
+        self.returning.discard(robot)
+        self.result.out.discard(robot)
+        self.result.rejoined[robot] = t.step
+        self.monitor.revive(robot, t.step + 1)
+        self.rejoined_pub.put(json.dumps({"robot": robot, "step": t.step}).encode())
+        self.log(f"up: robot {robot} rejoined at step {t.step}; the swarm takes it back")
 
     def inject_fault(self, step: int, true_sigma: float, live: list[int]) -> list[int]:
         """The fault, once, when due at this row: SIGKILL the victims; returns them (or [])."""
@@ -749,6 +813,7 @@ class _Supervision:
         """cmd/stop to every robot; their last counters come in while the agents and the relay
         stop; the recorder finishes its file."""
         self.lab_events(math.inf)  # the run is over: every cut healed, all hear the stop
+        self.stopping = True
         self.session.put(
             topics.cmd(self.config.spec.swarm, "stop"),
             encode_command(Command("stop", "mission ended")),
@@ -775,10 +840,11 @@ class _Supervision:
     def outcome(self) -> Outcome:
         """The run's result (as ``swarm sim`` gives it) and its report."""
         outcome = self.result
-        removed = [*self.killed, *outcome.lost]
+        removed = [*self.killed, *sorted(outcome.out)]
         outcome.result = self.monitor.finish(removed, self.removed_at, outcome.failure)
         with contextlib.suppress(zenoh.ZError):
             self.lost_pub.undeclare()
+            self.rejoined_pub.undeclare()
         outcome.report = {
             "agent_status": self.statuses,
             **self.monitor.report(),
@@ -786,6 +852,7 @@ class _Supervision:
             "removed_at": self.removed_at,
             "crashed": outcome.crashed,
             "lost": {str(i): why for i, why in sorted(outcome.lost.items())},
+            "rejoined": {str(i): k for i, k in sorted(outcome.rejoined.items())},
             "relay": self.relay_stats,
             "log_dir": str(self.config.log_dir),
             "wall_s": time.monotonic() - self.started,
@@ -900,6 +967,13 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     )
     up.add_argument("--kill-at", type=int, metavar="STEP", help="SIGKILL agents at this step")
     up.add_argument("--kill-fraction", type=float, default=0.1)
+    up.add_argument(
+        "--freeze",
+        action="append",
+        metavar="ROBOT@S",
+        help="fault: ROBOT's vehicle stops moving at S s of its clock (lockstep: step S/T) but "
+        "stays armed; its agent finds it stuck and leaves (repeatable; docs/failures.md)",
+    )
     up.add_argument("--no-fault", action="store_true", help="ignore the scenario's [fault]")
     add_radio_arguments(up, realtime=True)
     up.add_argument("--direct", action="store_true", help="realtime: agents hear tx directly")
@@ -920,7 +994,11 @@ def add_arguments(up: argparse.ArgumentParser) -> None:
     up.add_argument("--step-timeout-s", type=float, default=5.0)
     up.add_argument("--stall-s", type=float, default=60.0)
     up.add_argument("--swarm", help="swarm id (default up<pid>)")
-    up.add_argument("--endpoint", help="router endpoint (default tls/127.0.0.1:<free port>)")
+    up.add_argument(
+        "--endpoint",
+        help="router endpoint (default tls/127.0.0.1:0: a port the router chooses, in the log "
+        "and in LOG_DIR/router-ready.json)",
+    )
     up.add_argument(
         "--insecure-plain-tcp",
         action="store_true",
@@ -1005,6 +1083,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     except LabError as exc:  # the machine refused a namespace, link or rule: nothing is left
         log(f"up: network lab: {exc}")
         return 2 if isinstance(exc, LabUnavailable) else 1
+    except _ChildFailed as exc:
+        log(f"up: {exc}")
+        return 1
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
@@ -1024,5 +1105,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             log(f"up: {line}")
     if outcome.lost:
         summary["lost"] = {str(i): why for i, why in sorted(outcome.lost.items())}
+    if outcome.rejoined:
+        summary["rejoined"] = {str(i): k for i, k in sorted(outcome.rejoined.items())}
     print(json.dumps(summary) if config.json_output else format_summary(summary))
     return 0 if result.success else 1

@@ -71,8 +71,9 @@ class Monitor:
         self.n = spec.n
         self.lockstep = spec.time_mode is TimeMode.LOCKSTEP
         self.alive: set[int] = set()
-        self.dead: set[int] = set()  #: lost or removed: out for good (mark_dead)
+        self.dead: set[int] = set()  #: lost or removed: out until revived (mark_dead)
         self.silent: set[int] = set()  #: liveliness token gone: out until it comes back
+        self.joined_at: dict[int, int] = {}  #: a robot back (restarted): expected from then
         self.truth_at: dict[int, dict[int, Point]] = defaultdict(dict)  #: lockstep
         self.truth_latest: dict[int, tuple[int, Point]] = {}
         self.telemetry_at: dict[int, dict[int, Telemetry]] = defaultdict(dict)  #: lockstep
@@ -122,6 +123,14 @@ class Monitor:
         self.dead.update(robots)
         self.alive.difference_update(robots)
 
+    def revive(self, robot: int, from_step: int) -> None:
+        """A lost robot back (its agent restarted): a member again, expected in the rows of
+        ``from_step`` on (lockstep: the step after its first, whose truth it has)."""
+        self.dead.discard(robot)
+        self.silent.discard(robot)
+        self.alive.add(robot)
+        self.joined_at[robot] = from_step
+
     def on_truth(self, payload: bytes) -> None:
         try:
             stamp, items = decode_truth(payload)
@@ -158,8 +167,11 @@ class Monitor:
 
     # -- rows
 
-    def expected(self) -> set[int]:
-        return set(range(self.n)) - self.dead - self.silent
+    def expected(self, step: int | None = None) -> set[int]:
+        """Who a row waits for (of ``step``; None: the next one)."""
+        k = self.next_step if step is None else step
+        out = set(range(self.n)) - self.dead - self.silent
+        return {i for i in out if self.joined_at.get(i, 0) <= k}
 
     def poll(self, now_s: float) -> list[Row]:
         """The rows that became computable."""
@@ -169,9 +181,9 @@ class Monitor:
                 k = self.next_step
                 tele = self.telemetry_at.get(k, {})
                 truth = self.truth_at.get(k, {})
-                expected = self.expected()
-                members = [i for i in sorted(tele) if i in truth and i in expected]
-                waiting = expected - set(members)
+                out = self.dead | self.silent
+                members = [i for i in sorted(tele) if i in truth and i not in out]
+                waiting = self.expected(k) - set(members)
                 late = k in self.first_seen_s and now_s - self.first_seen_s[k] > self.row_deadline_s
                 if (not members and self._lost_whole(k, now_s)) or (
                     waiting and late and self._reported_later(waiting, k)

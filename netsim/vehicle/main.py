@@ -23,11 +23,12 @@ from agent.mavlink.codec import finite
 from agent.mavlink.signing import SigningError, load_key
 from agent.net import topics
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
+from agent.runtime.process import report_ready, supervised
 from netsim.vehicle.autopilot import add_autopilot_arguments, autopilot_options_from_args
 from netsim.vehicle.config import TimeMode, VehiclesConfig
 from netsim.vehicle.emulator import Log, Publish, VehicleEmulator
 
-__all__ = ["UsageError", "add_arguments", "config_from_args", "main", "run"]
+__all__ = ["UsageError", "add_arguments", "config_from_args", "main", "parse_freeze", "run"]
 
 _log = logging.getLogger(__name__)
 
@@ -87,6 +88,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--netns",
         metavar="NS,NS,...",
         help="network lab: bind vehicle i's socket inside namespace NS_i (one per vehicle here)",
+    )
+    g.add_argument(
+        "--ready-file",
+        type=Path,
+        metavar="FILE",
+        help='once the sockets are bound, write {"ports": [...]} here (with --base-port 0: '
+        "the ports the kernel chose)",
+    )
+    g.add_argument(
+        "--freeze",
+        action="append",
+        metavar="I@S",
+        help="fault: vehicle I stops moving at S seconds of its clock (lockstep k*T, realtime "
+        "since this process started) but stays armed, in offboard and reporting (repeatable)",
     )
     add_autopilot_arguments(parser)
     add_zenoh_args(parser)
@@ -150,6 +165,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             signing_keys = tuple(load_key(f) for f in files)
         except SigningError as exc:
             raise UsageError(str(exc)) from None
+    freeze = tuple(parse_freeze(text) for text in args.freeze or ())
     period_ms = args.period_s * 1000.0
     if (
         not (math.isfinite(period_ms) and period_ms >= 1)
@@ -175,9 +191,22 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             signing_keys=signing_keys,
             autopilot=autopilot_options_from_args(args),
             netns=tuple(args.netns.split(",")) if args.netns else None,
+            freeze=freeze,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+
+
+def parse_freeze(text: str) -> tuple[int, int]:
+    """``--freeze I@S`` as (vehicle index, ms)."""
+    index, _, at = text.partition("@")
+    try:
+        i, at_s = int(index), float(at)
+    except ValueError:
+        raise UsageError(f"--freeze {text!r}: expected VEHICLE@SECONDS, e.g. 3@20") from None
+    if i < 0 or not (at_s >= 0 and math.isfinite(at_s)):
+        raise UsageError(f"--freeze {text!r}: a vehicle index >= 0 and seconds >= 0")
+    return i, round(at_s * 1000.0)
 
 
 class _Shutdown(Exception):
@@ -202,12 +231,13 @@ def _zenoh_put(put: Callable[[bytes], object], what: str, say: Log) -> Publish:
     return publish
 
 
-def run(config: VehiclesConfig, log: Log | None = None) -> int:
+def run(config: VehiclesConfig, log: Log | None = None, ready_file: Path | None = None) -> int:
     """Run the vehicles until SIGINT/SIGTERM (must be called from the main thread).
 
     Returns the exit code: 0 after a clean stop, 2 when a socket cannot be bound (a port is
     taken).  Logs one ``ready`` line, with the ports, once the sockets are bound and Zenoh is
-    connected, and the counters on exit."""
+    connected, and the counters on exit.  ``ready_file``: the bound ports are written there
+    as soon as the sockets are bound (agent.runtime.process.report_ready)."""
     say = log or _log.info
     try:
         emulator = VehicleEmulator(config, log=say)
@@ -226,6 +256,8 @@ def run(config: VehiclesConfig, log: Log | None = None) -> int:
     session = None
     tokens = []
     try:
+        if ready_file is not None:
+            report_ready(ready_file, {"ports": emulator.ports})
         if config.zenoh is not None:
             import zenoh  # here, so that --no-zenoh never needs a router
 
@@ -284,6 +316,7 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``swarm vehicles``: parse flags, run, return the exit code (2 on bad input)."""
+    supervised()  # first: die with swarm up, at its niceness
     parser = _Parser(prog="swarm vehicles", description=__doc__.splitlines()[0])
     add_arguments(parser)
     logging.basicConfig(
@@ -295,7 +328,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         sys.stderr.write(f"swarm vehicles: {exc}\n")
         return 2
-    return run(config)
+    return run(config, ready_file=args.ready_file)
 
 
 if __name__ == "__main__":
