@@ -14,9 +14,12 @@ class Counters:
     rx_malformed: int = 0  #: rx batches / tx messages that did not decode
     rx_spoofed: int = 0  #: direct mode: a tx whose key names another sender than the payload
     rx_foreign: int = 0  #: messages of robots outside the mission
+    #: messages that moved farther than possible since their sender's last (plausibility)
+    rx_implausible: int = 0
     rx_stale: int = 0  #: lockstep: batches for a step already computed
     clock_malformed: int = 0
     clock_stale: int = 0
+    clock_jump: int = 0  #: lockstep: ticks ahead of the next step, refused until confirmed
     mission_malformed: int = 0
     mission_rejected: int = 0  #: valid, but not for this swarm / robot, or a second mission
     cmd_malformed: int = 0

@@ -15,6 +15,7 @@ from typing import Protocol
 from agent.codec.wire import WireError, decode_batch, decode_message_plan
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
+from agent.core.plausibility import Screen
 from agent.net import topics
 from agent.net.counters import Counters
 from agent.net.events import Event
@@ -82,6 +83,25 @@ class DirectInbox:
             counters.rx_spoofed += 1
             return None
         return Heard(None, (message,), _sent_times(event.attachment, 1), (plan,) if plan else ())
+
+
+def screened(heard: Heard, n: int, screen: Screen, counters: Counters) -> Heard:
+    """``heard`` without the messages of robots outside the mission's ``n`` (counted
+    ``rx_foreign``) and those that move farther than possible since their sender's last
+    (``rx_implausible``, :mod:`agent.core.plausibility`), with their send times and plans."""
+    keep = []
+    for m in heard.messages:
+        foreign = m.sender >= n
+        ok = not foreign and screen.admits(m)
+        counters.rx_foreign += foreign
+        counters.rx_implausible += not (foreign or ok)
+        keep.append(ok)
+    if all(keep):
+        return heard
+    sent = tuple(t for t, k in zip(heard.sent_ns, keep, strict=False) if k)
+    plans = tuple(p for p, k in zip(heard.plans, keep, strict=False) if k)
+    messages = tuple(m for m, k in zip(heard.messages, keep, strict=True) if k)
+    return Heard(heard.step, messages, sent if heard.sent_ns else (), plans if heard.plans else ())
 
 
 INBOX_SOURCES: dict[InboxMode, Callable[[], InboxSource]] = {

@@ -52,6 +52,7 @@ from agent.core.controller import (
 )
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
+from agent.core.plausibility import Screen, reach
 from agent.core.safety import (
     DEFAULT_MARGIN_R,
     DEFAULT_MAX_STEP_R,
@@ -65,7 +66,7 @@ from agent.core.units import from_ned_m, to_ned_m
 from agent.net import topics
 from agent.net.counters import Counters
 from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
-from agent.net.inbox import INBOX_SOURCES, Heard, InboxMode
+from agent.net.inbox import INBOX_SOURCES, InboxMode, screened
 from agent.net.topics import AgentAck, decode_command, encode_agent_ack
 from agent.net.zenoh_config import ZenohOptions
 from agent.runtime.clock import Clock
@@ -201,6 +202,8 @@ class AgentRuntime:
         self.spec: MissionSpec | None = None
         self.mission_bytes: bytes | None = None
         self.state: RobotState | None = None
+        #: neighbours' messages that move farther than possible are dropped (plausibility)
+        self.screen: Screen | None = None
         #: age-aware neighbours: what the core remembers of them (``StepOutput.memory``)
         self.memory: tuple[RobotMessage, ...] = ()
         self.pacer: LockstepPacer | RealtimePacer | None = None
@@ -289,6 +292,9 @@ class AgentRuntime:
         self.mission_bytes = event.payload
         self._safety_limits(spec)
         self.state = initial_state(self.config.robot, spec.mission)
+        mission = spec.mission
+        self.screen = Screen(reach(mission.params, mission.trajectory,
+                                   mission.method is Method.PROPOSED))  # fmt: skip
         plan = Plan(spec.revision, spec.mission.trajectory)
         # a flooded plan is passed on as long as a flooded n, d, e entry lives: more hops
         # than the swarm's diameter (agent.core.params.auto_flood_max_age)
@@ -401,16 +407,12 @@ class AgentRuntime:
                 self.pacer.on_tick(tick, now_s, self.counters)
         elif kind == "heard":
             heard = self.inbox_source.decode(event, self.config.robot, self.counters)
-            if heard is None or self.spec is None or self.pacer is None:
+            if heard is None or self.spec is None or self.pacer is None or self.screen is None:
                 return
+            heard = screened(heard, self.spec.n, self.screen, self.counters)
             for message, plan in zip(heard.messages, heard.plans, strict=False):
                 if plan is not None:
                     self._on_plan(plan, f"heard from {message.sender}")
-            n = self.spec.n
-            kept = tuple(m for m in heard.messages if m.sender < n)
-            self.counters.rx_foreign += len(heard.messages) - len(kept)
-            if len(kept) != len(heard.messages):
-                heard = Heard(heard.step, kept)
             got_ns = event.received_ns  # when Zenoh handed it over, not when the loop got to it
             self._latencies_ms.extend((got_ns - t) / 1e6 for t in heard.sent_ns)
             self.pacer.on_heard(heard, now_s, self.counters)

@@ -72,6 +72,8 @@ class LockstepPacer:
         self.tick: Tick | None = None
         self.tick_deadline_s = 0.0
         self.last_step = -1
+        self.ticked = False  #: a tick was taken (the first one may start anywhere: a late joiner)
+        self._jumped = -2  #: the last tick refused as a jump, which its successor confirms
         self._started = False
 
     def started(self) -> bool:
@@ -87,6 +89,16 @@ class LockstepPacer:
         if tick.step <= self.last_step or (self.tick is not None and tick.step <= self.tick.step):
             counters.clock_stale += 1
             return
+        heard = self.last_step if self.tick is None else self.tick.step
+        if self.ticked and tick.step > heard + 1 and tick.step != self._jumped + 1:
+            # The clock publishes every step, reliably (BLOCK), on one link: a gap means
+            # lost ticks (a reconnection) or a forged or faulty one.  A jump is taken only
+            # once its successor confirms it; one stray tick (step + 1000) cannot pull the
+            # robot ahead of the swarm, after which every genuine tick would be stale.
+            self._jumped = tick.step
+            counters.clock_jump += 1
+            return
+        self.ticked = True
         if self.tick is not None:  # a tick came before the previous one could be served
             counters.skipped_steps += tick.step - self.tick.step
         self.tick = tick

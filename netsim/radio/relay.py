@@ -169,7 +169,10 @@ class Relay:
         self.first_forward_s: float | None = None  #: monotonic time of the first forwarding
         # lockstep
         self.step = -1  #: the step whose tx are being collected
-        self.txs: dict[int, dict[int, _Pending]] = defaultdict(dict)
+        #: lockstep: every tx of each sender for each step, forwarded together as the air would
+        #: (the receivers judge them, agent.core.plausibility); step -1's announcements,
+        #: repeated until tick 0, replace each other
+        self.txs: dict[int, dict[int, list[_Pending]]] = defaultdict(dict)
         self.delayed: dict[int, dict[int, list[_Pending]]] = defaultdict(lambda: defaultdict(list))
         self.step_started_s = 0.0
         self.clock: Clock | None = None
@@ -284,7 +287,10 @@ class Relay:
             if message.step < self.step:
                 self.counts["stale_tx"] += 1
                 return
-            self.txs[message.step][message.sender] = _Pending(payload, sent_ns)
+            sent = self.txs[message.step].setdefault(message.sender, [])
+            if message.step < 0:
+                sent.clear()
+            sent.append(_Pending(payload, sent_ns))
         else:
             self._forward_realtime(message.sender, payload, sent_ns, now_s)
 
@@ -396,7 +402,7 @@ class Relay:
             self.late_total[i] += 1
         receivers = sorted(i for i in self.alive if self._has_truth(i))
         for j, i, delay in self._gate(included, receivers, s + 1):
-            self.delayed[s + int(delay)][i].append(have[j])
+            self.delayed[s + int(delay)][i].extend(have[j])
         due = self.delayed.pop(s, {})
         out = []
         for i in receivers:

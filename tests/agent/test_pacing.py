@@ -103,6 +103,8 @@ def test_lockstep_never_steps_without_any_position_even_past_the_deadline() -> N
 def test_lockstep_counts_skipped_and_stale_ticks() -> None:
     pacer, vehicle, counters = _lockstep()
     pacer.on_tick(Tick(1), 10.0, counters)
+    pacer.on_tick(Tick(2), 10.5, counters)
+    pacer.on_tick(Tick(3), 10.75, counters)
     pacer.on_tick(Tick(4), 11.0, counters)  # ticks 1..3 never served: 3 skipped
     assert (counters.skipped_steps, pacer.tick, pacer.tick_deadline_s) == (3, Tick(4), 16.0)
     pacer.on_tick(Tick(4), 11.0, counters)  # a repeat
@@ -236,3 +238,21 @@ def test_realtime_time_boot_ms_counts_from_the_pacer_and_wraps() -> None:
     assert pacer.time_boot_ms(1000.0) == 0 and pacer.time_boot_ms(1001.5) == 1500
     assert pacer.time_boot_ms(1000.0 + 1 + 2**-10) == 1000  # 1000.98 ms: whole ms, truncated
     assert pacer.time_boot_ms(1000.0 + 4_294_968.0) == 4_294_968_000 - UINT32  # 704
+
+
+def test_lockstep_refuses_a_tick_that_jumps_until_its_successor_confirms_it() -> None:
+    pacer, vehicle, counters = _lockstep()
+    pacer.on_tick(Tick(7), 10.0, counters)  # the first tick may start anywhere (a late joiner)
+    vehicle.pos = (1.0, 2.0, 700)
+    pacer.on_heard(Heard(6, ()), 10.0, counters)
+    plan = pacer.due(10.0, initial_state(0, corridor_spec().mission), vehicle)
+    assert plan is not None and plan.step == 7
+    pacer.taken(plan, counters)
+    pacer.on_tick(Tick(1007), 10.5, counters)  # a forged step + 1000: refused
+    pacer.on_tick(Tick(9), 10.5, counters)  # a jump of one: refused too (ticks are reliable)
+    assert (counters.clock_jump, pacer.tick) == (2, None)
+    pacer.on_tick(Tick(8), 11.0, counters)  # the genuine next one is taken
+    assert (counters.clock_jump, counters.clock_stale, pacer.tick) == (2, 0, Tick(8))
+    pacer.on_tick(Tick(20), 11.5, counters)  # ticks lost in a reconnection: 20, then 21
+    pacer.on_tick(Tick(21), 12.0, counters)  # confirms it
+    assert (counters.clock_jump, counters.skipped_steps, pacer.tick) == (3, 13, Tick(21))
