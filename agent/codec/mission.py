@@ -71,6 +71,10 @@ class MissionSpec:
     scale_m: float  #: metres of one normalised unit
     constant_eta: float | None = None  #: baselines: the operator's region speed (eq. 4 eta)
     revision: int = 0  #: of the waypoint list (agent.core.plan): every edit makes a new one
+    #: the mission server's Ed25519 public key (32 bytes), which seals every revision it
+    #: publishes (agent.codec.plan_seal); b"": no revision can be sealed
+    plan_key: bytes = b""
+    plan_seal: bytes = b""  #: its seal of this revision (64 bytes), b"" unsealed
 
     def __post_init__(self) -> None:
         if not SWARM_ID.fullmatch(self.swarm):
@@ -85,6 +89,10 @@ class MissionSpec:
             raise MissionError(f"constant_eta: must be in (0, 1], got {self.constant_eta!r}")
         if not 0 <= self.revision <= MAX_REVISION:
             raise MissionError(f"revision: must be in 0..{MAX_REVISION}, got {self.revision!r}")
+        for field_name, length in (("plan_key", 32), ("plan_seal", 64)):
+            got = len(getattr(self, field_name))
+            if got not in (0, length):
+                raise MissionError(f"{field_name}: must be {length} bytes, got {got}")
         try:  # the bounds every process of the swarm agrees on (agent.core.limits)
             limits.check_robots(self.n, "params.n")
             size = limits.check_trajectory(self.mission.trajectory, "waypoints")
@@ -104,17 +112,22 @@ class MissionSpec:
         return max(1, round(self.period_s * 1000.0))
 
 
-def with_plan(spec: MissionSpec, revision: int, trajectory: Trajectory) -> MissionSpec:
-    """The same mission with another revision of its waypoint list."""
+def with_plan(
+    spec: MissionSpec, revision: int, trajectory: Trajectory, seal: bytes = b""
+) -> MissionSpec:
+    """The same mission with another revision of its waypoint list (and its seal)."""
     mission = replace(spec.mission, trajectory=trajectory)
-    return replace(spec, mission=mission, revision=revision)
+    return replace(spec, mission=mission, revision=revision, plan_seal=seal)
 
 
 def same_but_plan(a: MissionSpec, b: MissionSpec) -> bool:
-    """Whether two missions differ at most in their waypoints and revision."""
+    """Whether two missions differ at most in their waypoints, revision and its seal (and
+    the key of the server that sealed it: a process that made the mission itself, as
+    ``swarm up``'s monitor, compares it with the server's)."""
     da, db = mission_to_dict(a), mission_to_dict(b)
     for d in (da, db):
-        del d["waypoints"], d["revision"]
+        for key in ("waypoints", "revision", "plan_key", "plan_seal"):
+            d.pop(key, None)
     return da == db
 
 
@@ -138,6 +151,8 @@ def mission_to_dict(spec: MissionSpec) -> dict[str, Any]:
         "params": {name: getattr(m.params, name) for name in _PARAM_FIELDS},
         "revision": spec.revision,
         "waypoints": waypoints_to_list(m.trajectory),
+        **({"plan_key": spec.plan_key.hex()} if spec.plan_key else {}),
+        **({"plan_seal": spec.plan_seal.hex()} if spec.plan_seal else {}),
     }
 
 
@@ -151,6 +166,12 @@ def waypoints_to_list(trajectory: Trajectory) -> list[dict[str, Any]]:
         }
         for p in trajectory.waypoints
     ]
+
+
+def waypoints_json(trajectory: Trajectory) -> bytes:
+    """The waypoints as compact UTF-8 JSON: what a flooded plan carries and its seal signs."""
+    text = json.dumps(waypoints_to_list(trajectory), allow_nan=False, separators=(",", ":"))
+    return text.encode()
 
 
 def encode_mission(spec: MissionSpec) -> bytes:
@@ -281,6 +302,11 @@ def mission_from_dict(data: Any) -> MissionSpec:
     if isinstance(data, dict) and "revision" in data:  # optional: absent is revision 0
         data = dict(data)
         revision = _integer(data.pop("revision"), "revision")
+    sealing = {}
+    for name in ("plan_key", "plan_seal"):  # optional: absent is none
+        if isinstance(data, dict) and name in data:
+            data = dict(data)
+            sealing[name] = _hex(data.pop(name), name)
     if isinstance(data, dict) and data.get("format") != FORMAT:
         raise _fail("format", f"must be {FORMAT!r}")
     if isinstance(data, dict) and data.get("version") != VERSION:
@@ -311,7 +337,17 @@ def mission_from_dict(data: Any) -> MissionSpec:
         scale_m=_number(t["scale_m"], "scale_m"),
         constant_eta=constant_eta,
         revision=revision,
+        **sealing,
     )
+
+
+def _hex(value: Any, where: str) -> bytes:
+    if not isinstance(value, str):
+        raise _fail(where, "must be a hex string")
+    try:
+        return bytes.fromhex(value)
+    except ValueError:
+        raise _fail(where, "must be a hex string") from None
 
 
 def decode_mission(payload: bytes) -> MissionSpec:

@@ -10,9 +10,11 @@ u16``, all little-endian (flags 0 unless said otherwise below):
   ``age_width`` bytes (2: u16, 4: u32; the all-ones value of the width is
   :data:`agent.core.consensus.UNKNOWN_AGE`), then ``flood_n x 3`` f64 flood values (n_j, d_j, e_j).
   Header flag bit 0 (:data:`FLAG_PLAN`): a waypoint plan flooded along (teleoperated
-  waypoints, :mod:`agent.core.plan`) follows: ``revision u32, length u32`` and ``length`` bytes of
-  UTF-8 JSON waypoints (:func:`agent.codec.mission.trajectory_from_list`).  Without a plan the
-  bytes are exactly those of a message without the extension.
+  waypoints, :mod:`agent.core.plan`) follows: ``revision u32, length u32, seal_length u8``,
+  ``length`` bytes of UTF-8 JSON waypoints (:func:`agent.codec.mission.trajectory_from_list`)
+  and ``seal_length`` (0 or 64) bytes of the mission server's seal
+  (:mod:`agent.codec.plan_seal`).  Without a plan the bytes are exactly those of a message
+  without the extension.
 * ``KIND_BATCH``: what the relay hands robot i for one step (``.../agent/<i>/rx``): ``step i64,
   count u32``, then ``count`` times ``length u32`` + a complete ``KIND_MESSAGE`` payload (with
   its own header), so the relay forwards the bytes it received untouched.
@@ -39,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.codec.mission import reject_constant, trajectory_from_list, waypoints_to_list
+from agent.codec.mission import reject_constant, trajectory_from_list, waypoints_json
 from agent.core.consensus import UNKNOWN_AGE, ConsensusState, FloodTable
 from agent.core.limits import MAX_ROBOTS  # a flood table, a batch: at most a mission's robots
 from agent.core.messages import RobotMessage
@@ -62,7 +64,8 @@ _BATCH = struct.Struct("<qI")
 _LENGTH = struct.Struct("<I")
 _TICK = struct.Struct("<qB")
 _F64 = struct.Struct("<d")
-_PLAN = struct.Struct("<II")
+_PLAN = struct.Struct("<IIB")
+_SEAL_SIZES = (0, 64)
 
 _AGE_DTYPES: dict[int, np.dtype[np.unsignedinteger]] = {2: np.dtype("<u2"), 4: np.dtype("<u4")}
 _AGE_UNKNOWN = {2: 0xFFFF, 4: 0xFFFF_FFFF}
@@ -204,31 +207,36 @@ def encode_message(message: RobotMessage, plan: Plan | None = None) -> bytes:
 
 
 def _encode_plan(plan: Plan) -> bytes:
-    text = json.dumps(
-        waypoints_to_list(plan.trajectory), allow_nan=False, separators=(",", ":")
-    ).encode()
-    return _PLAN.pack(_u32(plan.revision, "plan revision"), len(text)) + text
+    text = waypoints_json(plan.trajectory)
+    if len(plan.seal) not in _SEAL_SIZES:
+        raise WireError(f"plan seal: {len(plan.seal)} bytes, expected 0 or 64")
+    header = _PLAN.pack(_u32(plan.revision, "plan revision"), len(text), len(plan.seal))
+    return header + text + plan.seal
 
 
 def _decode_plan(view: memoryview) -> Plan:
     """The plan trailer occupying exactly ``view``."""
     if len(view) < _PLAN.size:
         raise WireError(f"truncated plan: {len(view)} bytes")
-    revision, length = _PLAN.unpack_from(view, 0)
-    if len(view) != _PLAN.size + length:
-        kind = "truncated" if len(view) < _PLAN.size + length else "oversized"
-        raise WireError(f"{kind} plan: {len(view)} bytes, expected {_PLAN.size + length}")
-    return _plan_of(revision, bytes(view[_PLAN.size :]))
+    revision, length, seal_length = _PLAN.unpack_from(view, 0)
+    if seal_length not in _SEAL_SIZES:
+        raise WireError(f"plan seal: {seal_length} bytes, expected 0 or 64")
+    expected = _PLAN.size + length + seal_length
+    if len(view) != expected:
+        kind = "truncated" if len(view) < expected else "oversized"
+        raise WireError(f"{kind} plan: {len(view)} bytes, expected {expected}")
+    end = _PLAN.size + length
+    return _plan_of(revision, bytes(view[_PLAN.size : end]), bytes(view[end:]))
 
 
 @functools.lru_cache(maxsize=16)
-def _plan_of(revision: int, text: bytes) -> Plan:
+def _plan_of(revision: int, text: bytes, seal: bytes) -> Plan:
     """The plan of a trailer's JSON.  Memoised: a flooded plan arrives in every neighbour's
     broadcast for many steps, and validating its waypoints costs milliseconds each time.
     (Plans are frozen; a failed decode raises again each time, as it is not cached.)"""
     try:
         data = json.loads(text.decode("utf-8"), parse_constant=reject_constant)
-        return Plan(revision, trajectory_from_list(data))
+        return Plan(revision, trajectory_from_list(data), seal)
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # MissionError included
         raise WireError(f"plan: {exc}") from exc
 

@@ -34,6 +34,9 @@ class Plan:
 
     revision: int
     trajectory: Trajectory
+    #: the mission server's signature of this revision (agent.codec.plan_seal), which lets a
+    #: robot tell a revision the server published from one a neighbour made up; b"": none
+    seal: bytes = b""
 
 
 class EditError(ValueError):

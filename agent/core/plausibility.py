@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from agent.core.controller import Method, Mission
 from agent.core.messages import RobotMessage
 from agent.core.params import Params
 from agent.core.region import Trajectory
@@ -77,6 +78,11 @@ class Screen:
 
     reach: Reach
     last: dict[int, RobotMessage] = field(default_factory=dict)
+
+    @classmethod
+    def for_mission(cls, mission: Mission) -> Screen:
+        """An empty screen with the bounds of ``mission``."""
+        return cls(reach(mission.params, mission.trajectory, mission.method is Method.PROPOSED))
 
     def admits(self, message: RobotMessage) -> bool:
         """Whether ``message`` is plausible; remembers it when it is the sender's newest."""

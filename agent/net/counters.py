@@ -22,6 +22,9 @@ class Counters:
     clock_jump: int = 0  #: lockstep: ticks ahead of the next step, refused until confirmed
     mission_malformed: int = 0
     mission_rejected: int = 0  #: valid, but not for this swarm / robot, or a second mission
+    #: waypoint revisions flooded by a neighbour, newer than the robot's, without the mission
+    #: server's seal (agent.codec.plan_seal): made up, not the server's
+    plan_unsealed: int = 0
     cmd_malformed: int = 0
     cmd_stale: int = 0  #: operator commands older than a newer one they would undo (replays)
     timeouts_rx: int = 0  #: lockstep: stepped without the rx batch (deadline)

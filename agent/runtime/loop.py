@@ -36,6 +36,7 @@ from agent.codec.mission import (
     same_but_plan,
     with_plan,
 )
+from agent.codec.plan_seal import sealed_by
 from agent.codec.telemetry import encode_status, encode_telemetry
 from agent.codec.wire import (
     WireError,
@@ -52,7 +53,7 @@ from agent.core.controller import (
 )
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
-from agent.core.plausibility import Screen, reach
+from agent.core.plausibility import Screen
 from agent.core.safety import (
     DEFAULT_MARGIN_R,
     DEFAULT_MAX_STEP_R,
@@ -273,7 +274,7 @@ class AgentRuntime:
             self.log(f"dropped a malformed mission: {exc}")
             return
         if self.spec is not None and self.orders is not None and same_but_plan(spec, self.spec):
-            self._on_plan(Plan(spec.revision, spec.mission.trajectory), event.kind)
+            self._on_plan(Plan(spec.revision, spec.mission.trajectory, spec.plan_seal), event.kind)
             return
         if self.spec is not None:
             if event.payload != self.mission_bytes:
@@ -292,10 +293,8 @@ class AgentRuntime:
         self.mission_bytes = event.payload
         self._safety_limits(spec)
         self.state = initial_state(self.config.robot, spec.mission)
-        mission = spec.mission
-        self.screen = Screen(reach(mission.params, mission.trajectory,
-                                   mission.method is Method.PROPOSED))  # fmt: skip
-        plan = Plan(spec.revision, spec.mission.trajectory)
+        self.screen = Screen.for_mission(spec.mission)
+        plan = Plan(spec.revision, spec.mission.trajectory, spec.plan_seal)
         # a flooded plan is passed on as long as a flooded n, d, e entry lives: more hops
         # than the swarm's diameter (agent.core.params.auto_flood_max_age)
         self.orders = Orders(self.config.robot, plan, spec.mission.params.flood_max_age)
@@ -334,6 +333,11 @@ class AgentRuntime:
         robot alone) or flooded by a neighbour ("heard from J"): merged by agent.core.plan's
         rule."""
         assert self.orders is not None and self.state is not None and self.spec is not None
+        flooded = source not in ("mission", "teleop")
+        if (flooded and plan.revision > self.orders.plan.revision
+                and not sealed_by(self.spec.plan_key, self.spec.swarm, plan)):  # fmt: skip
+            self.counters.plan_unsealed += 1  # not the server's: no revision past its own
+            return
         if plan.revision > self.orders.plan.revision:  # a candidate: within the bounds?
             try:
                 with_plan(self.spec, plan.revision, plan.trajectory)  # agent.core.limits
@@ -341,9 +345,9 @@ class AgentRuntime:
                 self.counters.mission_rejected += 1
                 return
         sigma = self.state.progress
-        adopted, ack = self.orders.on_plan(plan, sigma, source in ("mission", "teleop"))
+        adopted, ack = self.orders.on_plan(plan, sigma, not flooded)
         if adopted:
-            self.spec = with_plan(self.spec, plan.revision, plan.trajectory)
+            self.spec = with_plan(self.spec, plan.revision, plan.trajectory, plan.seal)
             self._safety_limits(self.spec)  # the geofence covers the new waypoints too
             if source != "mission":  # teleoperated or flooded: pass it on through the radio
                 self.orders.flood_from(self.state.step)

@@ -31,7 +31,7 @@ import math
 import queue
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,6 +48,7 @@ from agent.codec.mission import (
     waypoints_to_list,
     with_plan,
 )
+from agent.codec.plan_seal import PlanSigner
 from agent.core.controller import Method
 from agent.core.plan import EditError, Plan, append, clear_after, current_waypoint, replace_after
 from agent.core.region import Pose
@@ -98,6 +99,11 @@ class MissionServer:
 
     def __post_init__(self) -> None:
         self._requests: queue.SimpleQueue[zenoh.Query] = queue.SimpleQueue()
+        #: seals every revision this server publishes (agent.codec.plan_seal): robots adopt a
+        #: revision flooded by a neighbour only with this seal, so none past the server's
+        self._signer = PlanSigner()
+        if self.spec is not None:
+            self.spec = self._sealed(self.spec)
         self._bytes = b"" if self.spec is None else encode_mission(self.spec)
         #: the commands in force (start, and pause or abort), attached to the mission's
         #: queryable replies so a robot that joins late or restarts takes them in too
@@ -226,14 +232,22 @@ class MissionServer:
             "alive": sorted(self.alive),
             "last_command": self.last_command,
             "teleop_targets": self.last_targets,
-            "mission": mission_to_dict(self.spec),
+            # the operator's view: the mission as a file holds it (a reload is sealed anew)
+            "mission": mission_to_dict(replace(self.spec, plan_key=b"", plan_seal=b"")),
         }
 
     def _get(self, request: dict[str, Any]) -> dict[str, Any]:
         return self._describe()
 
+    def _sealed(self, spec: MissionSpec) -> MissionSpec:
+        """``spec`` with this server's key and its seal of the revision."""
+        plan = Plan(spec.revision, spec.mission.trajectory)
+        seal = self._signer.seal(spec.swarm, plan)
+        return replace(spec, plan_key=self._signer.public_key, plan_seal=seal)
+
     def _publish(self, spec: MissionSpec, targets: list[int] | None) -> None:
         """Make ``spec`` the authoritative mission and send it (to all, or to ``targets``)."""
+        spec = self._sealed(spec)
         self.spec = spec
         self._bytes = encode_mission(spec)
         self.last_targets = targets

@@ -50,6 +50,7 @@ from agent.codec.mission import (
 )
 from agent.codec.truth import decode_truth
 from agent.codec.wire import WireError, decode_message, encode_batch
+from agent.core.plausibility import Screen
 from agent.core.units import from_ned_m
 from agent.net import topics
 from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
@@ -137,6 +138,9 @@ class Publish:
 class _Pending:
     payload: bytes
     sent_ns: int
+    #: within what its sender could have moved (agent.core.plausibility): only such a tx
+    #: stands for the robot's broadcast of its step, the one the relay waits for
+    plausible: bool = True
 
 
 class Relay:
@@ -163,7 +167,8 @@ class Relay:
         self.dropped_partition = np.zeros((0, 0), dtype=np.int64)
         self.malformed: dict[str, int] = defaultdict(int)
         self.late_total: dict[int, int] = defaultdict(int)
-        self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0}
+        self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0,
+                       "implausible_tx": 0}
         self.last_report: dict[str, Any] = {}
         self.stopped = False
         self.first_forward_s: float | None = None  #: monotonic time of the first forwarding
@@ -176,6 +181,7 @@ class Relay:
         self.delayed: dict[int, dict[int, list[_Pending]]] = defaultdict(lambda: defaultdict(list))
         self.step_started_s = 0.0
         self.clock: Clock | None = None
+        self.screen: Screen | None = None  #: lockstep: which tx stands for a robot's step
         # realtime
         self.outbox: list[tuple[float, int, int, bytes, int]] = []  #: heap (due, seq, i, ...)
         self._seq = 0
@@ -209,6 +215,7 @@ class Relay:
         self.spec = spec
         self.mission_bytes = payload
         self.step_started_s = now_s
+        self.screen = Screen.for_mission(spec.mission)
         n = spec.n
         self.truth_stamp = np.full(n, -1, dtype=np.int64)
         self.pos = np.full((n, 2), np.nan)
@@ -287,10 +294,15 @@ class Relay:
             if message.step < self.step:
                 self.counts["stale_tx"] += 1
                 return
+            # a compromised robot's forged tx (its own key) must not stand in for its genuine
+            # one: the step would go out without it, and the run would not be the same
+            assert self.screen is not None
+            plausible = self.screen.admits(message)
+            self.counts["implausible_tx"] += not plausible
             sent = self.txs[message.step].setdefault(message.sender, [])
             if message.step < 0:
                 sent.clear()
-            sent.append(_Pending(payload, sent_ns))
+            sent.append(_Pending(payload, sent_ns, plausible))
         else:
             self._forward_realtime(message.sender, payload, sent_ns, now_s)
 
@@ -380,7 +392,9 @@ class Relay:
         waiting = sorted(
             i
             for i in awaited
-            if i not in self.alive or i not in have or self.truth_stamp[i] < s + 1
+            if i not in self.alive
+            or not any(p.plausible for p in have.get(i, ()))
+            or self.truth_stamp[i] < s + 1
         )
         deadline = self.config.start_deadline_s if s < 0 else self.config.step_deadline_s
         timed_out = now_s - self.step_started_s >= deadline

@@ -18,11 +18,14 @@ from agent.codec.mission import (
     waypoints_to_list,
     with_plan,
 )
+from agent.codec.plan_seal import PlanSigner
 from agent.codec.wire import (
     Tick,
     decode_message,
     decode_message_plan,
+    encode_batch,
     encode_batch_messages,
+    encode_message,
     encode_tick,
 )
 from agent.core import controller
@@ -173,6 +176,33 @@ def test_a_revision_of_the_running_mission_updates_the_plan_and_is_acknowledged(
     assert robot.rt.pacer is pacer
     assert robot.acks() == [AgentAck(ROBOT, 1)]
     assert robot.rt.counters == Counters()
+
+
+def test_a_flooded_revision_is_adopted_only_with_the_mission_servers_seal() -> None:
+    """agent.codec.plan_seal: a neighbour (robot 3, compromised) floods revision 2^32 - 1,
+    unsealed or sealed by another key: refused and counted, not acknowledged; the server's
+    own revisions, flooded or sent, are adopted and acknowledged as before."""
+    server, other = PlanSigner(), PlanSigner()
+    spec = replace(corridor_spec(), plan_key=server.public_key)
+    robot = Robot()
+    robot.mission(spec)
+    traj = spec.mission.trajectory
+
+    def flood(plan: Plan) -> None:
+        payload = encode_batch(-1, [encode_message(_neighbour(0, -0.25), plan)])
+        robot.event("heard", topics.rx(S, ROBOT), payload)
+
+    forged = append(Plan(2**32 - 2, traj), traj.waypoints[-1])
+    flood(forged)
+    flood(replace(forged, seal=other.seal(S, forged)))
+    assert (robot.rt.spec.revision, robot.rt.counters.plan_unsealed, robot.acks()) == (0, 2, [])
+    one = append(Plan(0, traj), traj.waypoints[-1])
+    flood(replace(one, seal=server.seal(S, one)))  # the server's, from a neighbour
+    assert robot.rt.spec.revision == 1 and robot.acks() == [AgentAck(ROBOT, 1)]
+    two = append(one, traj.waypoints[-2])
+    robot.mission(with_plan(spec, 2, two.trajectory, server.seal(S, two)))  # sent to all
+    assert robot.rt.spec.revision == 2 and robot.acks()[1:] == [AgentAck(ROBOT, 2)]
+    assert robot.rt.counters.plan_unsealed == 2
 
 
 def test_a_lockstep_step_publishes_one_tx_and_sends_one_target() -> None:

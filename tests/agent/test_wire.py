@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import struct
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -263,3 +264,18 @@ def test_bad_plans_are_rejected(cut, match: str) -> None:
     carried = encode_message(robot_message(), _corridor_plan())
     with pytest.raises(WireError, match=match):
         decode_message_plan(cut(carried))
+
+
+def test_a_plans_seal_rides_along_and_only_0_or_64_bytes_decode() -> None:
+    sealed = replace(_corridor_plan(), seal=bytes(range(64)))
+    carried = encode_message(robot_message(), sealed)
+    got = decode_message_plan(carried)[1]
+    assert got is not None and got.seal == bytes(range(64))
+    unsealed = encode_message(robot_message(), _corridor_plan())
+    assert len(carried) == len(unsealed) + 64
+    with pytest.raises(WireError, match="plan seal: 63 bytes"):
+        encode_message(robot_message(), replace(sealed, seal=bytes(63)))
+    header = len(encode_message(robot_message())) + 8  # revision u32, length u32: seal_length
+    bad = carried[:header] + b"\x3f" + carried[header + 1 :]
+    with pytest.raises(WireError, match="plan seal: 63 bytes, expected 0 or 64"):
+        decode_message_plan(bad)

@@ -34,6 +34,9 @@ def test_lockstep_processes_reproduce_the_simulator(tmp_path: Path, fault: bool)
     for counters in report["agent_counters"].values():
         assert counters["timeouts_rx"] == counters["timeouts_position"] == 0
         assert counters["rx_malformed"] == 0
+        # plausibility and the tick-jump check never fire on a genuine run (docs/security.md)
+        assert counters["rx_implausible"] == counters["clock_jump"] == 0
+    assert report["relay"]["implausible_tx"] == 0
     # and every robot flew a vehicle it had armed and switched to offboard itself (--arm)
     for robot, status in report["agent_status"].items():
         if int(robot) not in removed:

@@ -15,6 +15,7 @@ import socket
 import subprocess
 import threading
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,9 @@ import pytest
 import zenoh
 from harness import ROOT, Procs, client, free_tcp_port, swarm, wait_for
 
-from agent.codec.wire import Tick, encode_tick
+from agent.codec.wire import Tick, decode_message, encode_message, encode_tick
+from agent.core.messages import RobotMessage
+from agent.core.plausibility import reach
 from agent.net import topics
 from agent.net.access import access_control, roles
 from agent.net.zenoh_config import TlsFiles, ZenohOptions, open_session
@@ -209,34 +212,68 @@ def _simulated(n: int, max_steps: int, scale_m: float) -> tuple[dict, np.ndarray
     return result.summary(), np.array(result.positions)
 
 
+def _forgeries(genuine: RobotMessage, last_step: int, n: int) -> list[RobotMessage]:
+    """Robot 3's broadcasts of the steps after ``genuine`` up to ``last_step``, forged on
+    its own key: one progress beyond the farthest it could have got (``progress + 1``), and
+    one teleported.  Future steps: the relay holds them until their step is forwarded."""
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+    bound = reach(sc.mission_params(n=n), sc.trajectory, True)
+    assert bound.progress is not None
+    forged = []
+    for step in range(genuine.step + 2, last_step + 1):
+        ahead = step - genuine.step
+        if step % 2:
+            x, y = genuine.position
+            forged.append(replace(genuine, step=step, position=(x + 40.0, y - 40.0)))
+        else:
+            progress = genuine.progress + ahead * bound.progress + 1.0
+            forged.append(replace(genuine, step=step, progress=progress))
+    return forged
+
+
 def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
     procs: Procs, keystore: Keystore, tmp_path: Path
 ) -> None:
     """``swarm up`` (secure by default) with the test's keystore; once step 3 is ticked, a
     client holding robot 3's identity forges every command, a mission, other robots' and
-    services' keys, a clock jump and an operator abort.  Refused at the router: the run
-    ends exactly as the simulator's (positions bit for bit)."""
+    services' keys, a clock jump and an operator abort: refused at the router.  On its own
+    key it broadcasts progress + 1 and a teleported position for the coming steps, which
+    its neighbours drop and count; a faulty clock (the relay's identity) ticks step + 1000,
+    which every agent refuses and counts.  The run ends exactly as the simulator's
+    (positions bit for bit)."""
     n, steps, scale_m = 4, 12, 211.5
     port = free_tcp_port()
     endpoint = f"tls/127.0.0.1:{port}"
     out = tmp_path / "positions.npy"
+    report_path = tmp_path / "report.json"
     up = procs.start(
         "up",
         swarm("up", "corridor", "-n", str(n), "--no-fault", "--max-steps", str(steps),
               "--scale-m", repr(scale_m), "--swarm", S, "--keystore", str(keystore.root),
               "--endpoint", endpoint, "--json", "--positions-out", str(out),
-              "--log-dir", str(tmp_path / "logs")),
+              "--log-dir", str(tmp_path / "logs"), "--report", str(report_path)),
     )  # fmt: skip
     ticks: list[int] = []
+    robot3: list[RobotMessage] = []  # its genuine broadcasts, as the recorder hears them
     options = ZenohOptions("client", (endpoint,), tls=identity(keystore, "robot3"))
     attacker = open_session(options, lambda _t: None, give_up_s=60.0)
+    ear = open_session(replace(options, tls=identity(keystore, "recorder")), lambda _t: None)
+    clock = open_session(replace(options, tls=identity(keystore, "relay")), lambda _t: None)
     try:
         from agent.codec.wire import decode_tick
 
         sub = attacker.declare_subscriber(
             topics.clock(S), lambda s: ticks.append(decode_tick(s.payload.to_bytes()).step)
         )
+        heard = ear.declare_subscriber(
+            topics.tx(S, 3), lambda s: robot3.append(decode_message(s.payload.to_bytes()))
+        )
         wait_for(lambda: any(k >= 3 for k in ticks), 120, "step 3 of the mission", poll_s=0.05)
+        wait_for(lambda: any(m.step >= 2 for m in robot3), 60, "robot 3's broadcast of step 2")
+        for forged in _forgeries(max(robot3, key=lambda m: m.step), steps - 2, n):
+            attacker.put(topics.tx(S, 3), encode_message(forged))
+        clock.put(topics.clock(S), encode_tick(Tick(max(ticks) + 1000)))
+        heard.undeclare()
         stop = topics.encode_command(topics.Command("stop", "forged"))
         for name in ("abort", "pause", "stop"):
             attacker.put(topics.cmd(S, name), stop.replace(b'"stop"', f'"{name}"'.encode()))
@@ -250,6 +287,8 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
         sub.undeclare()
     finally:
         attacker.close()
+        ear.close()
+        clock.close()
     code = procs.exit_code(up, 240)
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     expected, positions = _simulated(n, steps, scale_m)
@@ -257,6 +296,11 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
     assert code == (0 if expected["success"] else 1), procs.log("up")
     assert np.array_equal(np.load(out), positions, equal_nan=True)
     assert "TLS + access control" in procs.log("up")
+    report = json.loads(report_path.read_text())
+    counters = report["agent_counters"]
+    assert sum(c["rx_implausible"] for c in counters.values()) > 0  # its neighbours dropped them
+    assert all(c["clock_jump"] == 1 for c in counters.values())
+    assert report["relay"]["implausible_tx"] > 0  # and none stood for robot 3's own
 
 
 def test_swarm_up_refuses_plain_tcp_unless_told(tmp_path: Path) -> None:

@@ -5,6 +5,7 @@ commands and their ids, and what a late joiner is told (no Zenoh session)."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from typing import Any
 
 from fakes import FakeClock, corridor_spec
@@ -15,7 +16,9 @@ from agent.codec.mission import (
     mission_to_dict,
     waypoints_to_list,
 )
+from agent.codec.plan_seal import sealed_by
 from agent.core.controller import Method
+from agent.core.plan import Plan
 from agent.net import topics
 from agent.net.events import Event
 from agent.net.topics import Command, decode_command
@@ -79,7 +82,9 @@ def test_the_first_load_becomes_revision_0_and_goes_to_every_robot() -> None:
     reply = s.ask(op="load", mission=data)
     assert reply["ok"] and reply["revision"] == 0 and reply["mission"] == mission_to_dict(spec)
     assert s.keys() == [topics.mission(S)]
-    assert mission_to_dict(decode_mission(s.puts[0][1])) == mission_to_dict(spec)
+    sent = decode_mission(s.puts[0][1])
+    assert mission_to_dict(replace(sent, plan_key=b"", plan_seal=b"")) == mission_to_dict(spec)
+    assert sealed_by(sent.plan_key, S, Plan(0, spec.mission.trajectory, sent.plan_seal))
     assert s.server.mission_reply() == (s.puts[0][1], None)  # no standing commands yet
     assert [c.revision for c in s.changes] == [0]
     other = mission_to_dict(corridor_spec(swarm="s2"))
@@ -167,6 +172,22 @@ def test_a_teleoperated_revision_goes_to_the_robots_named_or_the_lowest_live_one
     )
     reply = s.ask(op="waypoint_add", center=[9.5, 0.0], teleop=1)
     assert reply["targets"] == [1] and s.keys()[2:] == [topics.agent_mission(S, 1)]
+
+
+def test_every_revision_is_sealed_by_the_one_key_in_the_mission() -> None:
+    """agent.codec.plan_seal: what robots check a flooded revision with."""
+    s = Server(corridor_spec())
+    s.ask(op="waypoint_add", center=[9.0, 0.0], to=[0])
+    s.ask(op="waypoint_add", center=[9.5, 0.0])
+    sent = [decode_mission(p) for _, p in s.puts]
+    assert [m.revision for m in sent] == [1, 2] and sent[0].plan_key == sent[1].plan_key
+    for m in sent:
+        plan = Plan(m.revision, m.mission.trajectory, m.plan_seal)
+        assert sealed_by(m.plan_key, S, plan)
+        assert not sealed_by(m.plan_key, "other", plan)  # bound to the swarm
+        assert not sealed_by(m.plan_key, S, replace(plan, revision=2**32 - 1))  # and revision
+    assert s.server.mission_reply()[0] == s.puts[-1][1]  # late joiners: sealed too
+    assert Server(corridor_spec()).server.spec.plan_key != sent[0].plan_key  # one per server
 
 
 def test_commands_get_ids_and_stand_for_late_joiners() -> None:

@@ -206,9 +206,10 @@ def test_poll_returns_when_every_participant_has_died() -> None:
 
 
 def test_every_tx_of_a_step_is_forwarded_and_step_minus_1_repeats_replace_each_other() -> None:
-    """As the air would: two messages of robot 1 for step 0 (a genuine one and one forged on
-    its own key) both reach robot 0, which judges them (agent.core.plausibility); the
-    announcements of step -1, repeated until tick 0, reach it once."""
+    """As the air would: two messages of robot 1 for step 0 (one forged on its own key, then
+    the genuine one) both reach robot 0, which judges them (agent.core.plausibility), but
+    the step waits for the plausible one; the announcements of step -1, repeated until
+    tick 0, reach it once."""
     relay, spec = _relay()
     _truth(relay, 0)
     for i in range(4):
@@ -218,8 +219,11 @@ def test_every_tx_of_a_step_is_forwarded_and_step_minus_1_repeats_replace_each_o
     assert _batches(out)[0] == [1]
     rx0 = next(p.payload for p in out if p.key == topics.rx(S, 0))
     assert decode_batch(rx0).messages[0].position == (0.1, 0.0)  # the latest
-    for i in range(4):
+    _tx(relay, spec, 1, 0, claimed=(9.0, 0.0))  # teleported: 9 > 2 (1/2 + eta) r
+    for i in (0, 2, 3):
         _tx(relay, spec, i, 0)
-    _tx(relay, spec, 1, 0, claimed=(9.0, 0.0))
     _truth(relay, 1)
-    assert _batches(relay.poll(1.1))[0] == [1, 1]
+    assert relay.poll(1.1) == []  # the forged one does not stand for robot 1's tx
+    _tx(relay, spec, 1, 0, claimed=(0.1, 0.0))
+    assert _batches(relay.poll(1.2))[0] == [1, 1]
+    assert relay.stats()["implausible_tx"] == 1
