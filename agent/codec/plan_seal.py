@@ -48,6 +48,12 @@ class PlanSigner:
         return self._key.sign(signed_bytes(swarm, plan))
 
 
+def mission_tag(public_key: bytes) -> str:
+    """What names a mission in its operator commands (``agent.net.topics.Command.mission``):
+    the first 8 bytes of its server's key, hex; a new key, so a new tag, every run."""
+    return public_key[:8].hex()
+
+
 def sealed_by(public_key: bytes, swarm: str, plan: Plan) -> bool:
     """Whether ``plan.seal`` is the signature of ``plan`` by ``public_key``'s server."""
     if len(public_key) != 32 or len(plan.seal) != 64:

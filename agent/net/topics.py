@@ -180,12 +180,15 @@ class Topic:
 class Command:
     """``swarm/<s>/cmd/<name>``: ``{"cmd": name, "reason": text}``, and for ``start``
     ``"at_unix_s"``: the wall-clock time (s since the epoch) of step 0 (realtime missions).
-    ``"id"``: the operator's command number, which the agents acknowledge (``.../ack``)."""
+    ``"id"``: the operator's command number, which the agents acknowledge (``.../ack``).
+    ``"mission"``: the mission it is for (:func:`agent.codec.plan_seal.mission_tag`), so that a
+    command recorded in another run, whose ids were just as new, is not obeyed in this one."""
 
     name: str
     reason: str = ""
     at_unix_s: float | None = None
     id: int | None = None
+    mission: str = ""
 
 
 #: stop: the run is over (the processes exit); the rest are the operator's
@@ -199,13 +202,17 @@ def encode_command(command: Command) -> bytes:
         data["at_unix_s"] = command.at_unix_s
     if command.id is not None:
         data["id"] = command.id
+    if command.mission:
+        data["mission"] = command.mission
     return json.dumps(data).encode()
 
 
 def decode_command(key: str, payload: bytes) -> Command:
     """The command of a ``cmd/<name>`` sample (the key and the payload must agree)."""
     data = decode_json_object(payload, "command")
-    if set(data) - {"cmd", "reason", "at_unix_s", "id"} or not isinstance(data.get("cmd"), str):
+    if set(data) - {"cmd", "reason", "at_unix_s", "id", "mission"} or not isinstance(
+        data.get("cmd"), str
+    ):
         raise ControlError("command: expected {'cmd': name, 'reason': text}")
     reason = data.get("reason", "")
     if not isinstance(reason, str):
@@ -223,7 +230,10 @@ def decode_command(key: str, payload: bytes) -> Command:
     cid = data.get("id")
     if cid is not None and not _count(cid):
         raise ControlError("command: id must be a non-negative integer")
-    return Command(name, reason, None if at is None else float(at), cid)
+    mission = data.get("mission", "")
+    if not isinstance(mission, str):
+        raise ControlError("command: mission must be a string")
+    return Command(name, reason, None if at is None else float(at), cid, mission)
 
 
 def _count(value: object) -> bool:

@@ -36,7 +36,7 @@ from agent.codec.mission import (
     same_but_plan,
     with_plan,
 )
-from agent.codec.plan_seal import sealed_by
+from agent.codec.plan_seal import mission_tag, sealed_by
 from agent.codec.telemetry import encode_status, encode_telemetry
 from agent.codec.wire import (
     WireError,
@@ -366,8 +366,10 @@ class AgentRuntime:
         if self.orders is None:  # Zenoh may hand it over before the mission sent ahead of it
             self._early_commands.append(command)
             return
-        if self.orders.stale(command):  # an older pause replayed after a resume, ...
-            self.counters.cmd_stale += 1
+        assert self.spec is not None
+        foreign = command.id is not None and command.mission != mission_tag(self.spec.plan_key)
+        if foreign or self.orders.stale(command):  # recorded in another run; an older pause
+            self.counters.cmd_stale += 1  # replayed after a resume, ...
             return
         if command.name == "start" and isinstance(self.pacer, RealtimePacer):
             self.pacer.command_start(command.at_unix_s, now_s)

@@ -48,7 +48,7 @@ from agent.codec.mission import (
     waypoints_to_list,
     with_plan,
 )
-from agent.codec.plan_seal import PlanSigner
+from agent.codec.plan_seal import PlanSigner, mission_tag
 from agent.core.controller import Method
 from agent.core.plan import EditError, Plan, append, clear_after, current_waypoint, replace_after
 from agent.core.region import Pose
@@ -376,7 +376,9 @@ class MissionServer:
         self.next_cmd_id += 1
         # realtime: step 0 a moment from now, common to robots that share a clock
         at = self.clock.time() + 0.3 if name == "start" else None
-        payload = encode_command(Command(name, "operator", at_unix_s=at, id=cid))
+        assert self.spec is not None
+        tag = mission_tag(self.spec.plan_key)
+        payload = encode_command(Command(name, "operator", at_unix_s=at, id=cid, mission=tag))
         self.publish(topics.cmd(self.swarm, name), payload)
         if name == "resume":
             self._standing.pop("pause", None)

@@ -18,7 +18,7 @@ from agent.codec.mission import (
     waypoints_to_list,
     with_plan,
 )
-from agent.codec.plan_seal import PlanSigner
+from agent.codec.plan_seal import PlanSigner, mission_tag
 from agent.codec.wire import (
     Tick,
     decode_message,
@@ -203,6 +203,21 @@ def test_a_flooded_revision_is_adopted_only_with_the_mission_servers_seal() -> N
     robot.mission(with_plan(spec, 2, two.trajectory, server.seal(S, two)))  # sent to all
     assert robot.rt.spec.revision == 2 and robot.acks()[1:] == [AgentAck(ROBOT, 2)]
     assert robot.rt.counters.plan_unsealed == 2
+
+
+def test_a_command_of_another_mission_is_dropped_as_a_replay() -> None:
+    """Command ids restart with every mission server: an abort recorded in an earlier run
+    names that run's mission (agent.codec.plan_seal.mission_tag) and is not obeyed here."""
+    this, earlier = PlanSigner(), PlanSigner()
+    robot = Robot()
+    robot.mission(replace(corridor_spec(), plan_key=this.public_key))
+    recorded = Command("abort", "operator", id=9, mission=mission_tag(earlier.public_key))
+    robot.event("cmd", topics.cmd(S, "abort"), encode_command(recorded))
+    assert robot.rt.orders is not None and not robot.rt.orders.aborted
+    assert (robot.rt.counters.cmd_stale, robot.acks()) == (1, [])
+    genuine = replace(recorded, mission=mission_tag(this.public_key))
+    robot.event("cmd", topics.cmd(S, "abort"), encode_command(genuine))
+    assert robot.rt.orders.aborted and [a.cmd for a in robot.acks()] == ["abort"]
 
 
 def test_a_lockstep_step_publishes_one_tx_and_sends_one_target() -> None:

@@ -25,6 +25,7 @@ from harness import ROOT, Procs, client, free_tcp_port, swarm, wait_for
 
 from agent.codec.wire import Tick, decode_message, encode_message, encode_tick
 from agent.core.messages import RobotMessage
+from agent.core.plan import Plan, append
 from agent.core.plausibility import reach
 from agent.net import topics
 from agent.net.access import access_control, roles
@@ -311,3 +312,90 @@ def test_swarm_up_refuses_plain_tcp_unless_told(tmp_path: Path) -> None:
     )  # fmt: skip
     assert done.returncode == 2
     assert "--insecure-plain-tcp" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def _gs(keystore: Keystore, endpoint: str, *args: str) -> subprocess.CompletedProcess:
+    me = identity(keystore, "ground")
+    return subprocess.run(
+        swarm("gs", *args, "--swarm", S, "--connect", endpoint, "--tls-ca", str(me.ca),
+              "--tls-certificate", str(me.certificate), "--tls-key", str(me.key)),
+        capture_output=True, text=True, timeout=120, cwd=ROOT,
+    )  # fmt: skip
+
+
+def test_forged_revisions_and_replayed_commands_change_nothing_in_a_secure_swarm(
+    procs: Procs, keystore: Keystore, tmp_path: Path
+) -> None:
+    """Realtime ``swarm up`` (secure), started paused.  Robot 3's identity floods a waypoint
+    revision numbered 2^32 - 1 on otherwise genuine broadcasts: its neighbours refuse it
+    (no seal of the mission server, ``plan_unsealed``), and the server's next revision,
+    teleoperated to one robot, floods and is acknowledged by every robot.  The genuine
+    ``pause``, recorded off the network, replayed after the ``resume`` with the ground
+    station's identity is dropped by every agent (``cmd_stale``), with robot 3's refused at
+    the router; the mission, not paused, flies to its end."""
+    n = 5
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
+    report_path, logs = tmp_path / "report.json", tmp_path / "logs"
+    up = procs.start(
+        "up",
+        swarm("up", "corridor", "-n", str(n), "--no-fault", "--wait-start", "--realtime",
+              "--period-s", "0.2", "--swarm", S, "--keystore", str(keystore.root),
+              "--endpoint", endpoint, "--json", "--log-dir", str(logs),
+              "--report", str(report_path)),
+    )  # fmt: skip
+    options = ZenohOptions("client", (endpoint,), tls=identity(keystore, "robot3"))
+    attacker = open_session(options, lambda _t: None, give_up_s=60.0)
+    ear = open_session(replace(options, tls=identity(keystore, "recorder")), lambda _t: None)
+    ground = open_session(replace(options, tls=identity(keystore, "ground")), lambda _t: None)
+    recorded: dict[str, bytes] = {}  # what robot 3 may hear: every command
+    robot3: list[RobotMessage] = []
+    try:
+        keep = [
+            attacker.declare_subscriber(
+                topics.cmd_all(S),
+                lambda s: recorded.setdefault(str(s.key_expr), s.payload.to_bytes()),
+            ),
+            ear.declare_subscriber(
+                topics.tx(S, 3), lambda s: robot3.append(decode_message(s.payload.to_bytes()))
+            ),
+        ]
+        wait_for(lambda: _gs(keystore, endpoint, "waypoint", "list", "--timeout", "2")
+                 .returncode == 0, 90, "the mission server", poll_s=0.2)  # fmt: skip
+        wait_for(lambda: json.loads(_gs(keystore, endpoint, "status", "--once", "--json")
+                                    .stdout)["alive"] == n, 90, f"{n} agents")  # fmt: skip
+        assert _gs(keystore, endpoint, "pause").returncode == 0  # held: starts paused
+        started = _gs(keystore, endpoint, "start")
+        assert f"acknowledged by {n}/{n}" in started.stdout, started.stdout + started.stderr
+        wait_for(lambda: topics.cmd(S, "pause") in recorded, 30, "the genuine pause")
+        wait_for(lambda: any(m.step >= 2 for m in robot3), 60, "robot 3's broadcasts")
+
+        sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+        traj = sc.trajectory
+        forged = append(Plan(2**32 - 2, traj), traj.waypoints[-1])  # revision 2^32 - 1
+        for _ in range(5):  # its own broadcasts, as they were, with the revision along
+            attacker.put(topics.tx(S, 3), encode_message(robot3[-1], forged))
+        added = _gs(keystore, endpoint, "waypoint", "add", "2.9", "4.2", "--teleop", "1")
+        assert added.returncode == 0, added.stdout + added.stderr
+        assert f"flooding): acknowledged by {n}/{n}" in added.stdout
+
+        resumed = _gs(keystore, endpoint, "resume")
+        assert f"acknowledged by {n}/{n}" in resumed.stdout, resumed.stdout + resumed.stderr
+        pause = recorded[topics.cmd(S, "pause")]
+        assert topics.decode_command(topics.cmd(S, "pause"), pause).id is not None
+        attacker.put(topics.cmd(S, "pause"), pause)  # refused at the router
+        ground.put(topics.cmd(S, "pause"), pause)  # taken to every agent: stale there
+        for entity in keep:
+            entity.undeclare()
+    finally:
+        for session in (attacker, ear, ground):
+            session.close()
+    code = procs.exit_code(up, 240)
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert code == 0 and summary["success"], procs.log("up")  # not paused again
+    report = json.loads(report_path.read_text())
+    statuses = [report["agent_status"][str(i)]["counters"] for i in range(n)]
+    assert sum(c["plan_unsealed"] for c in statuses) > 0  # robot 3's neighbours refused it
+    assert all(c["cmd_stale"] == 1 for c in statuses)  # the replayed pause, by everyone
+    for i in range(n):
+        log = (logs / f"agent-{i}.log").read_text()
+        assert "waypoints: revision 1 (" in log and "revision 4294967295" not in log

@@ -16,7 +16,7 @@ from agent.codec.mission import (
     mission_to_dict,
     waypoints_to_list,
 )
-from agent.codec.plan_seal import sealed_by
+from agent.codec.plan_seal import mission_tag, sealed_by
 from agent.core.controller import Method
 from agent.core.plan import Plan
 from agent.net import topics
@@ -194,7 +194,9 @@ def test_commands_get_ids_and_stand_for_late_joiners() -> None:
     s = Server(corridor_spec())
     reply = s.ask(op="command", cmd="start")
     assert (reply["cmd_id"], reply["state"]) == (1, "running")
-    assert s.commands() == [Command("start", "operator", s.clock.wall_s + 0.3, 1)]
+    tag = mission_tag(s.server.spec.plan_key)  # this mission's, not another run's
+    assert len(tag) == 16
+    assert s.commands() == [Command("start", "operator", s.clock.wall_s + 0.3, 1, tag)]
     reply = s.ask(op="command", cmd="pause")
     assert (reply["cmd_id"], reply["state"], reply["last_command"]) == (
         2,
