@@ -113,9 +113,7 @@ PROCESSES = {
 
 #: the modules of the ``sim`` extra (pyproject.toml): a plain ``pip install .`` is the agent's
 #: install and lacks them
-SIM_MODULES = frozenset(
-    {"shapely", "scipy", "matplotlib", "tqdm", "mcap", "foxglove", "cryptography"}
-)
+SIM_MODULES = frozenset({"shapely", "scipy", "matplotlib", "tqdm", "mcap", "foxglove"})
 
 
 def _missing_extra(exc: ModuleNotFoundError) -> bool:

@@ -12,7 +12,7 @@ from harness import ROOT
 
 from groundstation.cli import SIM_MODULES
 
-AGENT_DEPENDENCIES = {"numpy", "eclipse-zenoh", "pymavlink", "pyserial"}
+AGENT_DEPENDENCIES = {"numpy", "eclipse-zenoh", "pymavlink", "pyserial", "cryptography"}
 #: distributions whose import name differs
 MODULE_OF = {"foxglove-sdk": "foxglove"}
 
