@@ -14,11 +14,17 @@ class Counters:
     rx_malformed: int = 0  #: rx batches / tx messages that did not decode
     rx_spoofed: int = 0  #: direct mode: a tx whose key names another sender than the payload
     rx_foreign: int = 0  #: messages of robots outside the mission
+    #: messages that moved farther than possible since their sender's last (plausibility)
+    rx_implausible: int = 0
     rx_stale: int = 0  #: lockstep: batches for a step already computed
     clock_malformed: int = 0
     clock_stale: int = 0
+    clock_jump: int = 0  #: lockstep: ticks ahead of the next step, refused until confirmed
     mission_malformed: int = 0
     mission_rejected: int = 0  #: valid, but not for this swarm / robot, or a second mission
+    #: waypoint revisions flooded by a neighbour, newer than the robot's, without the mission
+    #: server's seal (agent.codec.plan_seal): made up, not the server's
+    plan_unsealed: int = 0
     cmd_malformed: int = 0
     cmd_stale: int = 0  #: operator commands older than a newer one they would undo (replays)
     timeouts_rx: int = 0  #: lockstep: stepped without the rx batch (deadline)

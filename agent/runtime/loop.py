@@ -36,6 +36,7 @@ from agent.codec.mission import (
     same_but_plan,
     with_plan,
 )
+from agent.codec.plan_seal import mission_tag, sealed_by
 from agent.codec.telemetry import encode_status, encode_telemetry
 from agent.codec.wire import (
     WireError,
@@ -52,6 +53,7 @@ from agent.core.controller import (
 )
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
+from agent.core.plausibility import Screen
 from agent.core.rejoin import rejoined_state
 from agent.core.safety import (
     DEFAULT_MARGIN_R,
@@ -67,7 +69,7 @@ from agent.core.units import from_ned_m, to_ned_m
 from agent.net import topics
 from agent.net.counters import Counters
 from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
-from agent.net.inbox import INBOX_SOURCES, Heard, InboxMode
+from agent.net.inbox import INBOX_SOURCES, InboxMode, screened
 from agent.net.topics import AgentAck, decode_command, encode_agent_ack
 from agent.net.zenoh_config import ZenohOptions
 from agent.runtime.clock import Clock
@@ -208,6 +210,8 @@ class AgentRuntime:
         self.spec: MissionSpec | None = None
         self.mission_bytes: bytes | None = None
         self.state: RobotState | None = None
+        #: neighbours' messages that move farther than possible are dropped (plausibility)
+        self.screen: Screen | None = None
         #: age-aware neighbours: what the core remembers of them (``StepOutput.memory``)
         self.memory: tuple[RobotMessage, ...] = ()
         self.pacer: LockstepPacer | RealtimePacer | None = None
@@ -281,7 +285,7 @@ class AgentRuntime:
             self.log(f"dropped a malformed mission: {exc}")
             return
         if self.spec is not None and self.orders is not None and same_but_plan(spec, self.spec):
-            self._on_plan(Plan(spec.revision, spec.mission.trajectory), event.kind)
+            self._on_plan(Plan(spec.revision, spec.mission.trajectory, spec.plan_seal), event.kind)
             return
         if self.spec is not None:
             if event.payload != self.mission_bytes:
@@ -303,7 +307,8 @@ class AgentRuntime:
             tolerance_m = self.config.stuck_tolerance_r * spec.mission.params.r * spec.scale_m
             self.stuck = StuckWatch(self.config.stuck_s, tolerance_m)
         self.state = initial_state(self.config.robot, spec.mission)
-        plan = Plan(spec.revision, spec.mission.trajectory)
+        self.screen = Screen.for_mission(spec.mission)
+        plan = Plan(spec.revision, spec.mission.trajectory, spec.plan_seal)
         # a flooded plan is passed on as long as a flooded n, d, e entry lives: more hops
         # than the swarm's diameter (agent.core.params.auto_flood_max_age)
         self.orders = Orders(self.config.robot, plan, spec.mission.params.flood_max_age)
@@ -342,6 +347,11 @@ class AgentRuntime:
         robot alone) or flooded by a neighbour ("heard from J"): merged by agent.core.plan's
         rule."""
         assert self.orders is not None and self.state is not None and self.spec is not None
+        flooded = source not in ("mission", "teleop")
+        if (flooded and plan.revision > self.orders.plan.revision
+                and not sealed_by(self.spec.plan_key, self.spec.swarm, plan)):  # fmt: skip
+            self.counters.plan_unsealed += 1  # not the server's: no revision past its own
+            return
         if plan.revision > self.orders.plan.revision:  # a candidate: within the bounds?
             try:
                 with_plan(self.spec, plan.revision, plan.trajectory)  # agent.core.limits
@@ -349,9 +359,9 @@ class AgentRuntime:
                 self.counters.mission_rejected += 1
                 return
         sigma = self.state.progress
-        adopted, ack = self.orders.on_plan(plan, sigma, source in ("mission", "teleop"))
+        adopted, ack = self.orders.on_plan(plan, sigma, not flooded)
         if adopted:
-            self.spec = with_plan(self.spec, plan.revision, plan.trajectory)
+            self.spec = with_plan(self.spec, plan.revision, plan.trajectory, plan.seal)
             self._safety_limits(self.spec)  # the geofence covers the new waypoints too
             if source != "mission":  # teleoperated or flooded: pass it on through the radio
                 self.orders.flood_from(self.state.step)
@@ -370,8 +380,10 @@ class AgentRuntime:
         if self.orders is None:  # Zenoh may hand it over before the mission sent ahead of it
             self._early_commands.append(command)
             return
-        if self.orders.stale(command):  # an older pause replayed after a resume, ...
-            self.counters.cmd_stale += 1
+        assert self.spec is not None
+        foreign = command.id is not None and command.mission != mission_tag(self.spec.plan_key)
+        if foreign or self.orders.stale(command):  # recorded in another run; an older pause
+            self.counters.cmd_stale += 1  # replayed after a resume, ...
             return
         if command.name == "start" and isinstance(self.pacer, RealtimePacer):
             self.pacer.command_start(command.at_unix_s, now_s)
@@ -415,16 +427,12 @@ class AgentRuntime:
                 self.pacer.on_tick(tick, now_s, self.counters)
         elif kind == "heard":
             heard = self.inbox_source.decode(event, self.config.robot, self.counters)
-            if heard is None or self.spec is None or self.pacer is None:
+            if heard is None or self.spec is None or self.pacer is None or self.screen is None:
                 return
+            heard = screened(heard, self.spec.n, self.screen, self.counters)
             for message, plan in zip(heard.messages, heard.plans, strict=False):
                 if plan is not None:
                     self._on_plan(plan, f"heard from {message.sender}")
-            n = self.spec.n
-            kept = tuple(m for m in heard.messages if m.sender < n)
-            self.counters.rx_foreign += len(heard.messages) - len(kept)
-            if len(kept) != len(heard.messages):
-                heard = Heard(heard.step, kept)
             got_ns = event.received_ns  # when Zenoh handed it over, not when the loop got to it
             self._latencies_ms.extend((got_ns - t) / 1e6 for t in heard.sent_ns)
             self.pacer.on_heard(heard, now_s, self.counters)

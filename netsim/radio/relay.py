@@ -50,6 +50,7 @@ from agent.codec.mission import (
 )
 from agent.codec.truth import decode_truth
 from agent.codec.wire import WireError, decode_message, encode_batch
+from agent.core.plausibility import Screen
 from agent.core.units import from_ned_m
 from agent.net import topics
 from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
@@ -142,6 +143,9 @@ class Publish:
 class _Pending:
     payload: bytes
     sent_ns: int
+    #: within what its sender could have moved (agent.core.plausibility): only such a tx
+    #: stands for the robot's broadcast of its step, the one the relay waits for
+    plausible: bool = True
 
 
 class Relay:
@@ -170,18 +174,22 @@ class Relay:
         self.malformed: dict[str, int] = defaultdict(int)
         self.late_total: dict[int, int] = defaultdict(int)
         self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0,
-                       "repeated": 0}  # fmt: skip
+                       "repeated": 0, "implausible_tx": 0}  # fmt: skip
         self.last_report: dict[str, Any] = {}
         self.stopped = False
         self.first_forward_s: float | None = None  #: monotonic time of the first forwarding
         # lockstep
         self.step = -1  #: the step whose tx are being collected
-        self.txs: dict[int, dict[int, _Pending]] = defaultdict(dict)
+        #: lockstep: every tx of each sender for each step, forwarded together as the air would
+        #: (the receivers judge them, agent.core.plausibility); step -1's announcements,
+        #: repeated until tick 0, replace each other
+        self.txs: dict[int, dict[int, list[_Pending]]] = defaultdict(dict)
         self.delayed: dict[int, dict[int, list[_Pending]]] = defaultdict(lambda: defaultdict(list))
         self.step_started_s = 0.0
         self.last_forward: list[Publish] = []  #: what the last forwarding published
         self.repeats = 0  #: of ``last_forward`` while the current step waits
         self.clock: Clock | None = None
+        self.screen: Screen | None = None  #: lockstep: which tx stands for a robot's step
         # realtime
         self.outbox: list[tuple[float, int, int, bytes, int]] = []  #: heap (due, seq, i, ...)
         self._seq = 0
@@ -215,6 +223,7 @@ class Relay:
         self.spec = spec
         self.mission_bytes = payload
         self.step_started_s = now_s
+        self.screen = Screen.for_mission(spec.mission)
         n = spec.n
         self.truth_stamp = np.full(n, -1, dtype=np.int64)
         self.pos = np.full((n, 2), np.nan)
@@ -303,7 +312,15 @@ class Relay:
                 self.counts["stale_tx"] += 1
                 return
             self.participants.add(message.sender)
-            self.txs[message.step][message.sender] = _Pending(payload, sent_ns)
+            # a compromised robot's forged tx (its own key) must not stand in for its genuine
+            # one: the step would go out without it, and the run would not be the same
+            assert self.screen is not None
+            plausible = self.screen.admits(message)
+            self.counts["implausible_tx"] += not plausible
+            sent = self.txs[message.step].setdefault(message.sender, [])
+            if message.step < 0:
+                sent.clear()
+            sent.append(_Pending(payload, sent_ns, plausible))
         else:
             self.participants.add(message.sender)
             self._forward_realtime(message.sender, payload, sent_ns, now_s)
@@ -394,7 +411,9 @@ class Relay:
         waiting = sorted(
             i
             for i in awaited
-            if i not in self.alive or i not in have or self.truth_stamp[i] < s + 1
+            if i not in self.alive
+            or not any(p.plausible for p in have.get(i, ()))
+            or self.truth_stamp[i] < s + 1
         )
         deadline = self.config.start_deadline_s if s < 0 else self.config.step_deadline_s
         timed_out = now_s - self.step_started_s >= deadline
@@ -416,7 +435,7 @@ class Relay:
             self.late_total[i] += 1
         receivers = sorted(i for i in self.alive if self._has_truth(i))
         for j, i, delay in self._gate(included, receivers, s + 1):
-            self.delayed[s + int(delay)][i].append(have[j])
+            self.delayed[s + int(delay)][i].extend(have[j])
         due = self.delayed.pop(s, {})
         out = []
         for i in receivers:

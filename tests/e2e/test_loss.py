@@ -65,6 +65,23 @@ def _agents(up_pid: int) -> dict[int, int]:
     return out
 
 
+def _gs(s: str, endpoint: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+
+
+def _start_paused(s: str, endpoint: str) -> None:
+    """``swarm up --wait-start``: started paused (the robots step, the region waits on
+    waypoint 0), so the mission cannot end before what the test does has been seen."""
+    wait_for(lambda: _gs(s, endpoint, "waypoint", "list").returncode == 0, 180,
+             "the mission server")  # fmt: skip
+    for op in ("pause", "start"):
+        done = _gs(s, endpoint, op)
+        assert done.returncode == 0, done.stdout + done.stderr
+
+
 def _victims(leader: int) -> list[int]:
     return [i for i in (2, 5, 7, 8) if i != leader][:3]
 
@@ -113,7 +130,8 @@ def test_strict_fails_at_once_naming_every_dead_robot(
 def test_a_disarmed_vehicle_is_a_lost_robot_and_the_mission_completes(
     procs: Procs, endpoint: str, tmp_path: Path
 ) -> None:
-    up = _up(procs, endpoint, "disarm", tmp_path)
+    up = _up(procs, endpoint, "disarm", tmp_path, "--wait-start")
+    _start_paused("disarm", endpoint)  # the mission went on too fast to see the loss, 1 in 4
     leader = _at_step(endpoint, "disarm", 3)
     victim = _victims(leader)[0]
     argv = cmdline(_agents(up.pid)[victim])
@@ -133,6 +151,8 @@ def test_a_disarmed_vehicle_is_a_lost_robot_and_the_mission_completes(
         wait_for(disarmed, 120, "the agent to declare its robot lost", 0.5)
     finally:
         gcs.close()
+    wait_for(lambda: f"up: robot {victim} lost" in procs.log("up"), 60, "swarm up to see it")
+    assert _gs("disarm", endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     assert summary["success"] and summary["robots_end"] == N - 1
@@ -149,11 +169,6 @@ def _recorder_pid(up_pid: int) -> int | None:
     return pids[0] if len(pids) == 1 else None
 
 
-def _gs(s: str, endpoint: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
 
 
 def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
@@ -169,11 +184,7 @@ def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
     up = _up(procs, endpoint, "recgap", tmp_path, "--record", str(first), "--wait-start")
     # started paused: the robots step, the region waits on waypoint 0, so the mission cannot
     # end while the new recorder starts (seconds of imports on a loaded machine)
-    wait_for(lambda: _gs("recgap", endpoint, "waypoint", "list").returncode == 0, 180,
-             "the mission server")  # fmt: skip
-    for op in ("pause", "start"):
-        done = _gs("recgap", endpoint, op)
-        assert done.returncode == 0, done.stdout + done.stderr
+    _start_paused("recgap", endpoint)
     _at_step(endpoint, "recgap", 5)
     dead = _recorder_pid(up.pid)
     os.kill(dead, signal.SIGKILL)

@@ -15,6 +15,7 @@ import socket
 import subprocess
 import threading
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,10 @@ import pytest
 import zenoh
 from harness import ROOT, Procs, client, free_tcp_port, swarm, wait_for
 
-from agent.codec.wire import Tick, encode_tick
+from agent.codec.wire import Tick, decode_message, encode_message, encode_tick
+from agent.core.messages import RobotMessage
+from agent.core.plan import Plan, append
+from agent.core.plausibility import reach
 from agent.net import topics
 from agent.net.access import access_control, roles
 from agent.net.zenoh_config import TlsFiles, ZenohOptions, open_session
@@ -209,34 +213,68 @@ def _simulated(n: int, max_steps: int, scale_m: float) -> tuple[dict, np.ndarray
     return result.summary(), np.array(result.positions)
 
 
+def _forgeries(genuine: RobotMessage, last_step: int, n: int) -> list[RobotMessage]:
+    """Robot 3's broadcasts of the steps after ``genuine`` up to ``last_step``, forged on
+    its own key: one progress beyond the farthest it could have got (``progress + 1``), and
+    one teleported.  Future steps: the relay holds them until their step is forwarded."""
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+    bound = reach(sc.mission_params(n=n), sc.trajectory, True)
+    assert bound.progress is not None
+    forged = []
+    for step in range(genuine.step + 2, last_step + 1):
+        ahead = step - genuine.step
+        if step % 2:
+            x, y = genuine.position
+            forged.append(replace(genuine, step=step, position=(x + 40.0, y - 40.0)))
+        else:
+            progress = genuine.progress + ahead * bound.progress + 1.0
+            forged.append(replace(genuine, step=step, progress=progress))
+    return forged
+
+
 def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
     procs: Procs, keystore: Keystore, tmp_path: Path
 ) -> None:
     """``swarm up`` (secure by default) with the test's keystore; once step 3 is ticked, a
     client holding robot 3's identity forges every command, a mission, other robots' and
-    services' keys, a clock jump and an operator abort.  Refused at the router: the run
-    ends exactly as the simulator's (positions bit for bit)."""
+    services' keys, a clock jump and an operator abort: refused at the router.  On its own
+    key it broadcasts progress + 1 and a teleported position for the coming steps, which
+    its neighbours drop and count; a faulty clock (the relay's identity) ticks step + 1000,
+    which every agent refuses and counts.  The run ends exactly as the simulator's
+    (positions bit for bit)."""
     n, steps, scale_m = 4, 12, 211.5
     port = free_tcp_port()
     endpoint = f"tls/127.0.0.1:{port}"
     out = tmp_path / "positions.npy"
+    report_path = tmp_path / "report.json"
     up = procs.start(
         "up",
         swarm("up", "corridor", "-n", str(n), "--no-fault", "--max-steps", str(steps),
               "--scale-m", repr(scale_m), "--swarm", S, "--keystore", str(keystore.root),
               "--endpoint", endpoint, "--json", "--positions-out", str(out),
-              "--log-dir", str(tmp_path / "logs")),
+              "--log-dir", str(tmp_path / "logs"), "--report", str(report_path)),
     )  # fmt: skip
     ticks: list[int] = []
+    robot3: list[RobotMessage] = []  # its genuine broadcasts, as the recorder hears them
     options = ZenohOptions("client", (endpoint,), tls=identity(keystore, "robot3"))
     attacker = open_session(options, lambda _t: None, give_up_s=60.0)
+    ear = open_session(replace(options, tls=identity(keystore, "recorder")), lambda _t: None)
+    clock = open_session(replace(options, tls=identity(keystore, "relay")), lambda _t: None)
     try:
         from agent.codec.wire import decode_tick
 
         sub = attacker.declare_subscriber(
             topics.clock(S), lambda s: ticks.append(decode_tick(s.payload.to_bytes()).step)
         )
+        heard = ear.declare_subscriber(
+            topics.tx(S, 3), lambda s: robot3.append(decode_message(s.payload.to_bytes()))
+        )
         wait_for(lambda: any(k >= 3 for k in ticks), 120, "step 3 of the mission", poll_s=0.05)
+        wait_for(lambda: any(m.step >= 2 for m in robot3), 60, "robot 3's broadcast of step 2")
+        for forged in _forgeries(max(robot3, key=lambda m: m.step), steps - 2, n):
+            attacker.put(topics.tx(S, 3), encode_message(forged))
+        clock.put(topics.clock(S), encode_tick(Tick(max(ticks) + 1000)))
+        heard.undeclare()
         stop = topics.encode_command(topics.Command("stop", "forged"))
         for name in ("abort", "pause", "stop"):
             attacker.put(topics.cmd(S, name), stop.replace(b'"stop"', f'"{name}"'.encode()))
@@ -250,6 +288,8 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
         sub.undeclare()
     finally:
         attacker.close()
+        ear.close()
+        clock.close()
     code = procs.exit_code(up, 240)
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     expected, positions = _simulated(n, steps, scale_m)
@@ -257,6 +297,11 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
     assert code == (0 if expected["success"] else 1), procs.log("up")
     assert np.array_equal(np.load(out), positions, equal_nan=True)
     assert "TLS + access control" in procs.log("up")
+    report = json.loads(report_path.read_text())
+    counters = report["agent_counters"]
+    assert sum(c["rx_implausible"] for c in counters.values()) > 0  # its neighbours dropped them
+    assert all(c["clock_jump"] == 1 for c in counters.values())
+    assert report["relay"]["implausible_tx"] > 0  # and none stood for robot 3's own
 
 
 def test_swarm_up_refuses_plain_tcp_unless_told(tmp_path: Path) -> None:
@@ -267,3 +312,90 @@ def test_swarm_up_refuses_plain_tcp_unless_told(tmp_path: Path) -> None:
     )  # fmt: skip
     assert done.returncode == 2
     assert "--insecure-plain-tcp" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def _gs(keystore: Keystore, endpoint: str, *args: str) -> subprocess.CompletedProcess:
+    me = identity(keystore, "ground")
+    return subprocess.run(
+        swarm("gs", *args, "--swarm", S, "--connect", endpoint, "--tls-ca", str(me.ca),
+              "--tls-certificate", str(me.certificate), "--tls-key", str(me.key)),
+        capture_output=True, text=True, timeout=120, cwd=ROOT,
+    )  # fmt: skip
+
+
+def test_forged_revisions_and_replayed_commands_change_nothing_in_a_secure_swarm(
+    procs: Procs, keystore: Keystore, tmp_path: Path
+) -> None:
+    """Realtime ``swarm up`` (secure), started paused.  Robot 3's identity floods a waypoint
+    revision numbered 2^32 - 1 on otherwise genuine broadcasts: its neighbours refuse it
+    (no seal of the mission server, ``plan_unsealed``), and the server's next revision,
+    teleoperated to one robot, floods and is acknowledged by every robot.  The genuine
+    ``pause``, recorded off the network, replayed after the ``resume`` with the ground
+    station's identity is dropped by every agent (``cmd_stale``), with robot 3's refused at
+    the router; the mission, not paused, flies to its end."""
+    n = 5
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
+    report_path, logs = tmp_path / "report.json", tmp_path / "logs"
+    up = procs.start(
+        "up",
+        swarm("up", "corridor", "-n", str(n), "--no-fault", "--wait-start", "--realtime",
+              "--period-s", "0.2", "--swarm", S, "--keystore", str(keystore.root),
+              "--endpoint", endpoint, "--json", "--log-dir", str(logs),
+              "--report", str(report_path)),
+    )  # fmt: skip
+    options = ZenohOptions("client", (endpoint,), tls=identity(keystore, "robot3"))
+    attacker = open_session(options, lambda _t: None, give_up_s=60.0)
+    ear = open_session(replace(options, tls=identity(keystore, "recorder")), lambda _t: None)
+    ground = open_session(replace(options, tls=identity(keystore, "ground")), lambda _t: None)
+    recorded: dict[str, bytes] = {}  # what robot 3 may hear: every command
+    robot3: list[RobotMessage] = []
+    try:
+        keep = [
+            attacker.declare_subscriber(
+                topics.cmd_all(S),
+                lambda s: recorded.setdefault(str(s.key_expr), s.payload.to_bytes()),
+            ),
+            ear.declare_subscriber(
+                topics.tx(S, 3), lambda s: robot3.append(decode_message(s.payload.to_bytes()))
+            ),
+        ]
+        wait_for(lambda: _gs(keystore, endpoint, "waypoint", "list", "--timeout", "2")
+                 .returncode == 0, 90, "the mission server", poll_s=0.2)  # fmt: skip
+        wait_for(lambda: json.loads(_gs(keystore, endpoint, "status", "--once", "--json")
+                                    .stdout)["alive"] == n, 90, f"{n} agents")  # fmt: skip
+        assert _gs(keystore, endpoint, "pause").returncode == 0  # held: starts paused
+        started = _gs(keystore, endpoint, "start")
+        assert f"acknowledged by {n}/{n}" in started.stdout, started.stdout + started.stderr
+        wait_for(lambda: topics.cmd(S, "pause") in recorded, 30, "the genuine pause")
+        wait_for(lambda: any(m.step >= 2 for m in robot3), 60, "robot 3's broadcasts")
+
+        sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+        traj = sc.trajectory
+        forged = append(Plan(2**32 - 2, traj), traj.waypoints[-1])  # revision 2^32 - 1
+        for _ in range(5):  # its own broadcasts, as they were, with the revision along
+            attacker.put(topics.tx(S, 3), encode_message(robot3[-1], forged))
+        added = _gs(keystore, endpoint, "waypoint", "add", "2.9", "4.2", "--teleop", "1")
+        assert added.returncode == 0, added.stdout + added.stderr
+        assert f"flooding): acknowledged by {n}/{n}" in added.stdout
+
+        resumed = _gs(keystore, endpoint, "resume")
+        assert f"acknowledged by {n}/{n}" in resumed.stdout, resumed.stdout + resumed.stderr
+        pause = recorded[topics.cmd(S, "pause")]
+        assert topics.decode_command(topics.cmd(S, "pause"), pause).id is not None
+        attacker.put(topics.cmd(S, "pause"), pause)  # refused at the router
+        ground.put(topics.cmd(S, "pause"), pause)  # taken to every agent: stale there
+        for entity in keep:
+            entity.undeclare()
+    finally:
+        for session in (attacker, ear, ground):
+            session.close()
+    code = procs.exit_code(up, 240)
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert code == 0 and summary["success"], procs.log("up")  # not paused again
+    report = json.loads(report_path.read_text())
+    statuses = [report["agent_status"][str(i)]["counters"] for i in range(n)]
+    assert sum(c["plan_unsealed"] for c in statuses) > 0  # robot 3's neighbours refused it
+    assert all(c["cmd_stale"] == 1 for c in statuses)  # the replayed pause, by everyone
+    for i in range(n):
+        log = (logs / f"agent-{i}.log").read_text()
+        assert "waypoints: revision 1 (" in log and "revision 4294967295" not in log

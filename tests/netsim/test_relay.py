@@ -240,3 +240,27 @@ def test_a_restarted_robot_is_taken_back_and_awaited_once_it_steps_again() -> No
     assert relay.poll(1.3) == []  # step 2: its vehicle's truth at stamp 3 is awaited now
     _truth(relay, 3, ids=[1])
     assert _batches(relay.poll(1.4)) == {0: [1], 1: [0], 2: [3], 3: [2]}
+
+
+def test_every_tx_of_a_step_is_forwarded_and_step_minus_1_repeats_replace_each_other() -> None:
+    """As the air would: two messages of robot 1 for step 0 (one forged on its own key, then
+    the genuine one) both reach robot 0, which judges them (agent.core.plausibility), but
+    the step waits for the plausible one; the announcements of step -1, repeated until
+    tick 0, reach it once."""
+    relay, spec = _relay()
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    _tx(relay, spec, 1, -1, claimed=(0.1, 0.0))  # robot 1 announces again
+    out = relay.poll(1.0)
+    assert _batches(out)[0] == [1]
+    rx0 = next(p.payload for p in out if p.key == topics.rx(S, 0))
+    assert decode_batch(rx0).messages[0].position == (0.1, 0.0)  # the latest
+    _tx(relay, spec, 1, 0, claimed=(9.0, 0.0))  # teleported: 9 > 2 (1/2 + eta) r
+    for i in (0, 2, 3):
+        _tx(relay, spec, i, 0)
+    _truth(relay, 1)
+    assert relay.poll(1.1) == []  # the forged one does not stand for robot 1's tx
+    _tx(relay, spec, 1, 0, claimed=(0.1, 0.0))
+    assert _batches(relay.poll(1.2))[0] == [1, 1]
+    assert relay.stats()["implausible_tx"] == 1
