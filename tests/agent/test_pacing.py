@@ -27,6 +27,14 @@ def _message(sender: int, step: int) -> RobotMessage:
 # lockstep: T = 100 ms, a 5 s deadline
 
 
+def _fresh_lockstep() -> tuple[LockstepPacer, FakeVehicle, Counters]:
+    """A pacer that has taken no tick yet (its first may be any step: a late joiner)."""
+    pacer = LockstepPacer(corridor_spec(TimeMode.LOCKSTEP, period_s=0.1), 5.0, True)
+    vehicle = FakeVehicle(pos=(1.0, 2.0, 0))
+    assert pacer.start(0.0, vehicle) and pacer.started()
+    return pacer, vehicle, Counters()
+
+
 def _lockstep(needs_batch: bool = True) -> tuple[LockstepPacer, FakeVehicle, Counters]:
     """A pacer that has taken step 0 (its vehicle then answers each setpoint at (k+1) T)."""
     pacer = LockstepPacer(corridor_spec(TimeMode.LOCKSTEP, period_s=0.1), 5.0, needs_batch)
@@ -97,12 +105,12 @@ def test_lockstep_waits_until_the_deadline_then_steps_without_the_batch() -> Non
 def test_lockstep_deadline_steps_on_an_old_position_and_counts_it() -> None:
     pacer, vehicle, counters = _lockstep()
     state = initial_state(0, corridor_spec().mission)
-    pacer.on_tick(Tick(2), 10.0, counters)
-    pacer.on_heard(Heard(1, (_message(1, 1),)), 10.0, counters)
-    vehicle.pos = (1.0, 2.0, 150)  # tick 2 wants 200 ms
+    pacer.on_tick(Tick(1), 10.0, counters)  # (tick 2 now would be a jump: refused)
+    pacer.on_heard(Heard(0, (_message(1, 0),)), 10.0, counters)
+    vehicle.pos = (1.0, 2.0, 50)  # tick 1 wants 100 ms
     assert pacer.due(14.5, state, vehicle) is None
     plan = pacer.due(15.5, state, vehicle)
-    assert plan is not None and (plan.position_ned, plan.target_time_boot_ms) == ((1, 2, 150), 200)
+    assert plan is not None and (plan.position_ned, plan.target_time_boot_ms) == ((1, 2, 50), 100)
     pacer.taken(plan, counters)
     assert (counters.timeouts_rx, counters.timeouts_position) == (0, 1)
 
@@ -151,7 +159,8 @@ def test_lockstep_drops_stale_batches_and_forgets_old_ones() -> None:
     for s in (0, 1, 2):
         pacer.on_heard(Heard(s, (_message(1, s),)), 0.0, counters)
     pacer.on_heard(Heard(2, (_message(2, 2),)), 0.0, counters)  # two samples, one batch
-    pacer.on_tick(Tick(3), 0.0, counters)
+    pacer.on_tick(Tick(2), 0.0, counters)  # after step 0: a jump, refused ...
+    pacer.on_tick(Tick(3), 0.0, counters)  # ... until its successor confirms it
     vehicle.pos = (1.0, 2.0, 300)
     plan = pacer.due(0.0, state, vehicle)
     assert plan is not None and plan.inbox == [_message(1, 2), _message(2, 2)]
@@ -165,6 +174,7 @@ def test_lockstep_drops_stale_batches_and_forgets_old_ones() -> None:
 def test_lockstep_stamps_k_times_T_modulo_uint32() -> None:
     pacer, vehicle, counters = _lockstep(needs_batch=False)
     k = 42_949_673  # k * 100 ms = 2**32 + 4 ms
+    pacer.on_tick(Tick(k - 1), 0.0, counters)  # a jump from step 0: taken once confirmed
     pacer.on_tick(Tick(k), 0.0, counters)
     vehicle.pos = (1.0, 2.0, 3)
     assert pacer.due(0.0, initial_state(0, corridor_spec().mission), vehicle) is None
@@ -263,7 +273,7 @@ def test_realtime_time_boot_ms_counts_from_the_pacer_and_wraps() -> None:
 
 
 def test_lockstep_refuses_a_tick_that_jumps_until_its_successor_confirms_it() -> None:
-    pacer, vehicle, counters = _lockstep()
+    pacer, vehicle, counters = _fresh_lockstep()
     pacer.on_tick(Tick(7), 10.0, counters)  # the first tick may start anywhere (a late joiner)
     vehicle.pos = (1.0, 2.0, 700)
     pacer.on_heard(Heard(6, ()), 10.0, counters)
