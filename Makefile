@@ -16,10 +16,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/swarm up corridor --out out/demo --log-dir out/demo/logs
 
-test: $(STAMP)
+test: lint
+	$(PY) -m pytest
+
+# what `make test` checks before the tests (the import contract runs as a test)
+lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
-	$(PY) -m pytest
 
 # the whole suite beside two CPU-bound processes, three runs in a row (~15 min a run)
 stress: $(STAMP)
