@@ -269,14 +269,6 @@ def test_a_stuck_vehicle_is_a_lost_robot_named_in_summary_and_recording(
     assert " in 5 s of vehicle time " in why  # lockstep: exactly 5 steps of T = 1 s
 
 
-def _gs(s: str, endpoint: str, *args: str) -> None:
-    done = subprocess.run(
-        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stdout + done.stderr
-
-
 def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
     procs: Procs, endpoint: str, tmp_path: Path
 ) -> None:
@@ -290,14 +282,14 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
     up = _up(procs, endpoint, s, tmp_path, "--record", str(tmp_path / "run.mcap"),
              "--eta", "0.05")  # fmt: skip
     victim = _victims(_at_step(endpoint, s, 3))[1]
-    _gs(s, endpoint, "pause")
+    assert _gs(s, endpoint, "pause").returncode == 0
     pid = _agents(up.pid)[victim]
     argv = cmdline(pid)[:-1]  # /proc's cmdline ends with a NUL
     os.kill(pid, signal.SIGKILL)
     wait_for(lambda: f"robot {victim} lost" in procs.log("up"), 120, "the loss", 0.2)
     again = procs.start("again", argv)
     wait_for(lambda: f"robot {victim} rejoined" in procs.log("up"), 180, "the rejoin", 0.2)
-    _gs(s, endpoint, "resume")
+    assert _gs(s, endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
     assert procs.exit_code(again, 60) == 0, procs.log("again")[-3000:]  # stopped with the rest
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
