@@ -23,6 +23,7 @@ from groundstation.launch.supervisor import Child, Supervisor
 
 MAX_RESTARTS = 5  #: a recorder that keeps dying (a full disk) is given up, not the mission
 READY_S = 30.0  #: the first recorder: how long ``swarm up`` waits for its subscription
+STALL_S = 10.0  #: at the end: a recorder that writes nothing this long is not waited for
 
 
 def segment_path(first: Path, index: int) -> Path:
@@ -104,8 +105,16 @@ class Recording:
             return
         self._wait_ready()
         self.sup.kill(child, signal.SIGINT)
-        if self.sup.wait([child], 20.0):
-            self.log("up: the recorder did not finish its file within 20 s")
+        # it drains what it has queued, then writes the summary: on a loaded machine a long
+        # backlog takes longer than any fixed wait, so it is waited for while its file grows
+        path, size = self.segments[-1], -1
+        while self.sup.wait([child], STALL_S):
+            grown = path.stat().st_size if path.exists() else 0
+            if grown == size:
+                self.log(f"up: the recorder did not finish its file ({STALL_S} s without "
+                         "writing)")  # fmt: skip
+                return
+            size = grown
 
     def report(self) -> dict[str, Any]:
         return {"segments": [str(p) for p in self.segments], "gaps": self.gaps}

@@ -469,8 +469,10 @@ class Relay:
         out: list[Publish] = []
         while True:
             ready, waiting = self._complete(now_s)
-            if not ready:  # (nobody awaited: nobody to repeat it for)
-                return out or (self._repeat_if_due(now_s) if waiting else [])
+            if not ready:  # repeated also when nobody is awaited but robots are alive: after a
+                # router restart every token came back new, and nobody is awaited until its
+                # tx of the step, which it sends once it has the tick that was lost
+                return out or (self._repeat_if_due(now_s) if waiting or self.alive else [])
             out.extend(self._forward_lockstep(now_s, waiting))
 
     def _repeat_if_due(self, now_s: float) -> list[Publish]:
