@@ -64,6 +64,31 @@ def free_udp_ports(count: int) -> list[int]:
             s.close()
 
 
+class Ticks:
+    """The steps a swarm's lockstep clock ticked, as heard by a subscriber on ``session``
+    (:meth:`close` undeclares it)."""
+
+    def __init__(self, session: Any, s: str) -> None:
+        from agent.net import topics
+
+        self.steps: list[int] = []
+        self.lock = threading.Lock()
+
+        def on_tick(sample: Any) -> None:
+            tick = topics.CLOCK_TICK.decode(str(sample.key_expr), sample.payload.to_bytes())
+            with self.lock:
+                self.steps.append(tick.step)
+
+        self.sub = session.declare_subscriber(topics.clock(s), on_tick)
+
+    def seen(self) -> list[int]:
+        with self.lock:
+            return list(self.steps)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+
+
 def wait_for(
     condition: Callable[[], Any],
     timeout_s: float = 3.0,

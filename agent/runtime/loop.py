@@ -228,6 +228,7 @@ class AgentRuntime:
         self._sent_ned_m: Point | None = None  #: the last setpoint sent, (north_m, east_m)
         self._stuck_reason: str | None = None
         self._joining_alone = False  #: restarted mid-mission, not stepping until it hears one
+        self._last_tx: tuple[RobotMessage, float] | None = None  #: what it last broadcast, when
 
     # -- setup
 
@@ -432,6 +433,7 @@ class AgentRuntime:
     # -- stepping
 
     def _publish_message(self, message: RobotMessage) -> None:
+        self._last_tx = (message, self.clock.monotonic())
         plan = None if self.orders is None else self.orders.flooded_plan(message.step)
         self.tx_pub.put(
             encode_message(message, plan), attachment=self.clock.time_ns().to_bytes(8, "little")
@@ -590,6 +592,7 @@ class AgentRuntime:
                     continue
                 if self.step_if_due(now):
                     continue
+                self.repeat_if_stalled(now)
                 wait = self.pacer.wait_s(now) if self.pacer.started() else 0.1
                 if isinstance(self.pacer, LockstepPacer) and self.pacer.last_step < 0:
                     wait = min(wait, max(0.0, self._next_initial_s - now))
@@ -603,6 +606,18 @@ class AgentRuntime:
             return 0
         finally:
             self.close()
+
+    def repeat_if_stalled(self, now_s: float) -> None:
+        """Lockstep: no tick for ``step_timeout_s`` since its last broadcast (of a step >= 0):
+        broadcast it again.  A relay restarted mid-mission never had it, and resumes at its
+        step (netsim.radio.relay); to a relay that has it, a repeat is the same message."""
+        pacer, last = self.pacer, self._last_tx
+        if not isinstance(pacer, LockstepPacer) or last is None or pacer.tick is not None:
+            return
+        message, sent_s = last
+        if message.step >= 0 and now_s - sent_s >= self.config.step_timeout_s:
+            self.counters.tx_repeated += 1
+            self._publish_message(message)
 
     def step_if_due(self, now_s: float) -> bool:
         """Announce (step -1) or step, when the pacer says so; whether a step was taken."""

@@ -28,6 +28,7 @@ class Child:
     popen: subprocess.Popen[bytes]
     log_path: Path
     killed: bool = False  #: we SIGKILLed it on purpose (fault injection)
+    nice: int = 0
 
     @property
     def name(self) -> str:
@@ -47,19 +48,8 @@ class Supervisor:
     def start(self, role: str, index: int | None, argv: list[str], nice: int = 0) -> Child:
         name = role if index is None else f"{role}-{index}"
         log_path = self.log_dir / f"{name}.log"
-        out: IO[bytes] = log_path.open("wb")
-        try:
-            popen = subprocess.Popen(
-                self.place(role, index, argv),
-                stdin=subprocess.DEVNULL,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,  # its own process group: Ctrl-C reaches only us
-                env={**os.environ, **supervised_env(nice)},  # it dies with us, at this nice
-            )
-        finally:
-            out.close()
-        child = Child(role, index, popen, log_path)
+        popen = _spawn(self.place(role, index, argv), log_path, "wb", nice)
+        child = Child(role, index, popen, log_path, nice=nice)
         self.children.append(child)
         return child
 
@@ -73,6 +63,16 @@ class Supervisor:
                 return doc
             time.sleep(0.02)
         return None
+
+    def restart(self, child: Child) -> Child:
+        """``child`` again, with the same command line (its log goes on); the old one is
+        forgotten."""
+        self.children.remove(child)
+        argv = [str(a) for a in child.popen.args]  # type: ignore[union-attr]  # start()'s list
+        again = Child(child.role, child.index, _spawn(argv, child.log_path, "ab", child.nice),
+                      child.log_path, nice=child.nice)  # fmt: skip
+        self.children.append(again)
+        return again
 
     def crashed(self) -> list[Child]:
         """Children that exited without being told to."""
@@ -113,3 +113,20 @@ class Supervisor:
                 c.popen.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 self.log(f"{c.name} (pid {c.popen.pid}) would not die")
+
+
+def _spawn(argv: list[str], log_path: Path, mode: str, nice: int) -> subprocess.Popen[bytes]:
+    """A child in its own process group (Ctrl-C reaches only us), its output to ``log_path``,
+    told to die with us at niceness ``nice`` (agent.runtime.process.supervised)."""
+    out: IO[bytes] = log_path.open(mode)
+    try:
+        return subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            env={**os.environ, **supervised_env(nice)},
+        )
+    finally:
+        out.close()

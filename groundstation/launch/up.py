@@ -12,8 +12,9 @@ Exit code: 0 mission success, 1 mission failure (or an infrastructure child that
 stalled run), 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child.  An agent
 process that ends on its own (killed, crashed, or left because its vehicle is lost), or whose
 vehicle refused to arm, is a lost robot: the paper's failure, the swarm goes on without it
-and the summary names it and why (docs/failures.md); with ``--strict`` it ends the run, as a
-router, relay, vehicle emulator or recorder that dies always does.  Children also get SIGTERM
+and the summary names it and why (docs/failures.md); one whose agent comes back rejoins.  With
+``--strict`` it ends the run, as a router, vehicle emulator or recorder that dies always
+does; a relay that dies is started again (without ``--strict``).  Children also get SIGTERM
 from the kernel if this process dies (PR_SET_PDEATHSIG), so none is left behind.
 
 Secure by default (docs/security.md): a throwaway keystore per run (``LOG_DIR/keys``, or
@@ -76,6 +77,8 @@ if TYPE_CHECKING:  # the keystore needs `cryptography`: imported when a run make
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
+#: a relay that dies is started again this many times at most (then it is a crash)
+RELAY_RESTARTS = 3
 
 
 # ----------------------------------------------------------------------------------------
@@ -589,6 +592,7 @@ class _Supervision:
         )
         self.returning: set[int] = set()  #: lost robots whose agent's token came back
         self.stopping = False  #: cmd/stop sent: agents leave, none of them is lost
+        self.relay_restarts: list[dict[str, int | None]] = []  #: {step, exit_code} each
 
     def take_events(self, now: float) -> None:
         """Everything the subscriptions queued: to the mission server, then to the monitor,
@@ -643,6 +647,8 @@ class _Supervision:
         ]
         if config.strict and crashed:
             crashed = _settled(self.sup, crashed)  # name every robot killed with the first
+        elif crashed:
+            crashed = self.restart_relay(crashed)
         if crashed and (config.strict or any(c.role != "agent" for c in crashed)):
             crashed = [c for c in crashed if config.strict or c.role != "agent"]
             outcome.crashed = [f"{c.name} exited with code {c.popen.returncode}"
@@ -706,6 +712,23 @@ class _Supervision:
             self.monitor.mark_dead([i])
             self.lost_pub.put(json.dumps({"robot": i, "step": step, "reason": why}).encode())
             self.log(f"up: robot {i} lost: {why}; the swarm goes on without it")
+
+    def restart_relay(self, crashed: list[Child]) -> list[Child]:
+        """A relay (``netsim``) that died is started again, at most ``RELAY_RESTARTS`` times:
+        it takes the mission from the mission server and resumes at the step the agents'
+        repeated broadcasts name (netsim.radio.relay, docs/failures.md).  Returns the other
+        crashed children."""
+        others = []
+        for c in crashed:
+            if c.role != "netsim" or len(self.relay_restarts) >= RELAY_RESTARTS:
+                others.append(c)
+                continue
+            code = c.popen.returncode
+            self.sup.restart(c)
+            step = int(max(self.monitor.result.metrics["step"], default=-1))
+            self.relay_restarts.append({"step": step, "exit_code": code})
+            self.log(f"up: the relay exited with code {code} at step {step}; restarted")
+        return others
 
     def on_agent_token(self, key: str, deleted: bool) -> None:
         """A lost robot's agent declared its token again: restarted (a companion computer
@@ -795,6 +818,7 @@ class _Supervision:
             "crashed": outcome.crashed,
             "lost": {str(i): why for i, why in sorted(outcome.lost.items())},
             "rejoined": {str(i): k for i, k in sorted(outcome.rejoined.items())},
+            "relay_restarts": self.relay_restarts,
             "relay": self.relay_stats,
             "log_dir": str(self.config.log_dir),
             "wall_s": time.monotonic() - self.started,

@@ -287,6 +287,8 @@ class Relay:
             else 0
         )
         if self.spec.time_mode is TimeMode.LOCKSTEP:
+            if self.step < 0 <= message.step and self.first_forward_s is None:
+                self._resume(message.step, now_s)
             if message.step < self.step:  # (a restarted robot's step -1 announcement, too)
                 self.counts["stale_tx"] += 1
                 return
@@ -392,6 +394,16 @@ class Relay:
             self.ack_waited = True
             self.log(f"step {s}: no ack from the ground station; going on without")
         return (not waiting or timed_out), waiting
+
+    def _resume(self, step: int, now_s: float) -> None:
+        """This relay was restarted mid-mission: a robot's broadcast of step ``step`` >= 0
+        comes before anything was forwarded (a fresh swarm sends step -1 first).  The swarm
+        waits for that step's batch and the next tick: collect it from here (the agents
+        repeat their last broadcast while no tick comes, the vehicles their truth)."""
+        self.step = step
+        self.step_started_s = now_s
+        self.acked = step - 1  # paced: the ground station took the steps before in
+        self.log(f"resuming the lockstep at step {step} (a relay restarted mid-mission)")
 
     def _forward_lockstep(self, now_s: float, waiting: list[int]) -> list[Publish]:
         assert self.spec is not None

@@ -518,6 +518,7 @@ class VehicleEmulator:
 
     def _heartbeats(self, now: float) -> None:
         lockstep = self.config.time_mode is TimeMode.LOCKSTEP
+        again: dict[int, list[TruthItem]] = {}  #: lockstep: stamp -> where they are
         for vehicle in self.vehicles:
             stale = [a for a, seen in vehicle.peers.items() if now - seen > PEER_TIMEOUT_S]
             for addr in stale:
@@ -526,6 +527,13 @@ class VehicleEmulator:
                 self._send(vehicle, self._heartbeat_frame(vehicle))
             if lockstep and vehicle.started:
                 self._send_position(vehicle, full=True)
+                stamp = vehicle.time_ms // self.config.period_ms
+                again.setdefault(stamp, []).append((vehicle.index, *self._north_east(vehicle.slot)))
+        # the truth again, at its stamp: a relay restarted mid-mission learns where the
+        # vehicles are (the step's own truth went to the relay that died); a repeat changes
+        # nothing for whoever has it
+        for stamp in sorted(again):
+            self._emit(self._publish_truth, encode_truth(stamp, again[stamp]))
 
     def _heartbeat_frame(self, vehicle: _Vehicle) -> bytes:
         """The 1 Hz datagram: HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, HOME_POSITION and the

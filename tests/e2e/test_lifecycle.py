@@ -14,6 +14,7 @@ import zenoh
 from harness import (
     PY,
     Procs,
+    Ticks,
     alive,
     children_of,
     client,
@@ -112,12 +113,46 @@ def test_ctrl_c_of_swarm_up_leaves_no_orphan(procs: Procs, endpoint: str, tmp_pa
 
 
 def test_a_crashing_child_brings_the_run_down(procs: Procs, endpoint: str, tmp_path: Path) -> None:
+    """The vehicle emulator (the relay is restarted instead: test_a_killed_relay_...)."""
     up, kids = _up_long(procs, endpoint, "crash", tmp_path)
-    relay = next(k for k in kids if "netsim.radio.relay" in cmdline(k))
-    os.kill(relay, signal.SIGKILL)
+    vehicles = next(k for k in kids if "netsim.vehicle.main" in cmdline(k))
+    os.kill(vehicles, signal.SIGKILL)
     assert up.wait(timeout=30) == 1
     assert [k for k in kids if alive(k)] == []
-    assert "netsim exited with code -9" in procs.log("up")
+    assert "vehicles exited with code -9" in procs.log("up")
+
+
+def test_a_killed_relay_is_restarted_and_the_lockstep_resumes_where_it_was(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """SIGKILL of the relay (and its clock) at step 20 of a lockstep run: swarm up starts it
+    again; the new relay takes the mission, resumes at the step the agents' repeated
+    broadcasts name, with the vehicles' repeated truth; the mission succeeds with every robot
+    and every step (no step skipped, none twice)."""
+    s = "relay9"
+    report = tmp_path / "report.json"
+    up = procs.start(
+        "up",
+        swarm("up", "corridor", "-n", "6", "--no-fault", "--eta", "0.05", "--swarm", s,
+              "--endpoint", endpoint, "--insecure-plain-tcp", "--json", "--report", str(report),
+              "--log-dir", str(tmp_path / "logs")),
+    )  # fmt: skip
+    with client(endpoint) as session:
+        ticks = Ticks(session, s)
+        wait_for(lambda: any(t >= 20 for t in ticks.seen()), 180, "step 20", 0.05)
+        relay = next(k for k in children_of(up.pid) if "netsim.radio.relay" in cmdline(k))
+        os.kill(relay, signal.SIGKILL)
+        assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+        ticks.close()
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == 6 and "lost" not in summary
+    r = json.loads(report.read_text())
+    (restart,) = r["relay_restarts"]
+    assert restart["exit_code"] == -9 and restart["step"] >= 19
+    assert "resuming the lockstep at step" in procs.log("logs/netsim")
+    seen = sorted(set(ticks.seen()))
+    assert seen == list(range(seen[0], seen[-1] + 1))  # every step ticked: none skipped
+    assert r["rows"] == summary["steps"] + 1  # and the monitor a row for each, 0 to the end
 
 
 def test_sigkill_of_swarm_up_takes_every_child_down(

@@ -10,11 +10,9 @@ import os
 import re
 import signal
 import subprocess
-import threading
 from pathlib import Path
 
-import zenoh
-from harness import Procs, children_of, client, cmdline, swarm, wait_for
+from harness import Procs, Ticks, children_of, client, cmdline, swarm, wait_for
 from mcap.reader import make_reader
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
@@ -37,20 +35,11 @@ def _up(procs: Procs, endpoint: str, s: str, tmp_path: Path, *extra: str):
 
 def _at_step(endpoint: str, s: str, step: int) -> int:
     """Wait until the lockstep clock has ticked ``step``; the mission's leader."""
-    ticks: list[int] = []
-    lock = threading.Lock()
-
-    def on_tick(sample: zenoh.Sample) -> None:
-        with lock:
-            ticks.append(
-                topics.CLOCK_TICK.decode(str(sample.key_expr), sample.payload.to_bytes()).step
-            )
-
     with client(endpoint) as session:
-        sub = session.declare_subscriber(topics.clock(s), on_tick)
-        wait_for(lambda: any(t >= step for t in ticks), 180, f"step {step}", 0.05)
+        ticks = Ticks(session, s)
+        wait_for(lambda: any(t >= step for t in ticks.seen()), 180, f"step {step}", 0.05)
         replies = list(session.get(topics.mission(s), timeout=5.0))
-        sub.undeclare()
+        ticks.close()
     payload = next(r.ok.payload.to_bytes() for r in replies if r.ok is not None)
     return decode_mission(payload).mission.leader
 
