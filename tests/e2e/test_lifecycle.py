@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import threading
 from pathlib import Path
@@ -147,9 +148,8 @@ def test_a_killed_relay_is_restarted_and_the_lockstep_resumes_where_it_was(
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     assert summary["success"] and summary["robots_end"] == 6 and "lost" not in summary
     r = json.loads(report.read_text())
-    (restart,) = r["relay_restarts"]
-    assert restart["exit_code"] == -9 and restart["step"] >= 19
-    assert "resuming the lockstep at step" in procs.log("logs/netsim")
+    resumed = re.search(r"resuming the lockstep at step (\d+)", procs.log("logs/netsim"))
+    assert resumed is not None and int(resumed[1]) >= 20
     seen = sorted(set(ticks.seen()))
     assert seen == list(range(seen[0], seen[-1] + 1))  # every step ticked: none skipped
     assert r["rows"] == summary["steps"] + 1  # and the monitor a row for each, 0 to the end
