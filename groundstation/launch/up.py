@@ -12,10 +12,11 @@ Exit code: 0 mission success, 1 mission failure (or an infrastructure child that
 stalled run), 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child.  An agent
 process that ends on its own (killed, crashed, or left because its vehicle is lost), or whose
 vehicle refused to arm, is a lost robot: the paper's failure, the swarm goes on without it
-and the summary names it and why (docs/failures.md); with ``--strict`` it ends the run, as a
-relay or vehicle emulator that dies always does.  A router that dies is started again (the
-sessions reconnect; docs/failures.md); a recorder that dies is restarted into the next segment
-of the recording, the gap marked (groundstation.launch.recording).
+and the summary names it and why (docs/failures.md); one whose agent comes back rejoins.  With
+``--strict`` it ends the run, as a vehicle emulator that dies always does.  A router or a
+relay that dies is started again (the sessions reconnect, the relay resumes at the agents'
+step; docs/failures.md); a recorder that dies is restarted into the next segment of the
+recording, the gap marked (groundstation.launch.recording).
 Children also get SIGTERM from the kernel if this process dies (PR_SET_PDEATHSIG), so none is
 left behind.
 
@@ -81,6 +82,7 @@ if TYPE_CHECKING:  # the keystore needs `cryptography`: imported when a run make
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
+#: a relay that dies is started again this many times at most (then it is a crash)
 
 
 # ----------------------------------------------------------------------------------------
@@ -864,9 +866,10 @@ class _Supervision:
         return outcome
 
 
-#: infrastructure started again when it exits: the others reconnect to it (Zenoh sessions
-#: retry their router; docs/failures.md)
-RESTARTED = ("router",)
+#: infrastructure started again when it exits: the others reconnect to the router (Zenoh
+#: sessions retry it), the relay resumes at the step the agents' repeated broadcasts name
+#: (docs/failures.md)
+RESTARTED = ("router", "netsim")
 MAX_RESTARTS = 5
 
 
