@@ -99,14 +99,15 @@ def _prefix(err: Path) -> str:
 def test_partition_of_a_third_heals(tmp_path: Path) -> None:
     """Realtime corridor, 9 robot hosts, T = 0.3 s (the mission lasts about 40 steps, 12 s);
     robots 0..2 (a third) cut off 2 s after the start for 5 s, then healed: no process
-    crashes, every agent stops on the ground station's command, and the cut and
-    the heal are in the report and in the recording."""
+    crashes, every agent stops on the ground station's command, the cut and the heal are
+    in the report and in the recording, the two sides' region estimates part during the cut
+    and the swarm reconverges after the heal (the per-step CSV)."""
     record = tmp_path / "run.mcap"
     report_path = tmp_path / "report.json"
     proc, err = _start(
         tmp_path, "-n", "9", "--realtime", "--period-s", "0.3", "--no-fault", "--max-steps",
         "200", "--partition", "0-2@2+5", "--swarm", "labpart", "--record", str(record),
-        "--report", str(report_path), "--json",
+        "--report", str(report_path), "--json", "--out", str(tmp_path / "out"),
     )  # fmt: skip
     try:
         prefix = _prefix(err)
@@ -132,9 +133,12 @@ def test_partition_of_a_third_heals(tmp_path: Path) -> None:
     summary = json.loads(out)
     report = json.loads(report_path.read_text())
     assert report["crashed"] == [], stderr
-    # no collision is NOT asserted: during a cut neither side knows where the other is and
-    # nothing in the method keeps them apart (1 run in 4 collided here, realtime under load);
-    # a known limitation, docs/lab.md "Partitions". What must hold: nobody crashed or was lost.
+    # no collision is NOT asserted: during a cut neither side knows where the other is, and
+    # nothing in the method keeps them apart. The smallest distance between two robots in 4
+    # runs of this test's mission was 0.005 r to 0.027 r, the collision threshold is 0.005 r,
+    # and an earlier series had a collision in 1 run of 4; none of the rules tried in the
+    # agent kept the sides apart (docs/lab.md, "What a partition does to the swarm,
+    # measured"). What must hold: nobody crashed or was lost, and the swarm comes together.
     assert summary["robots_end"] == 9
     assert all(code == 0 for name, code in report["exit_codes"].items() if name.startswith("agent"))
     assert {s["phase"] for s in report["agent_status"].values()} == {"stopped"}
@@ -144,8 +148,26 @@ def test_partition_of_a_third_heals(tmp_path: Path) -> None:
         "partition: robots [0, 1, 2] healed",
     ]
     assert events[0]["t_s"] >= 2.0 and events[1]["t_s"] >= 7.0
+    _parted_and_reconverged(Path(summary["csv"]), events[0]["t_s"], events[1]["t_s"], 0.3)
     assert "/lab/event" in _topics(record)  # topics are recorded relative to swarm/<s>/
     assert lab_remains(prefix) == []
+
+
+def _parted_and_reconverged(csv: Path, cut_s: float, heal_s: float, period_s: float) -> None:
+    """The per-step CSV shows the partition and the recovery: while the robots are cut off
+    the spread of the region estimates (progress) grows past half a leg (the sides run their
+    own consensus), and after the heal a step comes where it is back under 0.3 with the
+    region covered (>= 90%, the disks), and the last step is covered and connected.
+    Measured here (docs/lab.md): a spread of 2.3 to 2.5 during the cut, back under 0.3 within
+    2 steps of the heal."""
+    header, *lines = csv.read_text().splitlines()
+    columns = header.split(",")
+    rows = [dict(zip(columns, map(float, line.split(",")), strict=True)) for line in lines]
+    during = [x for x in rows if cut_s <= x["step"] * period_s < heal_s]
+    assert max(x["progress_spread"] for x in during) > 0.5
+    after = [x for x in rows if x["step"] * period_s >= heal_s]
+    assert any(x["progress_spread"] < 0.3 and x["coverage_disk"] >= 0.9 for x in after), after
+    assert rows[-1]["coverage_disk"] >= 0.9 and rows[-1]["connected"] == 1.0, rows[-1]
 
 
 def _topics(mcap: Path) -> set[str]:
