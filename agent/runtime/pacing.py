@@ -198,7 +198,10 @@ class RealtimePacer:
         fresh = now_s - self.hold_s
         inbox = [m for t, m in self.heard.values() if t >= fresh]
         return StepPlan(
-            step=state.step,
+            # the period's index, not the robot's own count of steps: robots that share the
+            # start time then agree on the step, so the age of a message (its step against
+            # the receiver's, agent.core.hearing) stays right after a robot missed periods
+            step=self.index,
             inbox=inbox,
             position_ned=pos,
             target_time_boot_ms=self.time_boot_ms(now_s),
@@ -214,9 +217,8 @@ class RealtimePacer:
         now = self.clock.monotonic()
         self.index += 1
         behind = math.floor((now - self.t0_s) / self.period_s) - self.index + 1
-        if behind > 0:  # whole periods went by while stepping: skip them
-            counters.skipped_steps += behind
-            self.index += behind
+        if behind > 0:  # whole periods went by while stepping: skip them (the loop counts
+            self.index += behind  # them when the next step's index jumps)
         for sender in [s for s, (t, _) in self.heard.items() if t < now - self.hold_s]:
             del self.heard[sender]
 

@@ -191,7 +191,7 @@ def test_realtime_steps_on_what_was_heard_within_the_hold() -> None:
     pacer.on_heard(Heard(None, (_message(3, 6), _message(3, 5))), 999.75, counters)
     state = replace(initial_state(0, corridor_spec().mission), step=7)
     plan = pacer.due(1000.0, state, vehicle)
-    assert plan is not None and plan.step == 7
+    assert plan is not None and plan.step == 0  # the period's index, whatever the robot's count
     assert plan.inbox == [_message(1, 4), _message(3, 6)]  # sender 3: its newest step
     pacer.on_tick(Tick(3), 1000.0, counters)  # realtime has no clock: a tick is stale
     assert counters == Counters(clock_stale=1)
@@ -221,14 +221,16 @@ def test_realtime_skips_the_periods_a_slow_step_ran_into() -> None:
     assert plan is not None
     clock.monotonic_s = 1000.375  # finished in period 1 (which began at 1000.25)
     pacer.taken(plan, counters)
-    assert (pacer.index, counters.skipped_steps) == (2, 1)
+    assert pacer.index == 2
     assert pacer.due(1000.375, state, vehicle) is None and pacer.wait_s(1000.375) == 0.125
     plan = pacer.due(1000.5, state, vehicle)
-    assert plan is not None and plan.scheduled_s == 1000.5
+    assert plan is not None and (plan.step, plan.scheduled_s) == (2, 1000.5)  # period 1 gone
     clock.monotonic_s = 1001.25  # three periods later
     pacer.taken(plan, counters)
-    assert (pacer.index, counters.skipped_steps) == (6, 4)
-    assert not pacer.deadline_met(plan, 1001.25)
+    assert pacer.index == 6 and not pacer.deadline_met(plan, 1001.25)
+    plan = pacer.due(1001.5, state, vehicle)
+    assert plan is not None and plan.step == 6  # the loop counts the jump (periods 3..5)
+    assert counters == Counters()
 
 
 def test_realtime_time_boot_ms_counts_from_the_pacer_and_wraps() -> None:

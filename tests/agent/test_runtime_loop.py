@@ -272,7 +272,7 @@ def test_realtime_holds_while_the_vehicle_is_silent_and_counts_the_late_step() -
     assert robot.rt.step_if_due(robot.now())  # step 1, due 3.25 s ago
     assert robot.vehicle.targets[-1] == (0.0, 25.0, -10.0, 3500)  # holding: where it is
     c = robot.rt.counters
-    assert (c.steps, c.deadline_missed, c.skipped_steps) == (2, 1, 13)  # periods 2..14 gone
+    assert (c.steps, c.deadline_missed, c.skipped_steps) == (2, 1, 0)
     robot.vehicle.last_heard_monotonic = robot.now()
     robot.rt.watch_links(robot.now())
     assert robot.rt.hold is None and robot.rt.counters.holds == 1
@@ -280,6 +280,7 @@ def test_realtime_holds_while_the_vehicle_is_silent_and_counts_the_late_step() -
     robot.rt.watch_links(robot.now())
     assert robot.rt.step_if_due(robot.now())
     assert robot.vehicle.targets[-1][:2] != (0.0, 25.0)  # flying the mission again
+    assert (robot.rt.state.step, c.skipped_steps) == (16, 13)  # step 15: periods 2..14 gone
     robot.clock.advance(5.25)  # now Zenoh too is silent; the vehicle first
     robot.vehicle.last_heard_monotonic = robot.now()
     robot.rt.watch_links(robot.now())
