@@ -72,7 +72,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     fig3.add_argument("--workers", type=positive_int, default=None)
     fig3.add_argument("--out", type=Path, default=Path("out/fig3"))
     radio = exp_sub.add_parser("radio", help="loss x latency: methods on an impaired radio")
-    radio.add_argument("--quick", action="store_true", help="loss 0,30,50% x latency 0..2")
+    radio.add_argument("--quick", action="store_true", help="loss 0,30,50%% x latency 0..2")
     radio.add_argument("--scenarios", default="corridor,two_rooms", help="comma list")
     radio.add_argument("--n", type=robot_counts, default=None, help="comma list, default 20,50")
     radio.add_argument("--seeds", type=positive_int, default=2, help="seeds per cell")
@@ -80,7 +80,15 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "--methods", type=methods, default=[Method.PROPOSED, Method.FF14], help="comma list"
     )
     radio.add_argument("--workers", type=positive_int, default=None)
-    radio.add_argument("--out", type=Path, default=Path("out/radio"))
+    radio.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/radio"),
+        help="folder; its radio-runs.csv grows run by run, and runs already in it are reused",
+    )
+    radio.add_argument(
+        "--table-only", action="store_true", help="no new run: the table of the runs in --out"
+    )
 
     up = sub.add_parser("up", help="the whole swarm as real processes")
     if command in (None, "up"):
@@ -270,12 +278,26 @@ def cmd_radio(args: argparse.Namespace) -> int:
         (rs.QUICK_LOSSES, rs.QUICK_LATENCIES) if args.quick else (rs.LOSSES, rs.LATENCIES)
     )
     trials = rs.trials_for(names, args.methods, args.n or rs.NS, args.seeds, losses, lats)
-    with tqdm(total=len(trials), desc="radio", unit="run", disable=None, file=sys.stderr) as bar:
-        outcomes = rs.run_sweep(trials, args.workers, on_done=lambda _o: bar.update(1))
-    rows = rs.table_rows(outcomes)
     args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        log = rs.RunLog(args.out / "radio-runs.csv")
+    except (ValueError, KeyError) as exc:
+        raise UsageError(
+            f"{args.out / 'radio-runs.csv'}: not a radio sweep's runs ({exc})"
+        ) from None
+    todo = [] if args.table_only else [t for t in trials if t not in log.done]
+    with tqdm(total=len(todo), desc="radio", unit="run", disable=None, file=sys.stderr) as bar:
+
+        def done(outcome: rs.RadioOutcome) -> None:
+            log.add(outcome)
+            bar.update(1)
+
+        rs.run_sweep(todo, args.workers, on_done=done)
+    outcomes = [log.done[t] for t in trials if t in log.done]
+    if not outcomes:
+        raise UsageError(f"{args.out / 'radio-runs.csv'}: no run of this grid yet")
+    rows = rs.table_rows(outcomes)
     rs.write_csv(rows, args.out / "radio.csv")
-    rs.write_csv(rs.outcome_dicts(outcomes), args.out / "radio-runs.csv")
     table = rs.markdown_table(rows)
     (args.out / "radio.md").write_text(table + "\n")
     rs.radio_figure(rows, args.out / "radio.png")

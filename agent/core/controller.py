@@ -32,9 +32,11 @@ from agent.core.consensus import ConsensusState, FloodTable, merge_flood, metrop
 from agent.core.deploy import DeployResult, deploy_step
 from agent.core.hearing import (
     aged_flood,
+    deploy_gain,
     extrapolated_progress,
     hear,
     neighbourhood,
+    previous,
     staleness,
     with_staleness,
 )
@@ -187,8 +189,11 @@ def step(
     k = state.step
     remembered = None  # age-aware (agent.core.hearing): every neighbour known, for the cell
     ages: list[int] | None = None  # of ``heard``: None is Assumption 3 (all fresh)
+    earlier: list[RobotMessage | None] = []
     if p.max_age:
+        inbox = list(inbox)
         remembered = hear(memory, inbox, state.robot, k, p.max_age)
+        earlier = previous(memory, inbox, remembered[0])
         kept, kept_ages, fresh = remembered
         heard = [m for m, f in zip(kept, fresh, strict=True) if f]
         ages = [a for a, f in zip(kept_ages, fresh, strict=True) if f]
@@ -237,10 +242,12 @@ def step(
             region_pts, region_hps = known.points, known.halfplanes
 
     travel: list[float] | None = None
+    gain = 1.0  # Alg. 1 l.15 takes the whole way to the centroid
     if remembered is None:
         near = [(m.sender, m.position) for m in heard]
     else:
-        near, travel = neighbourhood(*remembered, motion, position, p.r)
+        near, travel, near_ages = neighbourhood(*remembered, earlier, motion, position, p.r)
+        gain = deploy_gain(position, near, near_ages, p.r)
     deploy = deploy_step(
         state.robot,
         position,
@@ -251,6 +258,7 @@ def step(
         p.r,
         p.cell_margin * p.r,
         None if travel is None else [p.stale_shrink * x for x in travel],
+        gain,
     )
 
     # Alg. 2 l.2: flooding of n, d, e
@@ -325,7 +333,9 @@ def step(
         region_progress=stamp_progress,
         region_progress_prev=stamp_prev,
     )
-    memory_out = () if remembered is None else tuple(remembered[0])
+    memory_out = (
+        () if remembered is None else (*remembered[0], *(m for m in earlier if m is not None))
+    )
     return StepOutput(
         new_state, message, deploy.target, StepReport(deploy, o_local, v_lim, u), memory_out
     )

@@ -101,6 +101,7 @@ def deploy_step(
     r: float,
     margin: float = 0.0,
     travel: Sequence[float] | None = None,
+    gain: float = 1.0,
 ) -> DeployResult:
     """Alg. 1 for robot ``robot`` on the region estimate ``region`` (CCW convex vertices and
     their half-planes).
@@ -121,7 +122,8 @@ def deploy_step(
     ``travel`` (age-aware neighbours, :mod:`agent.core.hearing`): per heard robot, in the
     order of ``heard``, how far it may be from the position given for it (rho_j): its
     half-plane is shrunk by rho_j more (ref. [19]'s shrunk cells, grown by the uncertainty).
-    None, or all zeros, is the paper's.
+    None, or all zeros, is the paper's.  ``gain`` (age-aware neighbours): the share of the
+    way to the centroid taken this step (l.15 takes all of it, gain 1: the paper's).
     """
     px, py = position
     r2 = r * r
@@ -151,6 +153,8 @@ def deploy_step(
     cell = cell_of(anchor, disk_radius, halfplanes)  # l.11-14
     if cell.centroid is not None:
         feedback = cell.centroid
+        if gain != 1.0:
+            feedback = (px + gain * (feedback[0] - px), py + gain * (feedback[1] - py))
     else:
         feedback = toward_within_voronoi(position, anchor, halfplanes[len(region_halfplanes) :], r)
     target = motion.apply(feedback) if motion is not None else feedback  # l.15

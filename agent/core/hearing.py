@@ -10,23 +10,34 @@ which a fresh radio delivers for robot i's step m+1.  At i's step k it is theref
 ``age = k - 1 - m`` steps old: j has made ``age`` more steps since.
 
 Memory.  Each robot keeps the newest message of every neighbour (by the message's own step,
-so a reordered older one never replaces a newer one), and drops it once older than
-``max_age`` or once the neighbour cannot be within r any more (below).  The cell (Alg. 1)
-uses every remembered neighbour; the exchanges of Alg. 2 (flooding, the average consensus of
-o, v and the pose, the Metropolis degree) use only the robots heard in this step, each with
-its newest message: a consensus step is an exchange, and counting a robot that did not
-exchange makes the weights asymmetric, which biases the averages (the progress drifts).
+so a reordered older one never replaces a newer one) and the one before it, and drops them
+once the newest is older than ``max_age`` or once the neighbour cannot be within r any more
+(below).  The cell (Alg. 1) uses every remembered neighbour; the exchanges of Alg. 2
+(flooding, the average consensus of o, v and the pose, the Metropolis degree) use only the
+robots heard in this step, each with its newest message: a consensus step is an exchange,
+and counting a robot that did not exchange makes the weights asymmetric, which biases the
+averages (the progress drifts).
 
-Where the neighbour is now.  Its announced position q_j is moved ``age`` times by the robot's
-feedforward estimate A^_{k+1} (Alg. 1 l.6): Def. 3 presumes the region's movements since
-similar, and a robot keeping the near-CVT formation moves with the region.  What the
-feedforward does not predict is the neighbour's rearrangement: s_j, its last step's travel d_j
-(flooded in its own message) less the feedforward displacement at q_j.  The neighbour is taken
-to be within ``rho_j = age * s_j`` of the presumed position.  In the spirit of ref. [19]'s
-shrunk cells, Alg. 1's Voronoi half-plane against it is shrunk by ``Params.stale_shrink *
-rho_j``: a share only, because shrinking by the whole bound leaves gaps between the cells that
-cost coverage and cohesion more than they buy safety once the positions are predicted
-(docs/radio.md has the measurements).  Alg. 1 l.1 (within r) applies to the presumed position.
+Where the neighbour is now: two predictions.  (a) Its announced position q_j moved ``age``
+times by the robot's feedforward estimate A^_{k+1} (Alg. 1 l.6): Def. 3 presumes the
+region's movements since similar, and a robot keeping the near-CVT formation moves with the
+region.  (b) With the message before the newest, q_j extrapolated ``age`` steps at the
+neighbour's own last velocity (the issue's "positions extrapolated from the neighbour's last
+velocity"): a robot that lags its cell, or catches up with it, keeps doing so for a while,
+which (a) misses (docs/radio.md: a lagging neighbour presumed by (a) alone was run into, to
+0.027 r).  The neighbour is presumed at the midpoint of the two, within half their distance
+of it; and within ``age * s_j`` of it, s_j being its rearrangement, its last step's travel
+d_j (flooded in its own message) less the feedforward displacement at q_j: rho_j is the
+larger of the two (only (a) and age * s_j without an earlier message).  In the spirit of
+ref. [19]'s shrunk cells, Alg. 1's Voronoi half-plane against it is shrunk by
+``Params.stale_shrink * rho_j``: a share only, because shrinking by the whole bound leaves
+gaps between the cells that cost coverage and cohesion more than they buy safety once the
+positions are predicted (docs/radio.md has the measurements).  Alg. 1 l.1 (within r)
+applies to the presumed position.
+
+A damped step (Alg. 1 l.15).  Lloyd's step toward a centroid computed from neighbours
+``a`` steps old is a delayed feedback, which the whole step excites (``deploy_gain``): the
+robot takes ``1 / (1 + a/2)`` of the way, a the mean age of its neighbours within r.
 
 Staleness alarm (Def. 4, eq. 1, a third term).  ``u_i``, the mean rho_j over the neighbours
 within r, is the distance by which robot i's picture of its neighbourhood may be wrong; the
@@ -70,7 +81,11 @@ def hear(
     A message replaces a remembered one only when it is newer (its ``step`` is larger), so
     a late message overtaken by a newer one changes nothing.
     """
-    newest: dict[int, RobotMessage] = {m.sender: m for m in memory}
+    newest: dict[int, RobotMessage] = {}
+    for m in memory:
+        seen = newest.get(m.sender)
+        if seen is None or m.step > seen.step:
+            newest[m.sender] = m
     now: set[int] = set()
     for m in inbox:
         if m.sender == robot:
@@ -92,16 +107,57 @@ def hear(
     return heard, ages, fresh
 
 
-def predicted(message: RobotMessage, age: int, motion: RigidMotion | None) -> Point:
-    """Where a neighbour is presumed to be now: its announced position moved ``age`` times by
-    the feedforward A^_{k+1} (Alg. 1 l.6, Def. 3: the movements since are presumed similar),
-    which a neighbour keeping the near-CVT formation follows; as announced without motion."""
+def previous(
+    memory: Sequence[RobotMessage], inbox: Iterable[RobotMessage], newest: Sequence[RobotMessage]
+) -> list[RobotMessage | None]:
+    """For each of ``newest`` (``hear``'s), the newest earlier message of its sender in
+    ``memory`` and ``inbox`` (None without one): the two give the neighbour's last velocity."""
+    before: dict[int, RobotMessage] = {}
+    last = {m.sender: m.step for m in newest}
+    for m in [*memory, *inbox]:
+        if m.sender in last and m.step < last[m.sender]:
+            seen = before.get(m.sender)
+            if seen is None or m.step > seen.step:
+                before[m.sender] = m
+    return [before.get(m.sender) for m in newest]
+
+
+def followed(message: RobotMessage, age: int, motion: RigidMotion | None) -> Point:
+    """The neighbour's announced position moved ``age`` times by the feedforward A^_{k+1}
+    (Alg. 1 l.6, Def. 3: the movements since are presumed similar), which a neighbour keeping
+    the near-CVT formation follows; as announced without motion."""
     q = message.position
     if motion is None:
         return q
     for _ in range(age):
         q = motion.apply(q)
     return q
+
+
+def extrapolated(message: RobotMessage, age: int, earlier: RobotMessage) -> Point:
+    """The neighbour's announced position extrapolated ``age`` steps at its last velocity:
+    the two announced positions over the steps between them."""
+    (x, y), (px, py) = message.position, earlier.position
+    dt = message.step - earlier.step
+    return (x + age * (x - px) / dt, y + age * (y - py) / dt)
+
+
+def predicted(
+    message: RobotMessage,
+    age: int,
+    motion: RigidMotion | None,
+    earlier: RobotMessage | None = None,
+) -> tuple[Point, float]:
+    """Where a neighbour is presumed to be now, and how far from there it may be by the
+    disagreement of the two predictions (module docstring): with an ``earlier`` message,
+    the midpoint of the feedforward's prediction and its own velocity's, and half their
+    distance; without, the feedforward's and 0."""
+    q = followed(message, age, motion)
+    if earlier is None or age == 0:
+        return q, 0.0
+    e = extrapolated(message, age, earlier)
+    mid = (0.5 * (q[0] + e[0]), 0.5 * (q[1] + e[1]))
+    return mid, 0.5 * math.hypot(q[0] - e[0], q[1] - e[1])
 
 
 def rearrangement(message: RobotMessage, motion: RigidMotion | None) -> float:
@@ -125,25 +181,49 @@ def neighbourhood(
     heard: Sequence[RobotMessage],
     ages: Sequence[int],
     fresh: Sequence[bool],
+    earlier: Sequence[RobotMessage | None],
     motion: RigidMotion | None,
     position: Point,
     r: float,
-) -> tuple[list[tuple[int, Point]], list[float]]:
-    """Alg. 1's neighbours, age-aware: (id, presumed position) and rho_j = age_j * s_j, how
-    far each may be from there (module docstring).  A remembered neighbour (not heard this
+) -> tuple[list[tuple[int, Point]], list[float], list[int]]:
+    """Alg. 1's neighbours, age-aware: (id, presumed position), rho_j, how far each may be
+    from there, and age_j (module docstring).  A remembered neighbour (not heard this
     step) is kept only while it cannot have left the range (``||q^_j - p_i|| + rho_j <= r``):
     then its silence is the radio's, and forgetting it would let the cell grow into it.  One
     that may have left is forgotten, as the paper does: its silence may be the range's, and
     the swarm's cohesion depends on cells growing toward robots that move away."""
     out: list[tuple[int, Point]] = []
     rho: list[float] = []
-    for m, a, f in zip(heard, ages, fresh, strict=True):
-        q = predicted(m, a, motion)
-        x = a * rearrangement(m, motion) if a else 0.0
+    kept: list[int] = []
+    for m, a, f, e in zip(heard, ages, fresh, earlier, strict=True):
+        q, spread = predicted(m, a, motion, e)
+        x = max(spread, a * rearrangement(m, motion)) if a else 0.0
         if f or math.hypot(q[0] - position[0], q[1] - position[1]) + x <= r:
             out.append((m.sender, q))
             rho.append(x)
-    return out, rho
+            kept.append(a)
+    return out, rho, kept
+
+
+def deploy_gain(
+    position: Point, neighbours: Sequence[tuple[int, Point]], ages: Sequence[int], r: float
+) -> float:
+    """The share of the way to its cell's centroid a robot takes (Alg. 1 l.15 takes all of
+    it): ``1 / (1 + a/2)``, a the mean age of the neighbours within r (1 with none, or all
+    fresh: the paper's).  Lloyd's step on neighbours a steps old is a delayed feedback; in a
+    chain, the alternating mode (crowding and spreading in turn) decays per step by the
+    spectral radius of x_{k+1} = (1 - g/2) x_k - (g/2) x_{k-a}: at a = 2, 0.87 with the
+    whole step, 0.74 with this one (docs/radio.md).  Without it the mode that stale
+    neighbours excite kept the staleness alarm saturated: the region stalled and pairs came
+    within 0.006 r."""
+    near = [
+        a
+        for (_, q), a in zip(neighbours, ages, strict=True)
+        if (q[0] - position[0]) ** 2 + (q[1] - position[1]) ** 2 <= r * r
+    ]
+    if not near or not any(near):
+        return 1.0
+    return 1.0 / (1.0 + 0.5 * sum(near) / len(near))
 
 
 def aged_flood(table: FloodTable, age: int) -> FloodTable:

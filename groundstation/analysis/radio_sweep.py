@@ -16,8 +16,8 @@ from __future__ import annotations
 import csv
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,8 +35,10 @@ QUICK_LOSSES = (0.0, 0.3, 0.5)
 QUICK_LATENCIES = (0, 1, 2)
 SCENARIOS = ("corridor", "two_rooms")
 NS = (20, 50)
-#: max_age = latency + this: a message survives this many lost ones after it
-MAX_AGE_MARGIN = 3
+#: max_age = latency + this: a message survives this many lost ones after it (at 50% loss
+#: 8 losses in a row on a link are 0.4%; at 3, 12.5%: a near neighbour was forgotten, its
+#: cell grown into, every few steps; docs/radio.md)
+MAX_AGE_MARGIN = 8
 #: [14]'s constant region speed, eta of eq. (4) (``swarm sim``'s default)
 FF14_ETA = 0.1
 
@@ -122,14 +124,79 @@ def run_sweep(
     workers: int | None = None,
     on_done: Callable[[RadioOutcome], None] | None = None,
 ) -> list[RadioOutcome]:
-    """Every trial, on ``workers`` processes (default one per core)."""
+    """Every trial, on ``workers`` processes (default one per core); ``on_done`` gets each
+    outcome as its run ends (in the order they end)."""
     outcomes = []
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        for outcome in pool.map(run_trial, trials):
+        for future in as_completed([pool.submit(run_trial, t) for t in trials]):
+            outcome = future.result()
             outcomes.append(outcome)
             if on_done is not None:
                 on_done(outcome)
     return outcomes
+
+
+#: the columns of ``radio-runs.csv``, one run a row (``outcome_dict``)
+RUN_COLUMNS = (
+    *(f.name for f in fields(RadioTrial)),
+    *(f.name for f in fields(RadioOutcome) if f.name != "trial"),
+)
+
+
+def outcome_dict(o: RadioOutcome) -> dict[str, object]:
+    """One run as a row of ``radio-runs.csv``."""
+    d = asdict(o)
+    trial = d.pop("trial")
+    trial["method"] = o.trial.method.value
+    return {**trial, **d}
+
+
+def outcome_of(row: dict[str, str]) -> RadioOutcome:
+    """A row of ``radio-runs.csv`` back as the outcome it was written from (raises ValueError
+    or KeyError on a row that is not one)."""
+    trial = RadioTrial(
+        row["scenario"],
+        Method(row["method"]),
+        int(row["n"]),
+        int(row["seed"]),
+        float(row["loss"]),
+        int(row["latency"]),
+    )
+    return RadioOutcome(
+        trial,
+        row["success"] == "True",
+        row["failure"],
+        int(row["steps"]),
+        float(row["coverage_mean"]),
+        float(row["n_min"]),
+        int(row["collisions"]),
+        int(row["disconnected_steps"]),
+        row["admissible"] == "True",
+        float(row["v_end"]),
+    )
+
+
+class RunLog:
+    """``radio-runs.csv`` as the sweep goes: every run appended (flushed) as it ends, so an
+    interrupted sweep keeps what it ran, and the runs already in the file are not run again
+    (``swarm experiment radio`` resumes where it stopped)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.done: dict[RadioTrial, RadioOutcome] = {}
+        if path.exists():
+            with path.open(newline="") as fh:
+                for row in csv.DictReader(fh):
+                    o = outcome_of(row)
+                    self.done[o.trial] = o
+        else:
+            with path.open("w", newline="") as fh:
+                csv.DictWriter(fh, fieldnames=RUN_COLUMNS).writeheader()
+
+    def add(self, outcome: RadioOutcome) -> None:
+        self.done[outcome.trial] = outcome
+        with self.path.open("a", newline="") as fh:
+            csv.DictWriter(fh, fieldnames=RUN_COLUMNS).writerow(outcome_dict(outcome))
 
 
 def _verdict(group: Sequence[RadioOutcome]) -> str:
@@ -219,17 +286,6 @@ def write_csv(rows: Sequence[dict[str, object]], path: Path) -> Path:
         writer.writeheader()
         writer.writerows(rows)
     return path
-
-
-def outcome_dicts(outcomes: Sequence[RadioOutcome]) -> list[dict[str, object]]:
-    """The raw outcomes, one per run, for the CSV next to the table."""
-    out = []
-    for o in outcomes:
-        d = asdict(o)
-        trial = d.pop("trial")
-        trial["method"] = o.trial.method.value
-        out.append({**trial, **d})
-    return out
 
 
 #: verdict colours of the figure

@@ -22,11 +22,15 @@ from agent.core.controller import (
 from agent.core.deploy import deploy_step
 from agent.core.hearing import (
     aged_flood,
+    deploy_gain,
+    extrapolated,
     extrapolated_progress,
+    followed,
     hear,
     message_age,
     neighbourhood,
     predicted,
+    previous,
     rearrangement,
     stale_term,
     staleness,
@@ -71,7 +75,9 @@ def test_age_aware_cell_is_shrunk_by_a_share_of_the_travel_exactly() -> None:
     m = message(1, 2, (0.6, 0.0), d=0.1)
     heard, ages, fresh = hear((), [m], 0, 5, 4)
     assert ages == [2] and fresh == [True]
-    neighbours, rho = neighbourhood(heard, ages, fresh, None, (0.0, 0.0), 1.0)
+    neighbours, rho, _ = neighbourhood(
+        heard, ages, fresh, [None] * len(heard), None, (0.0, 0.0), 1.0
+    )
     assert neighbours == [(1, (0.6, 0.0))] and rho == [0.2]
     hps = polygon_halfplanes(BIG)
     shrink = Params(n=N, r=1.0).stale_shrink * 0.2
@@ -84,10 +90,54 @@ def test_age_aware_cell_is_shrunk_by_a_share_of_the_travel_exactly() -> None:
 def test_neighbour_is_presumed_moved_by_the_feedforward() -> None:
     motion = RigidMotion(shift=(0.125, 0.0))
     m = message(1, 2, (0.5, 0.0), d=0.15)
-    assert predicted(m, 2, motion) == (0.75, 0.0)
+    assert predicted(m, 2, motion) == ((0.75, 0.0), 0.0)
     assert math.isclose(rearrangement(m, motion), 0.025)
     assert rearrangement(m, None) == 0.15
-    assert predicted(m, 0, motion) == (0.5, 0.0)
+    assert predicted(m, 0, motion) == ((0.5, 0.0), 0.0)
+
+
+def test_with_an_earlier_message_the_neighbour_is_between_the_feedforward_and_its_velocity() -> (
+    None
+):
+    """Robot 1 announced (0.1, 0) at step 4 and (0.5, 0.25) at step 6 (0.2, 0.125 a step);
+    three steps later the feedforward (0.125, 0) a step puts it at (0.875, 0.25), its own
+    velocity at (1.1, 0.625): it is presumed at the midpoint, within half their distance,
+    and rho is that half (more than 3 * s_1 = 0)."""
+    motion = RigidMotion(shift=(0.125, 0.0))
+    earlier, newest = message(1, 4, (0.1, 0.0)), message(1, 6, (0.5, 0.25))
+    heard, ages, fresh = hear([earlier], [newest], 0, 10, 4)
+    assert heard == [newest] and ages == [3]
+    before = previous([earlier], [newest], heard)
+    assert before == [earlier]
+    assert np.allclose(extrapolated(newest, 3, earlier), (1.1, 0.625), rtol=0, atol=1e-15)
+    assert followed(newest, 3, motion) == (0.875, 0.25)
+    (x, y), spread = predicted(newest, 3, motion, earlier)
+    assert np.allclose((x, y, spread), (0.9875, 0.4375, 0.5 * math.hypot(0.225, 0.375)))
+    neighbours, rho, _ = neighbourhood(heard, ages, fresh, before, motion, (0.0, 0.0), 2.0)
+    assert neighbours == [(1, (x, y))] and rho == [spread]
+    assert predicted(newest, 0, motion, earlier) == ((0.5, 0.25), 0.0)  # fresh: as announced
+    # a reordered older one is neither the newest nor its predecessor; nothing earlier: None
+    older = message(1, 2, (9.0, 9.0))
+    assert previous([earlier, newest], [older], [newest]) == [earlier]
+    assert previous([], [newest], [newest]) == [None]
+
+
+def test_the_deploy_gain_is_one_over_one_plus_half_the_mean_age_within_r() -> None:
+    near = [(1, (0.5, 0.0)), (2, (0.0, 0.9)), (3, (3.0, 0.0))]  # robot 3 beyond r = 1
+    assert deploy_gain((0.0, 0.0), near, [1, 3, 40], 1.0) == 1.0 / (1.0 + 0.5 * 2.0)
+    assert deploy_gain((0.0, 0.0), near, [0, 0, 5], 1.0) == 1.0  # all fresh: the paper's
+    assert deploy_gain((0.0, 0.0), [], [], 1.0) == 1.0
+
+
+def test_a_gain_takes_that_share_of_the_way_to_the_centroid_exactly() -> None:
+    """Robot 0 at (0.25, 0) with nobody near, r = 1, in the big square: its cell is the
+    disk of radius 0.5 around it, whose centroid is itself up to rounding; a neighbour at
+    (1, 0) cuts it at x <= 0.625, and half the way to that centroid is taken."""
+    hps = polygon_halfplanes(BIG)
+    full = deploy_step(0, (0.25, 0.0), [(1, (1.0, 0.0))], BIG, hps, None, 1.0)
+    half = deploy_step(0, (0.25, 0.0), [(1, (1.0, 0.0))], BIG, hps, None, 1.0, 0.0, None, 0.5)
+    assert full.cell == half.cell and full.target != half.target
+    assert half.target == (0.25 + 0.5 * (full.target[0] - 0.25), 0.0 + 0.5 * full.target[1])
 
 
 def test_zero_travel_changes_no_bit_of_the_cell() -> None:
@@ -133,11 +183,15 @@ def test_remembered_neighbour_is_kept_only_while_it_cannot_have_left_the_range()
     m_near = message(1, 2, (0.5, 0.0), d=0.125)  # age 2: rho 0.25, 0.5 + 0.25 <= 1: kept
     m_edge = message(2, 2, (0.0, 0.8), d=0.125)  # 0.8 + 0.25 > 1: may have left: forgotten
     heard, ages, fresh = hear([m_near, m_edge], [], 0, 5, 4)
-    neighbours, rho = neighbourhood(heard, ages, fresh, None, (0.0, 0.0), 1.0)
+    neighbours, rho, _ = neighbourhood(
+        heard, ages, fresh, [None] * len(heard), None, (0.0, 0.0), 1.0
+    )
     assert neighbours == [(1, (0.5, 0.0))] and rho == [0.25]
     # heard this step, the same message counts (the relay gated it by range)
     heard, ages, fresh = hear([], [m_edge], 0, 5, 4)
-    assert neighbourhood(heard, ages, fresh, None, (0.0, 0.0), 1.0)[0] == [(2, (0.0, 0.8))]
+    assert neighbourhood(heard, ages, fresh, [None] * len(heard), None, (0.0, 0.0), 1.0)[0] == [
+        (2, (0.0, 0.8))
+    ]
 
 
 def test_an_old_flood_table_counts_its_age_in_hops() -> None:
@@ -209,8 +263,7 @@ def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
         trace = []
         for _ in range(12):
             outs = [
-                step(states[i], pos[i], outbox, mission, None, False, memory[i])
-                for i in range(N)
+                step(states[i], pos[i], outbox, mission, None, False, memory[i]) for i in range(N)
             ]
             states = [o.state for o in outs]
             memory = [o.memory for o in outs]

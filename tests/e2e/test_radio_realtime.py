@@ -8,7 +8,7 @@ Realtime ages are in steps, from the step a message carries against the receiver
 realtime robot's step is the index of its wall-clock period (agent.runtime.pacing), so robots
 that share the start agree on it even after one missed periods.  ``max_age`` is the sweep's
 rule (``latency + MAX_AGE_MARGIN``) with the latency in whole periods, rounded up:
-ceil((150 + 10) / 100) = 2, so 5 (docs/radio.md).
+ceil((150 + 10) / 100) = 2, so 10 (docs/radio.md).
 
 The assertions are on the run's outcome, not on its timing: the run may take several times its
 unloaded 55 s on a loaded machine (more steps are then skipped; the summary still counts).

@@ -3,14 +3,17 @@ the figure, from outcomes made here; and its bad input."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from agent.core.controller import Method
 from groundstation.analysis.radio_sweep import (
     RadioOutcome,
     RadioTrial,
+    RunLog,
     markdown_table,
     radio_figure,
     table_rows,
@@ -58,3 +61,27 @@ def test_unknown_scenario_is_one_line_and_exit_code_2() -> None:
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "nope" in proc.stderr
+
+
+def test_run_log_keeps_every_run_as_it_ends_and_reads_them_back(tmp_path: Path) -> None:
+    path = tmp_path / "radio-runs.csv"
+    first, second = _outcome(0.0, 0, 40), _outcome(0.5, 2, 3000, "disconnected at step 7")
+    alone = replace(_outcome(0.3, 1, 90), n_min=math.inf)  # a robot alone: no pair
+    log = RunLog(path)
+    log.add(first)
+    log.add(alone)
+    assert RunLog(path).done == {first.trial: first, alone.trial: alone}  # kept at once
+    reopened = RunLog(path)
+    reopened.add(second)
+    assert RunLog(path).done == {o.trial: o for o in (first, alone, second)}
+
+
+def test_a_runs_file_that_is_not_one_is_one_line_and_exit_code_2(tmp_path: Path) -> None:
+    (tmp_path / "radio-runs.csv").write_text("scenario,method\ncorridor,nope\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", "experiment", "radio", "--table-only",
+         "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "radio-runs.csv" in proc.stderr
