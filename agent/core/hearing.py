@@ -160,17 +160,22 @@ def predicted(
     return mid, 0.5 * math.hypot(q[0] - e[0], q[1] - e[1])
 
 
-def rearrangement(message: RobotMessage, motion: RigidMotion | None) -> float:
-    """s_j: how far the neighbour moved in its last step besides following the region: its
-    own d_j (Alg. 1 l.16, the entry it floods for itself) less the feedforward displacement
-    at its position, in absolute value (all of d_j without motion); 0 when unknown."""
+def last_travel(message: RobotMessage) -> float:
+    """d_j: how far the neighbour moved in its last step (Alg. 1 l.16, the entry it floods
+    for itself); 0 when unknown."""
     values = message.flood.values
     if not 0 <= message.sender < values.shape[0]:
         return 0.0
     d = float(values[message.sender, 1])
-    if not (math.isfinite(d) and d > 0.0):
-        return 0.0
-    if motion is None:
+    return d if math.isfinite(d) and d > 0.0 else 0.0
+
+
+def rearrangement(message: RobotMessage, motion: RigidMotion | None) -> float:
+    """s_j: how far the neighbour moved in its last step besides following the region: its
+    own d_j less the feedforward displacement at its position, in absolute value (all of d_j
+    without motion); 0 when unknown."""
+    d = last_travel(message)
+    if d == 0.0 or motion is None:
         return d
     q = message.position
     moved = motion.apply(q)
@@ -188,8 +193,12 @@ def neighbourhood(
 ) -> tuple[list[tuple[int, Point]], list[float], list[int]]:
     """Alg. 1's neighbours, age-aware: (id, presumed position), rho_j, how far each may be
     from there, and age_j (module docstring).  A remembered neighbour (not heard this
-    step) is kept only while it cannot have left the range (``||q^_j - p_i|| + rho_j <= r``):
-    then its silence is the radio's, and forgetting it would let the cell grow into it.  One
+    step) is kept only while it cannot have left the range, even moving ``age`` steps as far
+    as its last one (d_j) in any direction (``||q^_j - p_i|| + max(rho_j, age * d_j) <= r``):
+    then its silence is the radio's, and forgetting it would let the cell grow into it.
+    (With rho_j alone, a dead robot's ghost, presumed to follow the region, was kept for
+    max_age steps and held its neighbours off the hole: corridor n = 20 at 30% loss
+    disconnected 4 steps after the fault; docs/radio.md.)  One
     that may have left is forgotten, as the paper does: its silence may be the range's, and
     the swarm's cohesion depends on cells growing toward robots that move away."""
     out: list[tuple[int, Point]] = []
@@ -198,7 +207,8 @@ def neighbourhood(
     for m, a, f, e in zip(heard, ages, fresh, earlier, strict=True):
         q, spread = predicted(m, a, motion, e)
         x = max(spread, a * rearrangement(m, motion)) if a else 0.0
-        if f or math.hypot(q[0] - position[0], q[1] - position[1]) + x <= r:
+        reach = max(x, a * last_travel(m))  # as far a step as its last, in any direction
+        if f or math.hypot(q[0] - position[0], q[1] - position[1]) + reach <= r:
             out.append((m.sender, q))
             rho.append(x)
             kept.append(a)

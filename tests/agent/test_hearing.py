@@ -194,6 +194,19 @@ def test_remembered_neighbour_is_kept_only_while_it_cannot_have_left_the_range()
     ]
 
 
+def test_a_silent_neighbour_may_have_left_by_its_whole_last_travel_not_only_its_rearrangement():
+    """With the region moving (0.1, 0) a step, robots that travelled 0.125 rearranged only
+    0.025 (rho = 2 * 0.025 at age 2), but a dead one's ghost would follow the region for
+    ever: a silent one is kept only while its presumed distance plus 2 * 0.125 is <= r."""
+    motion = RigidMotion(shift=(0.1, 0.0))
+    m_near = message(1, 2, (0.5, 0.0), d=0.125)  # presumed (0.7, 0): 0.95 <= 1, kept
+    m_edge = message(2, 2, (0.0, 0.8), d=0.125)  # presumed (0.2, 0.8): 1.07 > 1, forgotten
+    heard, ages, fresh = hear([m_near, m_edge], [], 0, 5, 4)
+    neighbours, rho, kept = neighbourhood(heard, ages, fresh, [None, None], motion, (0, 0), 1.0)
+    assert [j for j, _ in neighbours] == [1] and kept == [2]
+    assert math.isclose(rho[0], 0.05)
+
+
 def test_an_old_flood_table_counts_its_age_in_hops() -> None:
     m = message(2, 0)
     aged = aged_flood(m.flood, 3)
