@@ -76,7 +76,7 @@ def test_the_unit_starts_the_agent_on_the_example_config_path() -> None:
 @pytest.mark.parametrize(
     ("content", "message"),
     [
-        ('id = 1\ncolour = "red"\n', "unknown key 'colour' (known: arm, connect, direct, "),
+        ('id = 1\ncolour = "red"\n', "unknown key 'colour' (known: access_control, arm, connect, "),
         ('id = "3"\n', "id must be an integer, got str '3'"),
         ("id = 1\ndirect = 1\n", "direct must be true or false, got int 1"),
         ('id = 1\nconnect = "tcp/h:7447"\n', "connect must be a list of strings"),
