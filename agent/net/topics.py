@@ -182,7 +182,8 @@ class Command:
     ``"at_unix_s"``: the wall-clock time (s since the epoch) of step 0 (realtime missions).
     ``"id"``: the operator's command number, which the agents acknowledge (``.../ack``).
     ``"mission"``: the mission it is for (:func:`agent.codec.plan_seal.mission_tag`), so that a
-    command recorded in another run, whose ids were just as new, is not obeyed in this one."""
+    command recorded in another run, whose ids were just as new, is not obeyed in this one;
+    ``stop`` (no id) carries it too, and a process that has a mission obeys only its own."""
 
     name: str
     reason: str = ""

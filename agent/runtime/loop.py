@@ -394,6 +394,15 @@ class AgentRuntime:
         if ack is not None and command.id is not None:
             self._ack(ack)
 
+    def _on_stop(self, command: topics.Command) -> None:
+        """The run is over: exit, unless the stop names another mission (recorded in another
+        run and replayed: dropped and counted).  Before its mission a robot has no run to
+        tell it by, and nothing of a run to lose: it takes any stop."""
+        if self.spec is not None and command.mission != mission_tag(self.spec.plan_key):
+            self.counters.cmd_stale += 1
+            return
+        self.stop_reason = command.reason or "stop command"
+
     def _hold_position(self) -> None:
         """Abort: the vehicle's target becomes where it is now."""
         pos = self.link.position()
@@ -415,7 +424,7 @@ class AgentRuntime:
                 self.counters.cmd_malformed += 1
                 return
             if command.name == "stop":
-                self.stop_reason = command.reason or "stop command"
+                self._on_stop(command)
                 return
             self._on_command(command, now_s)
         elif kind == "clock":

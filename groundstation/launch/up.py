@@ -818,7 +818,7 @@ class _Supervision:
         self.stopping = True
         self.session.put(
             topics.cmd(self.config.spec.swarm, "stop"),
-            encode_command(Command("stop", "mission ended")),
+            encode_command(Command("stop", "mission ended", mission=self.server.tag)),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         # the agents and the relay stop on the command; their last counters come in meanwhile

@@ -111,6 +111,12 @@ class MissionServer:
         self._standing_bytes: bytes | None = None
         self._keep: list[zenoh.Queryable[None]] = []
 
+    @property
+    def tag(self) -> str:
+        """What names this server's mission in a command (every mission it publishes carries
+        its key): ``swarm up``'s stop carries it too."""
+        return mission_tag(self._signer.public_key)
+
     def serve(self, session: zenoh.Session) -> None:
         """Declare the mission and operator queryables on ``session``."""
         s = self.swarm
@@ -376,9 +382,7 @@ class MissionServer:
         self.next_cmd_id += 1
         # realtime: step 0 a moment from now, common to robots that share a clock
         at = self.clock.time() + 0.3 if name == "start" else None
-        assert self.spec is not None
-        tag = mission_tag(self.spec.plan_key)
-        payload = encode_command(Command(name, "operator", at_unix_s=at, id=cid, mission=tag))
+        payload = encode_command(Command(name, "operator", at_unix_s=at, id=cid, mission=self.tag))
         self.publish(topics.cmd(self.swarm, name), payload)
         if name == "resume":
             self._standing.pop("pause", None)

@@ -48,6 +48,7 @@ from agent.codec.mission import (
     decode_mission,
     same_but_plan,
 )
+from agent.codec.plan_seal import mission_tag
 from agent.codec.truth import decode_truth
 from agent.codec.wire import WireError, decode_message, encode_batch
 from agent.core.plausibility import Screen
@@ -174,7 +175,7 @@ class Relay:
         self.malformed: dict[str, int] = defaultdict(int)
         self.late_total: dict[int, int] = defaultdict(int)
         self.counts = {"tx_in": 0, "rx_out": 0, "forwarded": 0, "stale_tx": 0, "batches": 0,
-                       "repeated": 0, "implausible_tx": 0}  # fmt: skip
+                       "repeated": 0, "implausible_tx": 0, "cmd_stale": 0}  # fmt: skip
         self.last_report: dict[str, Any] = {}
         self.stopped = False
         self.first_forward_s: float | None = None  #: monotonic time of the first forwarding
@@ -283,8 +284,13 @@ class Relay:
         except ControlError:
             self.malformed["cmd"] += 1
             return
-        if command.name == "stop":
-            self.stopped = True
+        if command.name != "stop":
+            return
+        if self.spec is not None and command.mission != mission_tag(self.spec.plan_key):
+            self.counts["cmd_stale"] += 1  # another run's stop, replayed (as the agents do)
+            self.log(f"dropped a stop of another mission ({command.mission or 'none named'})")
+            return
+        self.stopped = True
 
     def on_tx(self, key: str, payload: bytes, attachment: bytes | None, now_s: float) -> None:
         self.counts["tx_in"] += 1

@@ -220,6 +220,24 @@ def test_a_command_of_another_mission_is_dropped_as_a_replay() -> None:
     assert robot.rt.orders.aborted and [a.cmd for a in robot.acks()] == ["abort"]
 
 
+def test_a_stop_of_another_mission_is_dropped_and_before_any_mission_taken() -> None:
+    """``stop`` has no id but names its mission like the other commands: a stop recorded in
+    an earlier run (or naming none) does not end this one; before its mission a robot has
+    no run to tell it by and stops on any."""
+    this, earlier = PlanSigner(), PlanSigner()
+    robot = Robot()
+    robot.mission(replace(corridor_spec(), plan_key=this.public_key))
+    for tag in (mission_tag(earlier.public_key), ""):
+        robot.event("cmd", topics.cmd(S, "stop"), encode_command(Command("stop", "x", mission=tag)))
+    assert (robot.rt.stop_reason, robot.rt.counters.cmd_stale) == (None, 2)
+    genuine = Command("stop", "mission ended", mission=mission_tag(this.public_key))
+    robot.event("cmd", topics.cmd(S, "stop"), encode_command(genuine))
+    assert robot.rt.stop_reason == "mission ended"
+    waiting = Robot()
+    waiting.event("cmd", topics.cmd(S, "stop"), encode_command(replace(genuine, reason="early")))
+    assert (waiting.rt.stop_reason, waiting.rt.counters.cmd_stale) == ("early", 0)
+
+
 def test_a_lockstep_step_publishes_one_tx_and_sends_one_target() -> None:
     robot = Robot()
     spec = corridor_spec()

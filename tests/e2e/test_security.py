@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from harness import ROOT, Procs, client, free_tcp_port, swarm, wait_for
+from harness import ROOT, Procs, client, free_tcp_port, simulate_corridor, swarm, wait_for
 
 from agent.codec.wire import Tick, decode_message, encode_message, encode_tick
 from agent.core.messages import RobotMessage
@@ -314,13 +314,15 @@ def test_swarm_up_refuses_plain_tcp_unless_told(tmp_path: Path) -> None:
     assert "--insecure-plain-tcp" in done.stderr and len(done.stderr.strip().splitlines()) == 1
 
 
-def _gs(keystore: Keystore, endpoint: str, *args: str) -> subprocess.CompletedProcess:
+def _gs_argv(keystore: Keystore, endpoint: str, *args: str) -> list[str]:
     me = identity(keystore, "ground")
-    return subprocess.run(
-        swarm("gs", *args, "--swarm", S, "--connect", endpoint, "--tls-ca", str(me.ca),
-              "--tls-certificate", str(me.certificate), "--tls-key", str(me.key)),
-        capture_output=True, text=True, timeout=120, cwd=ROOT,
-    )  # fmt: skip
+    return swarm("gs", *args, "--swarm", S, "--connect", endpoint, "--tls-ca", str(me.ca),
+                 "--tls-certificate", str(me.certificate), "--tls-key", str(me.key))  # fmt: skip
+
+
+def _gs(keystore: Keystore, endpoint: str, *args: str) -> subprocess.CompletedProcess:
+    argv = _gs_argv(keystore, endpoint, *args)
+    return subprocess.run(argv, capture_output=True, text=True, timeout=120, cwd=ROOT)
 
 
 def test_forged_revisions_and_replayed_commands_change_nothing_in_a_secure_swarm(
@@ -399,3 +401,100 @@ def test_forged_revisions_and_replayed_commands_change_nothing_in_a_secure_swarm
     for i in range(n):
         log = (logs / f"agent-{i}.log").read_text()
         assert "waypoints: revision 1 (" in log and "revision 4294967295" not in log
+
+
+def _up_held(
+    procs: Procs, name: str, keystore: Keystore, tmp_path: Path, *more: str
+) -> tuple[subprocess.Popen[bytes], str, zenoh.Session]:
+    """A secure lockstep ``swarm up corridor -n 4 --wait-start`` with the test's keystore, once
+    every agent is alive (its mission server answers before the agents start): the process,
+    its router endpoint and a session with the recorder's identity (the caller closes it)."""
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
+    up = procs.start(
+        name,
+        swarm("up", "corridor", "-n", "4", "--no-fault", "--wait-start", "--swarm", S,
+              "--keystore", str(keystore.root), "--endpoint", endpoint, "--json",
+              "--log-dir", str(tmp_path / name), *more),
+    )  # fmt: skip
+    options = ZenohOptions("client", (endpoint,), tls=identity(keystore, "recorder"))
+    ear = open_session(options, lambda _t: None, give_up_s=90.0)
+    alive = Seen()
+    watch = ear.liveliness().declare_subscriber(topics.alive_all(S, "agent"), alive, history=True)
+    wait_for(lambda: len(set(alive.keys)) == 4, 90, "4 agents")
+    watch.undeclare()
+    return up, endpoint, ear
+
+
+def test_a_recorded_abort_and_stop_replayed_in_a_later_run_are_dropped(
+    procs: Procs, keystore: Keystore, tmp_path: Path
+) -> None:
+    """Run 1 (secure lockstep ``swarm up``, started paused so that it is still flying): the
+    operator's genuine ``abort``; the recorder's identity (the ground station's may publish
+    commands but not hear them) records the raw samples of ``cmd/abort`` and of the
+    ``cmd/stop`` that ends the run.  Run 2, same keystore: once every agent has taken the
+    start, the ground station's identity replays both, as recorded.  They name run 1's
+    mission: every agent drops both (``cmd_stale`` 2), the relay the stop (its log), and run
+    2 ends as the simulator's (summary and positions bit for bit)."""
+    n, scale_m = 4, 211.5
+    recorded: dict[str, tuple[bytes, bytes | None]] = {}
+
+    def record(sample: zenoh.Sample) -> None:
+        extra = None if sample.attachment is None else sample.attachment.to_bytes()
+        recorded.setdefault(str(sample.key_expr), (sample.payload.to_bytes(), extra))
+
+    up1, endpoint, ear = _up_held(procs, "up1", keystore, tmp_path)
+    try:
+        sub = ear.declare_subscriber(topics.cmd_all(S), record)
+        assert _gs(keystore, endpoint, "pause").returncode == 0  # held: starts paused
+        started = _gs(keystore, endpoint, "start")
+        assert f"acknowledged by {n}/{n}" in started.stdout, started.stdout + started.stderr
+        aborted = _gs(keystore, endpoint, "abort")
+        assert f"acknowledged by {n}/{n}" in aborted.stdout, aborted.stdout + aborted.stderr
+        wait_for(lambda: topics.cmd(S, "stop") in recorded, 60, "run 1's stop")
+        sub.undeclare()
+    finally:
+        ear.close()
+    assert procs.exit_code(up1, 120) == 1  # aborted
+    assert json.loads(procs.log("up1").strip().splitlines()[-1])["failure"] == (
+        "aborted by the operator"
+    )
+    abort, stop = (recorded[topics.cmd(S, name)] for name in ("abort", "stop"))
+    run1 = topics.decode_command(topics.cmd(S, "abort"), abort[0])
+    assert run1.id is not None and run1.mission
+    assert topics.decode_command(topics.cmd(S, "stop"), stop[0]).mission == run1.mission
+
+    out, report_path = tmp_path / "positions.npy", tmp_path / "report.json"
+    more = ("--scale-m", repr(scale_m), "--positions-out", str(out), "--report", str(report_path))
+    up2, endpoint, ear = _up_held(procs, "up2", keystore, tmp_path, *more)
+    ground = open_session(ZenohOptions("client", (endpoint,), tls=identity(keystore, "ground")),
+                          lambda _t: None)  # fmt: skip
+    took: set[int] = set()
+
+    def on_ack(sample: zenoh.Sample) -> None:
+        ack = topics.decode_agent_ack(str(sample.key_expr), sample.payload.to_bytes())
+        if ack.cmd == "start":  # it has its mission, and the mission is under way
+            took.add(ack.robot)
+
+    try:
+        acks = ear.declare_subscriber(topics.agent_ack_all(S), on_ack)
+        starting = procs.start("start", _gs_argv(keystore, endpoint, "start"))
+        wait_for(lambda: len(took) == n, 90, "every agent's acknowledgement of the start")
+        for key, (payload, attachment) in ((topics.cmd(S, "abort"), abort),
+                                           (topics.cmd(S, "stop"), stop)):  # fmt: skip
+            ground.put(key, payload, attachment=attachment,
+                       congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
+        assert procs.exit_code(starting, 120) == 0, procs.log("start")
+        acks.undeclare()
+    finally:
+        ear.close()
+        ground.close()
+    code = procs.exit_code(up2, 240)
+    summary = json.loads(procs.log("up2").strip().splitlines()[-1])
+    sim = simulate_corridor(n, False, scale_m)
+    assert summary == sim.summary()
+    assert code == 0, procs.log("up2")
+    assert np.array_equal(np.load(out), np.array(sim.positions), equal_nan=True)
+    report = json.loads(report_path.read_text())
+    assert [c["cmd_stale"] for c in report["agent_counters"].values()] == [2] * n
+    # the relay's (its last counters may miss the report: up takes its periodic ones)
+    assert (tmp_path / "up2" / "netsim.log").read_text().count("dropped a stop of another") == 1

@@ -3,15 +3,18 @@ barrier (deadline, dead robots, pacing), loss, partitions, counters."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from agent.codec.mission import MissionSpec, TimeMode, encode_mission
+from agent.codec.plan_seal import PlanSigner, mission_tag
 from agent.codec.truth import encode_truth
 from agent.codec.wire import decode_batch, decode_tick, encode_message
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.net import topics
-from agent.net.topics import Ack, decode_done, encode_ack
+from agent.net.topics import Ack, Command, decode_done, encode_ack, encode_command
 from netsim.radio.relay import Partition, Relay, RelayConfig
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
@@ -49,8 +52,6 @@ def _tx(relay: Relay, spec: MissionSpec, i: int, step: int, claimed=(0.0, 0.0)) 
     state = initial_state(i, spec.mission)
     message = initial_message(state, claimed)
     if step != -1:
-        from dataclasses import replace
-
         message = replace(message, step=step)
     relay.on_tx(topics.tx(S, i), encode_message(message), None, 0.0)
 
@@ -153,6 +154,23 @@ def test_partitions_and_loss_are_counted_per_link() -> None:
     assert _batches(relay.poll(1.0)) == {0: [], 1: [], 2: [], 3: []}
     stats = relay.stats()
     assert stats["dropped_loss"] == 4 and stats["delivered"] == 0
+
+
+def test_the_relay_stops_only_on_its_own_missions_stop() -> None:
+    """A stop recorded in another run (another server's key) or naming no mission is
+    dropped and counted, as the agents do; before any mission every stop is taken."""
+    this, earlier = PlanSigner(), PlanSigner()
+    relay = Relay(RelayConfig(swarm=S), lambda _t: None)
+    relay.on_mission(encode_mission(replace(_spec(), plan_key=this.public_key)), 0.0)
+    for tag in (mission_tag(earlier.public_key), ""):
+        relay.on_cmd(topics.cmd(S, "stop"), encode_command(Command("stop", "x", mission=tag)))
+    assert not relay.stopped and relay.stats()["cmd_stale"] == 2
+    genuine = encode_command(Command("stop", "x", mission=mission_tag(this.public_key)))
+    relay.on_cmd(topics.cmd(S, "stop"), genuine)
+    assert relay.stopped
+    waiting = Relay(RelayConfig(swarm=S), lambda _t: None)
+    waiting.on_cmd(topics.cmd(S, "stop"), encode_command(Command("stop", "x", mission="ab")))
+    assert waiting.stopped and waiting.stats()["cmd_stale"] == 0
 
 
 def test_bad_payloads_are_counted() -> None:
