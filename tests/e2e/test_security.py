@@ -23,7 +23,7 @@ import pytest
 import zenoh
 from harness import ROOT, Procs, client, free_tcp_port, simulate_corridor, swarm, wait_for
 
-from agent.codec.wire import Tick, decode_message, encode_message, encode_tick
+from agent.codec.wire import Tick, decode_message, decode_tick, encode_message, encode_tick
 from agent.core.messages import RobotMessage
 from agent.core.plan import Plan, append
 from agent.core.plausibility import reach
@@ -432,9 +432,9 @@ def test_a_recorded_abort_and_stop_replayed_in_a_later_run_are_dropped(
     operator's genuine ``abort``; the recorder's identity (the ground station's may publish
     commands but not hear them) records the raw samples of ``cmd/abort`` and of the
     ``cmd/stop`` that ends the run.  Run 2, same keystore: once every agent has taken the
-    start, the ground station's identity replays both, as recorded.  They name run 1's
-    mission: every agent drops both (``cmd_stale`` 2), the relay the stop (its log), and run
-    2 ends as the simulator's (summary and positions bit for bit)."""
+    start and the relay ticks, the ground station's identity replays both, as recorded.
+    They name run 1's mission: every agent drops both (``cmd_stale`` 2), the relay the stop
+    (its log), and run 2 ends as the simulator's (summary and positions bit for bit)."""
     n, scale_m = 4, 211.5
     recorded: dict[str, tuple[bytes, bytes | None]] = {}
 
@@ -475,16 +475,24 @@ def test_a_recorded_abort_and_stop_replayed_in_a_later_run_are_dropped(
         if ack.cmd == "start":  # it has its mission, and the mission is under way
             took.add(ack.robot)
 
+    ticks: list[int] = []
     try:
         acks = ear.declare_subscriber(topics.agent_ack_all(S), on_ack)
+        clock = ear.declare_subscriber(
+            topics.clock(S), lambda s: ticks.append(decode_tick(s.payload.to_bytes()).step)
+        )
         starting = procs.start("start", _gs_argv(keystore, endpoint, "start"))
-        wait_for(lambda: len(took) == n, 90, "every agent's acknowledgement of the start")
+        # every agent has the mission (it took the start), and so has the relay (it ticks
+        # only then): none of them would take a stop as it is before its mission
+        wait_for(lambda: len(took) == n and ticks, 90, "the start taken, and the first tick")
+        replayed_at = max(ticks)  # the step it was under way at (for a failure)
         for key, (payload, attachment) in ((topics.cmd(S, "abort"), abort),
                                            (topics.cmd(S, "stop"), stop)):  # fmt: skip
             ground.put(key, payload, attachment=attachment,
                        congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
         assert procs.exit_code(starting, 120) == 0, procs.log("start")
         acks.undeclare()
+        clock.undeclare()
     finally:
         ear.close()
         ground.close()
@@ -495,6 +503,8 @@ def test_a_recorded_abort_and_stop_replayed_in_a_later_run_are_dropped(
     assert code == 0, procs.log("up2")
     assert np.array_equal(np.load(out), np.array(sim.positions), equal_nan=True)
     report = json.loads(report_path.read_text())
-    assert [c["cmd_stale"] for c in report["agent_counters"].values()] == [2] * n
+    stale = [c["cmd_stale"] for c in report["agent_counters"].values()]
+    assert stale == [2] * n, f"replayed at step {replayed_at}"
     # the relay's (its last counters may miss the report: up takes its periodic ones)
-    assert (tmp_path / "up2" / "netsim.log").read_text().count("dropped a stop of another") == 1
+    relay_log = (tmp_path / "up2" / "netsim.log").read_text()
+    assert relay_log.count("dropped a stop of another") == 1, relay_log
