@@ -20,7 +20,8 @@ Each vehicle has an autopilot (:mod:`netsim.vehicle.autopilot`: PX4 by default, 
 ardupilot``): it boots disarmed in hold and follows setpoints only once armed and in offboard
 (GUIDED), answers COMMAND_LONG with COMMAND_ACK, and holds then lands when the setpoints stop.
 Setpoints that come before that are remembered, not followed, and in lockstep they do not
-advance the vehicle's time.  The failsafe's clock is wall-clock ms in realtime and, in lockstep,
+advance the vehicle's time.  The failsafe's clock is wall-clock ms in realtime (less the time
+this process stood still, :data:`STALL_S`: a machine stall is not a lost stream) and, in lockstep,
 the emulated time: k*T of the latest step any vehicle of this process was sent, so a paused
 lockstep swarm never trips it, and a vehicle whose agent stopped while the others go on does.
 
@@ -97,6 +98,9 @@ HEARTBEAT_PERIOD_S = 1.0
 MAX_PEERS = 8  #: addresses a vehicle answers at once (agent, ground stations)
 PEER_TIMEOUT_S = 10.0  #: a peer silent this long is no longer sent to
 MAX_SUBSTEP_S = 0.01  #: realtime integration step at most this long
+#: realtime: the loop woke this much later than it asked to: this process stalled (a loaded
+#: machine that runs the agents too), and its autopilots' clock leaves the stall out
+STALL_S = 0.2
 _READS_PER_ROUND = 64  #: datagrams read from one socket before serving the others
 
 _log = logging.getLogger(__name__)
@@ -226,6 +230,10 @@ class VehicleEmulator:
             raise
         self._start_s = self._clock()
         self._sim_ms = 0  #: realtime: the time the state arrays are at
+        #: realtime: the ms this process stood still (:data:`STALL_S`): its autopilots did not
+        #: see them pass, so a stall of the whole machine, which stops the agents' setpoints
+        #: too, does not trip every vehicle's offboard failsafe at once
+        self._stalled_ms = 0
         self._lockstep_ms = 0  #: lockstep: the latest step time any vehicle here was sent
 
     def _bind(self, index: int) -> socket.socket:
@@ -286,6 +294,7 @@ class VehicleEmulator:
             "count": self.config.count,
             "time_mode": str(self.config.time_mode),
             "uptime_s": round(self._clock() - self._start_s, 3),
+            "stalled_s": self._stalled_ms / 1000.0,
             "totals": self.totals().as_dict(),
             "autopilot": self.autopilot_totals().as_dict(),
             "dropped_by_vehicle": {
@@ -311,13 +320,16 @@ class VehicleEmulator:
         next_heartbeat = now
         next_stats = now + cfg.stats_period_s
         while not self._stopping:
-            timeout = max(0.0, min(next_tick, next_heartbeat, next_stats) - self._clock())
+            deadline = min(next_tick, next_heartbeat, next_stats)
+            timeout = max(0.0, deadline - self._clock())
             for key, _ in self._selector.select(timeout):
                 if key.data is None:
                     self._drain_wake()
                 else:
                     self._read(key.data)
             now = self._clock()
+            if now - deadline > STALL_S and cfg.time_mode is TimeMode.REALTIME:
+                self._stalled_ms += int((now - deadline) * 1000.0)
             if now >= next_heartbeat:
                 self._heartbeats(now)
                 next_heartbeat = _next_time(next_heartbeat, HEARTBEAT_PERIOD_S, now)
@@ -401,11 +413,13 @@ class VehicleEmulator:
         self._send(vehicle, b"".join(vehicle.codec.encode(m) for m in replies), only_to=addr)
         self._sync(vehicle, now_ms)
 
-    def _autopilot_ms(self) -> int:
-        """The autopilots' clock: wall-clock ms in realtime; in lockstep the emulated time,
-        k*T of the latest step any vehicle of this process was sent (docstring)."""
+    def _autopilot_ms(self, now: float | None = None) -> int:
+        """The autopilots' clock: in realtime wall-clock ms (at ``now``, default the clock's)
+        less the stalls of this process; in lockstep the emulated time, k*T of the latest
+        step any vehicle of this process was sent (docstring)."""
         if self.config.time_mode is TimeMode.REALTIME:
-            return int((self._clock() - self._start_s) * 1000.0)
+            now = self._clock() if now is None else now
+            return int((now - self._start_s) * 1000.0) - self._stalled_ms
         return self._lockstep_ms
 
     def _sync(self, vehicle: _Vehicle, now_ms: int) -> None:
@@ -480,7 +494,7 @@ class VehicleEmulator:
         if self.config.time_mode is TimeMode.REALTIME:
             self._integrate(now)
             for vehicle in self.vehicles:
-                self._sync(vehicle, self._sim_ms)
+                self._sync(vehicle, self._autopilot_ms(now))
                 self._send_position(vehicle, full=True)
             items = [(v.index, *self._north_east(v.slot)) for v in self.vehicles]
             self._emit(self._publish_truth, encode_truth(self._sim_ms, items))

@@ -6,6 +6,7 @@ Emulators run on threads with ephemeral ports; every wait polls a condition with
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Iterator
@@ -182,6 +183,31 @@ def test_setpoints_stopping_mean_hold_then_land_then_disarm() -> None:
             link, lambda: link.autopilot.custom_mode == ap.custom_mode and not link.autopilot.armed
         )
         assert link.autopilot_status()["mode"] == "AUTO.LAND"
+
+
+def test_a_stall_of_the_emulator_itself_is_not_a_lost_stream() -> None:
+    """The whole machine stands still (a loaded host: the agents' setpoints stop, and so does
+    the emulator): its clock jumps 2 s while it was not looking.  Its autopilots leave the
+    stall out, so the vehicle stays in offboard when the stream comes again (before, every
+    vehicle of the process failed over at once: seen in bench/soak.py)."""
+    jump = [0.0]
+    cfg = realtime((0.0, 0.0), down_m=-1.0, start_engaged=True)
+    with (
+        emulator_thread(cfg, clock=lambda: time.monotonic() + jump[0]) as emu,
+        VehicleLink(f"udpout:127.0.0.1:{emu.ports[0]}", 1) as link,
+    ):
+        ap = emu.vehicles[0].autopilot
+        link.wait_position(0, 3.0)
+        link.send_target(1.0, 0.0, -1.0, 0)
+        drive(link, lambda: emu.positions()[0][0] > 0.0)
+        jump[0] = 2.0  # 2 s gone at once, 4x the setpoint timeout
+        wait_for(lambda: json.loads(emu.stats_json())["stalled_s"] >= 2.0, 3.0, "the stall")
+        for _ in range(5):  # the stream again, for a while
+            link.send_target(1.0, 0.0, -1.0, 0)
+            deadline = time.monotonic() + 0.1
+            drive(link, lambda deadline=deadline: time.monotonic() > deadline)
+        assert ap.mode is Mode.OFFBOARD and ap.following and not ap.failsafe
+        assert emu.autopilot_totals().failsafes == 0
 
 
 # --- MAVSDK, the native 4.x binding, as a ground station ---------------------------------
