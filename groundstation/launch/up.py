@@ -640,6 +640,9 @@ class _Supervision:
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         self.returning: set[int] = set()  #: lost robots whose agent's token came back
+        #: rejoined robots whose token went, since when: lost only if it stays gone
+        #: (:data:`TOKEN_GRACE_S`), for every token goes with a router that is restarted
+        self.token_gone: dict[int, float] = {}
         self.stopping = False  #: cmd/stop sent: agents leave, none of them is lost
 
     def take_events(self, now: float) -> None:
@@ -670,8 +673,10 @@ class _Supervision:
         n = self.config.spec.n
         now = time.monotonic()
         phases = [self.statuses.get(str(i), {}).get("phase") for i in range(n)]
-        if None not in phases and all(p in ("running", "stopped") for p in phases):
-            return math.inf
+        if self.start_at is not None and "ready" not in phases:
+            # started: step 0's time stands, and an agent restarted since waits for it in
+            # phase "ready" (then takes the current period in phase: RealtimePacer.start)
+            return now + 1.0
         ready = None not in phases and all(p != "waiting_mission" for p in phases)
         ready = ready and all(p not in ("waiting_vehicle", "arming") for p in phases)
         if not ready and now - self.started < self.config.start_timeout_s / 2:
@@ -709,6 +714,7 @@ class _Supervision:
             outcome.failure = "crashed: " + "; ".join(outcome.crashed)
             return False
         self.take_events(time.monotonic())
+        self.lose_gone_tokens(time.monotonic())
         exited = {c.index for c in crashed if c.role == "agent" and c.index is not None}
         self.lose(_losses(crashed, self.statuses, outcome.lost, config.spec.n), exited)
         server.poll()
@@ -773,11 +779,23 @@ class _Supervision:
         if parsed is None or parsed[0] != "agent":
             return
         i = parsed[1]
-        if not deleted and i in self.result.out:
-            self.returning.add(i)
-        elif deleted:
+        if not deleted:
+            self.token_gone.pop(i, None)
+            if i in self.result.out:
+                self.returning.add(i)
+        else:
             self.returning.discard(i)
-            if i in self.result.rejoined and i not in self.result.out and not self.stopping:
+            if i in self.result.rejoined and i not in self.result.out:
+                self.token_gone.setdefault(i, time.monotonic())
+
+    def lose_gone_tokens(self, now: float) -> None:
+        """Rejoined robots (not our children: their process is not ours to watch) whose token
+        went :data:`TOKEN_GRACE_S` ago and never came back are lost again."""
+        for i, since in list(self.token_gone.items()):
+            if self.stopping or i in self.result.out:
+                del self.token_gone[i]
+            elif now - since >= TOKEN_GRACE_S:
+                del self.token_gone[i]
                 self.lose({i: "agent process ended after it rejoined (its token went)"}, {i})
 
     def rejoin_if_back(self, robot: int | None) -> None:
@@ -791,10 +809,13 @@ class _Supervision:
             return
         self.returning.discard(robot)
         self.result.out.discard(robot)
-        self.result.rejoined[robot] = t.step
-        self.monitor.revive(robot, t.step + 1)
-        self.rejoined_pub.put(json.dumps({"robot": robot, "step": t.step}).encode())
-        self.log(f"up: robot {robot} rejoined at step {t.step}; the swarm takes it back")
+        # realtime: a robot's steps are its own process's count (0 for one just restarted);
+        # the swarm's step is the monitor's row
+        step = self.monitor.next_step if self.realtime else t.step
+        self.result.rejoined[robot] = step
+        self.monitor.revive(robot, step + 1)
+        self.rejoined_pub.put(json.dumps({"robot": robot, "step": step}).encode())
+        self.log(f"up: robot {robot} rejoined at step {step}; the swarm takes it back")
 
     def inject_fault(self, step: int, true_sigma: float, live: list[int]) -> list[int]:
         """The fault, once, when due at this row: SIGKILL the victims; returns them (or [])."""
@@ -868,6 +889,9 @@ class _Supervision:
 #: retry their router; docs/failures.md)
 RESTARTED = ("router",)
 MAX_RESTARTS = 5
+#: how long the token of a rejoined robot may be gone before it is lost again: every token
+#: goes with the router, and comes back once it is restarted and the sessions reconnected
+TOKEN_GRACE_S = 30.0
 
 
 def _settled(sup: Supervisor, crashed: list[Child], settle_s: float = 0.5) -> list[Child]:
