@@ -792,11 +792,14 @@ class _Supervision:
         """Rejoined robots (not our children: their process is not ours to watch) whose token
         went :data:`TOKEN_GRACE_S` ago and never came back are lost again."""
         for i, since in list(self.token_gone.items()):
+            said = self.statuses.get(str(i), {})
             if self.stopping or i in self.result.out:
                 del self.token_gone[i]
-            elif now - since >= TOKEN_GRACE_S:
-                del self.token_gone[i]
-                self.lose({i: "agent process ended after it rejoined (its token went)"}, {i})
+            elif said.get("phase") == "lost" or now - since >= TOKEN_GRACE_S:
+                del self.token_gone[i]  # it said why it left (agent.runtime.loop), or is silent
+                why = said.get("lost") if said.get("phase") == "lost" else None
+                self.lose({i: f"{why or 'agent process ended'} after it rejoined (its token "
+                              "went)"}, {i})  # fmt: skip
 
     def rejoin_if_back(self, robot: int | None) -> None:
         """The first telemetry of a restarted lost robot: it takes part again.  The monitor

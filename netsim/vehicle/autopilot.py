@@ -119,7 +119,9 @@ class AutopilotConfig:
     """How one emulated autopilot behaves (module docstring)."""
 
     flavour: Flavour = Flavour.PX4
-    setpoint_timeout_ms: int = 500  #: offboard setpoints missing this long: failsafe hold
+    #: offboard setpoints missing this long: failsafe hold (PX4's COM_OF_LOSS_T default, 1.0 s:
+    #: 0.5 s lost robots of a realtime swarm on a loaded machine, bench/soak.py)
+    setpoint_timeout_ms: int = 1000
     hold_before_land_ms: int = 2000  #: in the failsafe hold this long, then land
     land_speed_mps: float = 1.0  #: descent rate when landing
     ready: bool = True  #: False: a pre-arm check fails, arming is DENIED
@@ -136,7 +138,7 @@ class AutopilotOptions:
     not_ready: frozenset[int] = frozenset()  #: vehicle indices whose arming is DENIED
     estimate_delay_s: float = 0.0  #: no position estimate (nor arming) until this, wall clock
     start_engaged: bool = False  #: boot armed and in offboard (scripts that only send setpoints)
-    setpoint_timeout_ms: int = 500  #: offboard setpoints missing longer: failsafe hold
+    setpoint_timeout_ms: int = 1000  #: offboard setpoints missing longer: failsafe hold
     hold_before_land_ms: int = 2000  #: in the failsafe hold this long, then land
 
     def __post_init__(self) -> None:

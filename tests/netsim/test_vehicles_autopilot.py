@@ -77,7 +77,7 @@ def test_agent_arms_and_switches_to_offboard_after_streaming(
         assert emu.totals().ignored >= 2  # setpoints before offboard: not followed
         assert emu.autopilot_totals().refused == 0 and link.stats.acks == 2
         link.send_target(12.0, 20.0, -5.0, 0)
-        deadline = time.monotonic() + 1.5  # 3x the timeout: the stream keeps it in offboard
+        deadline = time.monotonic() + 1.5  # 1.5x the timeout: the stream keeps it in offboard
         drive(link, lambda: time.monotonic() > deadline)
         assert ap.following and emu.autopilot_totals().failsafes == 0
         assert math.dist(emu.positions()[0], (12.0, 20.0, -5.0)) < 1e-3
@@ -126,7 +126,7 @@ def test_lockstep_arming_leaves_the_first_exchange_as_it_was(lines: list[str]) -
 def test_lockstep_failsafe_runs_on_emulated_time() -> None:
     """Lockstep: the failsafe clock is k*T of the latest step sent to any vehicle of the
     process, not the wall clock: a vehicle whose agent stops while the others step on holds
-    once it has missed more than max(0.5 s, T) of emulated time; nothing happens while the
+    once it has missed more than max(1 s, T) of emulated time; nothing happens while the
     whole swarm waits, however long."""
     cfg = VehiclesConfig(
         initial_m=((0.0, 0.0), (5.0, 5.0)), base_port=0, period_ms=T_MS, zenoh=None,
@@ -146,11 +146,11 @@ def test_lockstep_failsafe_runs_on_emulated_time() -> None:
             pause = time.monotonic() + 0.8  # the swarm waits (wall clock): no failsafe
             wait_for(lambda: time.monotonic() > pause, 2.0)
             assert all(ap.following for ap in aps)
-            for k in range(3, 9):  # only vehicle 0 steps on; vehicle 1's agent is gone
+            for k in range(3, 15):  # only vehicle 0 steps on; vehicle 1's agent is gone
                 links[0].send_target(float(k), 0.0, 0.0, k * T_MS)
                 assert links[0].wait_position((k + 1) * T_MS, 3.0) is not None
                 silent_ms = k * T_MS - 2 * T_MS  # since vehicle 1's last setpoint
-                if silent_ms <= 500:
+                if silent_ms <= 1000:
                     assert aps[1].following, k
             wait_for(lambda: aps[1].mode is Mode.HOLD, 3.0, "vehicle 1 to hold")
             assert aps[0].following and aps[1].failsafe and emu.autopilot_totals().failsafes == 1
@@ -200,7 +200,7 @@ def test_a_stall_of_the_emulator_itself_is_not_a_lost_stream() -> None:
         link.wait_position(0, 3.0)
         link.send_target(1.0, 0.0, -1.0, 0)
         drive(link, lambda: emu.positions()[0][0] > 0.0)
-        jump[0] = 2.0  # 2 s gone at once, 4x the setpoint timeout
+        jump[0] = 2.0  # 2 s gone at once, twice the setpoint timeout
         wait_for(lambda: json.loads(emu.stats_json())["stalled_s"] >= 2.0, 3.0, "the stall")
         for _ in range(5):  # the stream again, for a while
             link.send_target(1.0, 0.0, -1.0, 0)
