@@ -316,3 +316,53 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
             for _s, _c, m in make_reader(f).iter_messages(topics=["/ground/rejoined"])
         ]
     assert recorded == [{"robot": victim, "step": back[1]}]
+
+
+def test_a_realtime_agent_restarted_rejoins_and_stays_through_a_router_restart(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """Realtime (bench/soak.py found both): a restarted agent waits for cmd/start in phase
+    "ready", so ``swarm up`` sends it step 0's time again and it takes the current period;
+    then the router is SIGKILLed: every token goes with it, the restarted agent's too (it is
+    not ``swarm up``'s child), and it must not be lost for that: its token comes back once
+    the router is restarted.  Paused throughout, so the mission cannot end meanwhile."""
+    s = "rtrejoin"
+    up = _up(procs, endpoint, s, tmp_path, "--realtime", "--wait-start")
+    wait_for(lambda: subprocess.run(
+        swarm("gs", "waypoint", "list", "--swarm", s, "--connect", endpoint,
+              "--insecure-plain-tcp"), capture_output=True, timeout=120).returncode == 0,
+        180, "the mission server")  # fmt: skip
+    _gs(s, endpoint, "pause")
+    _gs(s, endpoint, "start")
+    wait_for(lambda: "step 0 in" in procs.log("up"), 180, "step 0")
+    with client(endpoint) as session:
+        replies = list(session.get(topics.mission(s), timeout=5.0))
+    leader = decode_mission(next(r.ok.payload.to_bytes() for r in replies if r.ok)).mission.leader
+    victim = _victims(leader)[0]
+    pid = _agents(up.pid)[victim]
+    argv = cmdline(pid)[:-1]
+    os.kill(pid, signal.SIGKILL)
+    wait_for(lambda: f"robot {victim} lost" in procs.log("up"), 120, "the loss", 0.2)
+    again = procs.start("again", argv)
+    wait_for(lambda: f"robot {victim} rejoined" in procs.log("up"), 180, "the rejoin", 0.2)
+    assert "joined the running mission at step " in procs.log("again")
+    (router,) = [p for p in children_of(up.pid) if "groundstation.launch.router" in cmdline(p)]
+    os.kill(router, signal.SIGKILL)
+    wait_for(lambda: "the router exited with code -9; restarted" in procs.log("up"), 60,
+             "the router's restart")  # fmt: skip
+    heard: list[int] = []
+    with client(endpoint) as session:  # the restarted agent is back on the new router
+        sub = session.liveliness().declare_subscriber(
+            topics.alive_any(s), lambda sample: heard.append(1) if f"agent/{victim}" in str(
+                sample.key_expr) else None, history=True)  # fmt: skip
+        wait_for(lambda: heard, 120, "the restarted agent's token on the new router", 0.2)
+        sub.undeclare()
+    _gs(s, endpoint, "resume")
+    assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+    assert procs.exit_code(again, 60) == 0, procs.log("again")[-3000:]
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N, summary
+    assert summary["lost"] == {str(victim): "agent process ended (killed by signal 9)"}
+    assert list(summary["rejoined"]) == [str(victim)] and summary["collisions"] == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and report["restarted"] == {"router": 1}
