@@ -175,6 +175,20 @@ def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
     # end while the new recorder starts (seconds of imports on a loaded machine)
     _start_paused("recgap", endpoint)
     _at_step(endpoint, "recgap", 5)
+
+    def rows(path: Path) -> list[int]:
+        with path.open("rb") as f:
+            return [json.loads(m.data)["step"] for _s, _c, m in
+                    make_reader(f).iter_messages(topics=["/derived/metrics"])]  # fmt: skip
+
+    def flushed_rows() -> list[int]:  # what a SIGKILL now would leave of the metrics rows
+        try:
+            recover(first, tmp_path / "peek.mcap")
+        except ValueError:  # not even a whole header yet
+            return []
+        return rows(tmp_path / "peek.mcap")
+
+    wait_for(flushed_rows, 120, "a metrics row on disk", 0.5)  # (none yet: nothing to test)
     dead = _recorder_pid(up.pid)
     os.kill(dead, signal.SIGKILL)
     with client(endpoint) as session:
@@ -190,11 +204,6 @@ def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
     assert report["recording"]["segments"] == [str(first), str(second)]
     (gap,) = report["recording"]["gaps"]
     assert gap["previous"] == str(first) and gap["exit_code"] == -9
-
-    def rows(path: Path) -> list[int]:
-        with path.open("rb") as f:
-            return [json.loads(m.data)["step"] for _s, _c, m in
-                    make_reader(f).iter_messages(topics=["/derived/metrics"])]  # fmt: skip
 
     assert not read_recording(first).complete  # cut by the SIGKILL: recovered, read up to there
     recovered = recover(first, tmp_path / "run.recovered.mcap")
