@@ -299,7 +299,9 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
                        r"(\S+) from (\d+) messages heard", procs.log("again"))  # fmt: skip
     assert joined is not None and float(joined[1]) > 0.0 and int(joined[2]) > 0
     report = json.loads((tmp_path / "report.json").read_text())
-    assert report["crashed"] == [] and victim in report["relay"]["alive"]
+    # (not the relay's alive set in its last stats: those may come after the stop, when
+    # every agent has left, and say [] — the 1 in N of a loaded run)
+    assert report["crashed"] == [] and report["agent_counters"][str(victim)]["steps"] > 0
     with (tmp_path / "run.mcap").open("rb") as f:
         recorded = [
             json.loads(m.data)
