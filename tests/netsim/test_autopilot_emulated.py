@@ -60,6 +60,7 @@ def offboard(flavour: Flavour = Flavour.PX4) -> mavlink.MAVLink_message:
 
 def engaged(**kwargs: object) -> Autopilot:
     """Armed, in offboard, following a setpoint received at t = 0."""
+    kwargs.setdefault("setpoint_timeout_ms", 500)  # the times below are written for 500 ms
     ap = Autopilot(AutopilotConfig(**kwargs))  # type: ignore[arg-type]
     assert send(ap, 0, command(ARM, 1.0))[0] == mavlink.MAV_RESULT_ACCEPTED
     ap.on_setpoint(0, (1.0, 2.0, -5.0))
@@ -100,7 +101,7 @@ def test_mode_encodings_are_px4s_and_arducopters() -> None:
      (Flavour.ARDUPILOT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 5)],
 )  # fmt: skip
 def test_boots_disarmed_in_hold_and_says_so(flavour: Flavour, autopilot: int, hold: int) -> None:
-    ap = Autopilot(AutopilotConfig(flavour=flavour))
+    ap = Autopilot(AutopilotConfig(flavour=flavour, setpoint_timeout_ms=500))
     hb = ap.heartbeat_message()
     assert (hb.type, hb.autopilot, hb.custom_mode) == (mavlink.MAV_TYPE_QUADROTOR, autopilot, hold)
     assert hb.base_mode == mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -169,7 +170,7 @@ def test_disarm_in_the_air_needs_force() -> None:
 
 
 def test_px4_refuses_offboard_without_a_setpoint_stream() -> None:
-    ap = Autopilot()
+    ap = Autopilot(AutopilotConfig(setpoint_timeout_ms=500))  # the times below: for 500 ms
     send(ap, 0, command(ARM, 1.0))
     result, texts = send(ap, 0, offboard())
     assert result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and "no setpoint stream" in texts[0]

@@ -538,7 +538,9 @@ halfplane = st.tuples(st.floats(0, 2 * math.pi), st.floats(-0.3, 0.6))
 @given(
     centres=st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1)), min_size=1, max_size=12),
     cuts=st.lists(st.lists(halfplane, max_size=12), min_size=12, max_size=12),
-    radius=st.floats(0.0, 0.5),
+    # 0 (a degenerate cell) or within agent.core.limits' extents: at r ~ 1e-106, r^2 loses
+    # the vertex at the centre to rounding and both paths divide by its distance 0
+    radius=st.just(0.0) | st.floats(1e-6, 0.5),
 )
 def test_cells_and_clipped_areas(centres, cuts, radius):
     """Cells (vertices, area, centroid), and their areas clipped by one more list."""
