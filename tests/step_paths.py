@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from agent.core import controller
-from agent.core.controller import Mission, RobotState, StepOutput, latest_by_sender
-from agent.core.messages import RobotMessage
+from agent.core.controller import Mission, RobotState, StepOutput
+from agent.core.messages import RobotMessage, latest_by_sender
 from netsim.sim import batch
 
 Point = tuple[float, float]

@@ -40,7 +40,7 @@ from agent.core.hearing import (
     staleness,
     with_staleness,
 )
-from agent.core.messages import RobotMessage
+from agent.core.messages import RobotMessage, latest_by_sender
 from agent.core.params import Params
 from agent.core.region import Trajectory, as_points, estimate_motion, extrapolate
 from agent.core.regulation import Neighbours, regulate
@@ -134,19 +134,6 @@ def initial_message(state: RobotState, position: Point) -> RobotMessage:
         region_progress=state.region_progress,
         region_progress_prev=state.region_progress_prev,
     )
-
-
-def latest_by_sender(inbox: Iterable[RobotMessage], robot: int) -> list[RobotMessage]:
-    """The newest message of each other robot, ordered by sender (so floats sum the same way
-    whatever order the radio delivered them in)."""
-    newest: dict[int, RobotMessage] = {}
-    for m in inbox:
-        if m.sender == robot:
-            continue
-        seen = newest.get(m.sender)
-        if seen is None or m.step > seen.step:
-            newest[m.sender] = m
-    return [newest[s] for s in sorted(newest)]
 
 
 def neighbours(heard: Sequence[RobotMessage]) -> Neighbours:

@@ -54,9 +54,10 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from agent.core.consensus import UNKNOWN_AGE, FloodTable
-from agent.core.messages import RobotMessage
+from agent.core.messages import RobotMessage, latest_by_sender
 from agent.core.params import Params
 from agent.core.region import RigidMotion, Trajectory
+from agent.core.speed import sat01
 
 Point = tuple[float, float]
 
@@ -81,29 +82,17 @@ def hear(
     A message replaces a remembered one only when it is newer (its ``step`` is larger), so
     a late message overtaken by a newer one changes nothing.
     """
-    newest: dict[int, RobotMessage] = {}
-    for m in memory:
-        seen = newest.get(m.sender)
-        if seen is None or m.step > seen.step:
-            newest[m.sender] = m
-    now: set[int] = set()
-    for m in inbox:
-        if m.sender == robot:
-            continue
-        now.add(m.sender)
-        seen = newest.get(m.sender)
-        if seen is None or m.step > seen.step:
-            newest[m.sender] = m
+    inbox = list(inbox)
+    now = {m.sender for m in inbox if m.sender != robot}
     heard: list[RobotMessage] = []
     ages: list[int] = []
     fresh: list[bool] = []
-    for sender in sorted(newest):
-        m = newest[sender]
+    for m in latest_by_sender([*memory, *inbox], robot):  # memory first: it wins a tie
         age = message_age(step, m)
         if age <= max_age:
             heard.append(m)
             ages.append(age)
-            fresh.append(sender in now)
+            fresh.append(m.sender in now)
     return heard, ages, fresh
 
 
@@ -271,13 +260,11 @@ def staleness(
 def stale_term(u: float, p: Params) -> float:
     """eq. (1)'s third term: sat((u - u_warn) / (u_alarm - u_warn)), thresholds times r."""
     warn, alarm = p.stale_warning * p.r, p.stale_alarm * p.r
-    x = (u - warn) / (alarm - warn)
-    return 0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)
+    return float(sat01((u - warn) / (alarm - warn)))
 
 
 def with_staleness(o: float, u: float, p: Params) -> float:
     """eq. (1) with the staleness term: sat(crowding + lagging + stale).  ``o`` is the paper's
     saturated sum; adding a non-negative term to it and saturating again is the same as
     adding it inside (all terms are >= 0), and with a zero term it is ``o`` itself."""
-    x = o + stale_term(u, p)
-    return 1.0 if x >= 1.0 else x
+    return float(sat01(o + stale_term(u, p)))

@@ -6,6 +6,7 @@ Encoding to bytes belongs to the wire edge (the Zenoh link), not here.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from agent.core.consensus import ConsensusState, FloodTable
@@ -41,3 +42,16 @@ class RobotMessage:
             raise ValueError("position must be finite")
         if not math.isfinite(self.progress):
             raise ValueError("progress must be finite")
+
+
+def latest_by_sender(inbox: Iterable[RobotMessage], robot: int) -> list[RobotMessage]:
+    """The newest message of each other robot, ordered by sender (so floats sum the same way
+    whatever order the radio delivered them in)."""
+    newest: dict[int, RobotMessage] = {}
+    for m in inbox:
+        if m.sender == robot:
+            continue
+        seen = newest.get(m.sender)
+        if seen is None or m.step > seen.step:
+            newest[m.sender] = m
+    return [newest[s] for s in sorted(newest)]

@@ -84,6 +84,17 @@ class Screen:
         """An empty screen with the bounds of ``mission``."""
         return cls(reach(mission.params, mission.trajectory, mission.method is Method.PROPOSED))
 
+    def widen(self, mission: Mission) -> None:
+        """Also allow what ``mission`` (a waypoint revision) allows: a new, shorter leg lets
+        the region advance faster (eq. 4), and neighbours adopt a revision at different
+        steps, so the bounds only ever grow."""
+        new = Screen.for_mission(mission).reach
+        old = self.reach
+        progress = None if new.progress is None or old.progress is None else max(
+            old.progress, new.progress
+        )
+        self.reach = Reach(max(old.position, new.position), progress)
+
     def admits(self, message: RobotMessage) -> bool:
         """Whether ``message`` is plausible; remembers it when it is the sender's newest."""
         seen = self.last.get(message.sender)

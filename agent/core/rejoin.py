@@ -22,8 +22,8 @@ from collections.abc import Iterable
 from dataclasses import replace
 
 from agent.core.consensus import ConsensusState
-from agent.core.controller import RobotState, latest_by_sender
-from agent.core.messages import RobotMessage
+from agent.core.controller import RobotState
+from agent.core.messages import RobotMessage, latest_by_sender
 
 __all__ = ["rejoined_state"]
 
@@ -33,9 +33,9 @@ def rejoined_state(state: RobotState, step: int, inbox: Iterable[RobotMessage]) 
     heard = latest_by_sender(inbox, state.robot)  # sender order: the same sums everywhere
     if not heard:
         return replace(state, step=step)
-    progress = math.fsum(m.progress for m in heard) / len(heard)
-    v = math.fsum(m.velocity.x for m in heard) / len(heard)
-    o = math.fsum(m.overspeed.x for m in heard) / len(heard)
+    progress = _mean([m.progress for m in heard])
+    v = _mean([m.velocity.x for m in heard])
+    o = _mean([m.overspeed.x for m in heard])
     newest = max(heard, key=lambda m: m.region_stamp)
     if newest.region_stamp > state.region_stamp:  # ff14: the most recent pose known
         state = replace(
@@ -52,3 +52,9 @@ def rejoined_state(state: RobotState, step: int, inbox: Iterable[RobotMessage]) 
         velocity=ConsensusState(v, 0.0),
         overspeed=ConsensusState(o, 0.0),
     )
+
+
+def _mean(values: list[float]) -> float:
+    """Their mean, within their range: the correctly rounded sum over n can fall an ulp outside
+    it (five copies of 6.919721552962034 average to 6.9197215529620335)."""
+    return min(max(math.fsum(values) / len(values), min(values)), max(values))

@@ -364,6 +364,8 @@ class AgentRuntime:
         if adopted:
             self.spec = with_plan(self.spec, plan.revision, plan.trajectory, plan.seal)
             self._safety_limits(self.spec)  # the geofence covers the new waypoints too
+            if self.screen is not None:  # its legs bound the neighbours' progress too
+                self.screen.widen(self.spec.mission)
             if source != "mission":  # teleoperated or flooded: pass it on through the radio
                 self.orders.flood_from(self.state.step)
             self.log(f"waypoints: revision {plan.revision} ({source}), "
@@ -484,7 +486,7 @@ class AgentRuntime:
         spec, state, pacer = self.spec, self.state, self.pacer
         assert spec is not None and state is not None and pacer is not None
         c = self.counters
-        if c.steps == 0 and (plan.step > 0 or pacer.joined_late()):  # (re)started mid-mission
+        if c.steps == 0 and plan.step > 0:  # (re)started mid-mission (realtime: its period)
             state = rejoined_state(state, plan.step, plan.inbox)  # agent.core.rejoin
             self._joining_alone = False
             self.log(f"joined the running mission at step {plan.step}: region estimate "
@@ -645,7 +647,7 @@ class AgentRuntime:
         plan = self.pacer.due(now_s, self.state, self.link)
         if plan is None:
             return False
-        joining = self.counters.steps == 0 and (plan.step > 0 or self.pacer.joined_late())
+        joining = self.counters.steps == 0 and plan.step > 0
         if joining and not plan.inbox:  # (re)started mid-mission, nobody heard yet
             if not self._joining_alone:
                 self.log(f"restarted mid-mission (step {plan.step}): hearing nobody, no word "

@@ -52,7 +52,6 @@ class Pacer(Protocol):
     def due(self, now_s: float, state: RobotState, link: PositionSource) -> StepPlan | None: ...
     def wait_s(self, now_s: float) -> float: ...
     def deadline_met(self, plan: StepPlan, done_s: float) -> bool: ...
-    def joined_late(self) -> bool: ...
     def pass_over(self, plan: StepPlan) -> None: ...
 
 
@@ -137,10 +136,6 @@ class LockstepPacer:
             scheduled_s=now_s,
             batch_missing=not have_batch,
         )
-
-    def joined_late(self) -> bool:
-        """Whether the first step is after step 0 (its step says so: never, separately)."""
-        return False
 
     def pass_over(self, plan: StepPlan) -> None:
         """Let this tick go by without a step (a restarted robot that has heard nobody yet):
@@ -235,10 +230,6 @@ class RealtimePacer:
             broadcast=None,
             scheduled_s=scheduled,
         )
-
-    def joined_late(self) -> bool:
-        """Whether the robot started after the swarm's step 0 (cmd/start long past)."""
-        return self.index > 0
 
     def pass_over(self, plan: StepPlan) -> None:
         """Let this period go by without a step (a restarted robot that has heard nobody)."""

@@ -216,7 +216,9 @@ class Relay:
             self.log(f"dropped a malformed mission: {exc}")
             return
         if self.spec is not None and same_but_plan(spec, self.spec):
-            return  # a new waypoint revision: nothing the radio depends on
+            if self.screen is not None:  # a waypoint revision: its legs bound the progress
+                self.screen.widen(spec.mission)
+            return
         if self.spec is not None or spec.swarm != self.config.swarm:
             if payload != self.mission_bytes:
                 self.malformed["mission_rejected"] += 1
@@ -322,10 +324,12 @@ class Relay:
             self.participants.add(message.sender)
             # a compromised robot's forged tx (its own key) must not stand in for its genuine
             # one: the step would go out without it, and the run would not be the same
+            sent = self.txs[message.step].setdefault(message.sender, [])
+            if any(p.payload == payload for p in sent):  # an agent's repeat of a stalled step
+                return  # (agent.runtime.loop: repeat_if_stalled): forwarded once
             assert self.screen is not None
             plausible = self.screen.admits(message)
             self.counts["implausible_tx"] += not plausible
-            sent = self.txs[message.step].setdefault(message.sender, [])
             if message.step < 0:
                 sent.clear()
             sent.append(_Pending(payload, sent_ns, plausible))
@@ -490,7 +494,7 @@ class Relay:
             if not ready:  # repeated also when nobody is awaited but robots are alive: after a
                 # router restart every token came back new, and nobody is awaited until its
                 # tx of the step, which it sends once it has the tick that was lost
-                return out or (self._repeat_if_due(now_s) if waiting or self.alive else [])
+                return out or (self._repeat_if_due(now_s) if self.alive else [])
             out.extend(self._forward_lockstep(now_s, waiting))
 
     def _repeat_if_due(self, now_s: float) -> list[Publish]:
@@ -507,8 +511,12 @@ class Relay:
             return 0.5
         if self.spec.time_mode is TimeMode.REALTIME:
             return max(0.0, self.outbox[0][0] - now_s) if self.outbox else 0.5
+        if self.step >= 0 and not self.participants & self.alive:
+            return 0.5  # nobody awaited: only an event (a token back, a tx) can change that
         deadline = self.config.start_deadline_s if self.step < 0 else self.config.step_deadline_s
-        due = min(deadline, (self.repeats + 1) * self.config.repeat_s)
+        due = deadline
+        if self.last_forward and self.alive:  # a repeat can be due (_repeat_if_due)
+            due = min(due, (self.repeats + 1) * self.config.repeat_s)
         return max(0.0, min(0.5, self.step_started_s + due - now_s))
 
     def stats(self) -> dict[str, Any]:

@@ -288,7 +288,7 @@ class Heard:
         cls, robots: IntArray, inboxes: Sequence[Sequence[RobotMessage]], outbox: BatchMessages
     ) -> Heard:
         """From per-robot inboxes whose messages are rows of ``outbox``: the newest message of
-        each other sender, by sender (``agent.core.controller.latest_by_sender``)."""
+        each other sender, by sender (``agent.core.messages.latest_by_sender``)."""
         row_of = {int(s): j for j, s in enumerate(outbox.senders)}
         lists = []
         for robot, inbox in zip(robots.tolist(), inboxes, strict=True):

@@ -29,10 +29,10 @@ from agent.core.controller import (
     Mission,
     initial_message,
     initial_state,
-    latest_by_sender,
     step,
 )
 from agent.core.deploy import deploy_step, split_halfplane
+from agent.core.messages import latest_by_sender
 from agent.core.params import Params, default_radius
 from agent.core.region import Pose, RigidMotion, Trajectory, as_points, estimate_motion
 from netsim.sim.metrics import pair_stats, true_coverage

@@ -100,3 +100,29 @@ def test_a_genuine_run_never_trips_the_screen(scenario: str, n: int, method) -> 
         sim.step = real
     assert result.steps > 10 and sum(len(s.last) for s in screens) > n
     assert refused == []
+
+
+def test_a_revision_with_a_shorter_leg_widens_the_screen_and_nothing_narrows_it() -> None:
+    """A waypoint added close to the last one: the region may advance faster on that leg
+    (eq. 4), so a neighbour that adopted it is not dropped; the screen keeps the wider bounds
+    (neighbours adopt at different steps)."""
+    from agent.core.controller import Method, Mission
+    from agent.core.region import Pose, Trajectory
+
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+    params = Params(n=4, r=0.5, eta=0.4)
+    first = Mission(sc.trajectory, params, Method.PROPOSED)
+    last = sc.trajectory.waypoints[-1]
+    near = Pose((last.center[0] + 0.05, last.center[1]), last.angle, last.shape)
+    revised = replace(first, trajectory=Trajectory((*sc.trajectory.waypoints, near)))
+    screen = Screen.for_mission(first)
+    old = screen.reach.progress
+    assert old is not None
+    new = reach(params, revised.trajectory, True).progress
+    assert new is not None and new > old
+    faster = message(1, 11, progress=3 * old)  # beyond 2 periods of the old reach only
+    assert screen.admits(message(1, 10)) and not screen.admits(faster)
+    screen.widen(revised)
+    assert screen.reach == Reach(0.9 * 0.5, new) and screen.admits(faster)
+    screen.widen(first)  # the first trajectory again: the bounds stay
+    assert screen.reach.progress == new

@@ -61,3 +61,10 @@ def test_the_order_of_the_inbox_changes_nothing(order: list[int], values: list[f
         inbox, key=lambda m: m.sender))  # fmt: skip
     got = rejoined_state(_fresh(), 5, inbox)
     assert min(values[1:]) <= got.progress <= max(values[1:])
+
+
+def test_the_mean_stays_within_what_was_heard() -> None:
+    """Five neighbours at 6.919721552962034: their correctly rounded sum over 5 is an ulp below
+    (hypothesis found it); the estimate is theirs exactly."""
+    inbox = [_heard(j, 6.919721552962034, 0.0, 0.0) for j in range(1, 6)]
+    assert rejoined_state(_fresh(), 5, inbox).progress == 6.919721552962034

@@ -224,6 +224,7 @@ def test_poll_returns_when_every_participant_has_died() -> None:
         relay.on_alive(topics.alive(S, "agent", i), True)
     assert relay.poll(2.0) == [] and relay.poll(100.0) == []  # returns, forwards nothing
     assert relay.step == 0
+    assert relay.wait_s(100.0) == 0.5  # and does not spin: nothing is due without an event
 
 
 def test_a_restarted_robot_is_taken_back_and_awaited_once_it_steps_again() -> None:
@@ -282,3 +283,17 @@ def test_every_tx_of_a_step_is_forwarded_and_step_minus_1_repeats_replace_each_o
     _tx(relay, spec, 1, 0, claimed=(0.1, 0.0))
     assert _batches(relay.poll(1.2))[0] == [1, 1]
     assert relay.stats()["implausible_tx"] == 1
+
+
+def test_a_repeated_tx_is_forwarded_once() -> None:
+    """An agent that waited a step deadline for its tick sends its tx again (the same bytes):
+    its neighbours get it once, as without the repeat."""
+    relay, spec = _relay()
+    _truth(relay, 0)
+    for i in range(4):
+        _tx(relay, spec, i, -1)
+    relay.poll(1.0)
+    _truth(relay, 1)
+    for i in (0, 1, 1, 2, 3):  # robot 1's tx of step 0 twice
+        _tx(relay, spec, i, 0)
+    assert _batches(relay.poll(1.1))[0] == [1]
