@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench_realtime import SCENARIO, print_realtime, realtime  # beside this file
+from bench_realtime import SCENARIO, descendants, print_realtime, realtime  # beside this file
 
 LOSSY = ("--link-loss", "0.05", "--link-delay-ms", "20", "--link-jitter-ms", "5")
 LAB = ("--hosts", "netns")
@@ -104,28 +104,10 @@ class WireSampler(threading.Thread):
         return (f1 - f0) / (t1 - t0) * period_s, (b1 - b0) / (t1 - t0) * period_s
 
 
-def _under(pid: int) -> list[int]:
-    """Every process below ``pid`` (children, grandchildren), by /proc."""
-    parents: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            parents.setdefault(int(stat.rsplit(")", 1)[1].split()[1]), []).append(int(entry))
-    out, todo = [], [pid]
-    while todo:
-        for child in parents.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
-    return out
-
-
 def measured(n: int, period_s: float, steps: int, extra: tuple[str, ...]) -> dict[str, Any]:
     """One :func:`bench_realtime.realtime` run and what went on the lab's radio meanwhile."""
     me = os.getpid()
-    wire = WireSampler(lambda: _under(me))
+    wire = WireSampler(lambda: descendants(me))
     wire.start()
     try:
         result = realtime(n, period_s, steps, extra)
@@ -147,14 +129,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--cases", default="loopback,netns,netns lossy", help=f"of {', '.join(CASES)}"
     )
+    parser.add_argument(
+        "--insecure-plain-tcp",
+        action="store_true",
+        help="every case without TLS, access control and signing (the figures of before TLS)",
+    )
     args = parser.parse_args(argv)
+    plain = ("--insecure-plain-tcp",) if args.insecure_plain_tcp else ()
     if os.geteuid() != 0:
         print("bench_lab: the network lab needs root", file=sys.stderr)
         return 2
     print(f"machine: {os.cpu_count()} cores; scenario {SCENARIO.name}; T = {args.period_s} s")
     for n in [int(x) for x in args.scan.split(",") if x]:
         for case in [c.strip() for c in args.cases.split(",") if c.strip()]:
-            extra = CASES[case]
+            extra = (*CASES[case], *plain)
             print_realtime(
                 f"N={n:3d} {case:12s}",
                 lambda n=n, extra=extra: measured(n, args.period_s, args.steps, extra),

@@ -268,6 +268,7 @@ def cmd_radio(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from groundstation.analysis import radio_sweep as rs
+    from groundstation.analysis.experiment import write_csv
 
     names = [t.strip() for t in args.scenarios.split(",") if t.strip()]
     for name in names:
@@ -295,7 +296,7 @@ def cmd_radio(args: argparse.Namespace) -> int:
     if not outcomes:
         raise UsageError(f"{args.out / 'radio-runs.csv'}: no run of this grid yet")
     rows = rs.table_rows(outcomes)
-    rs.write_csv(rows, args.out / "radio.csv")
+    write_csv(rows, args.out / "radio.csv")
     table = rs.markdown_table(rows)
     (args.out / "radio.md").write_text(table + "\n")
     rs.radio_figure(rows, args.out / "radio.png")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -260,7 +260,8 @@ def table_rows(outcomes: Sequence[Outcome]) -> list[TableRow]:
     return rows
 
 
-def write_csv(rows: Sequence[TableRow], path: Path) -> None:
+def write_csv(rows: Sequence[Mapping[str, object]], path: Path) -> None:
+    """The rows as CSV, one column per key of the first (Fig. 3's table, the radio sweep's)."""
     with path.open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()

@@ -24,8 +24,8 @@ import numpy as np
 
 from agent.core.controller import Method
 from groundstation.analysis import experiment
+from groundstation.args import scenario_path
 from netsim.scenario.loader import Scenario, load_scenario
-from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.impairment import Impairment
 from netsim.sim.simulator import SimConfig, run
 
@@ -78,7 +78,7 @@ def trials_for(
     """Every cell of the sweep, the longest (largest n, most impaired) first."""
     out = []
     for name in scenarios:
-        base = load_scenario(SCENARIO_DIR / f"{name}.toml").seed
+        base = load_scenario(scenario_path(name)).seed
         for method in methods:
             for n in ns:
                 for s in range(seeds):
@@ -102,7 +102,7 @@ def config_for(scenario: Scenario, trial: RadioTrial) -> SimConfig:
 
 
 def run_trial(trial: RadioTrial) -> RadioOutcome:
-    scenario = load_scenario(SCENARIO_DIR / f"{trial.scenario}.toml")
+    scenario = load_scenario(scenario_path(trial.scenario))
     result = run(config_for(scenario, trial))
     s = result.summary()
     return RadioOutcome(
@@ -277,15 +277,6 @@ def markdown_table(rows: Sequence[dict[str, object]]) -> str:
             out.append(f"| {100 * float(loss):.0f}% | " + " | ".join(parts) + " |")  # type: ignore[arg-type]
         out.append("")
     return "\n".join(out)
-
-
-def write_csv(rows: Sequence[dict[str, object]], path: Path) -> Path:
-    """The rows as CSV, one column per key of the first."""
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
 
 
 #: verdict colours of the figure

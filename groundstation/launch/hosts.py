@@ -20,6 +20,7 @@ import sys
 from collections.abc import Callable, Mapping
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 from groundstation.launch.topology import Topology, group_router_name
@@ -61,7 +62,7 @@ class Hosts(Protocol):
     def routers(self) -> list[tuple[int, str, list[str]]]: ...
     def wrap(self, role: str, index: int | None, argv: list[str]) -> list[str]: ...
     def vehicle_args(self, n: int) -> list[str]: ...
-    def poll(self, elapsed_s: float) -> list[str]: ...
+    def poll(self, elapsed_s: float) -> list[dict[str, Any]]: ...
     def remove(self, index: int) -> None: ...
     def report(self) -> dict[str, Any]: ...
     def close(self) -> None: ...
@@ -90,7 +91,7 @@ class Loopback:
     def vehicle_args(self, n: int) -> list[str]:
         return []
 
-    def poll(self, elapsed_s: float) -> list[str]:
+    def poll(self, elapsed_s: float) -> list[dict[str, Any]]:
         return []
 
     def remove(self, index: int) -> None:
@@ -108,7 +109,7 @@ class Netns:
     router per group, one host per group router."""
 
     def __init__(self, spec: HostsSpec, n: int, start: Starter, log: Callable[[str], None],
-                 wait_ready: Callable[[Any], bool], protocol: str) -> None:  # fmt: skip
+                 wait_ready: Callable[[Any, Path], bool], protocol: str) -> None:  # fmt: skip
         """``protocol``: the links' (``tls``; ``tcp`` with --insecure-plain-tcp)."""
         groups = spec.groups if spec.topology == "routers" else 0
         self.topology = Topology(
@@ -126,9 +127,11 @@ class Netns:
             if delayed:  # the delay daemon first: a queued packet without it is dropped
                 links = [f"--link={self.lab.robot(i)}:{imp.delay_ms}:{imp.jitter_ms}"
                          for i, imp in delayed.items()]  # fmt: skip
-                daemon = start("netem", None, [sys.executable, "-m", "netsim.lab.netem", *links])
+                ready = self.lab.state_file.with_name(f"{self.lab.prefix}.netem-ready.json")
+                daemon = start("netem", None, [sys.executable, "-m", "netsim.lab.netem", *links,
+                                               "--ready-file", str(ready)])  # fmt: skip
                 self.lab.add_helper(daemon.popen.pid)
-                if not wait_ready(daemon):
+                if not wait_ready(daemon, ready):
                     raise OSError(f"the link delay daemon did not start (see {daemon.log_path})")
             for i in range(n):
                 imp = spec.impairment_of(i)
@@ -174,11 +177,13 @@ class Netns:
     def vehicle_args(self, n: int) -> list[str]:
         return ["--netns", ",".join(self.lab.robot(i) for i in range(n))]
 
-    def poll(self, elapsed_s: float) -> list[str]:
-        lines = self.schedule.poll(elapsed_s)
-        t_s = round(elapsed_s, 3) if elapsed_s != float("inf") else None  # None: the run's end
-        self.events += [{"t_s": t_s, "event": line} for line in lines]
-        return lines
+    def poll(self, elapsed_s: float) -> list[dict[str, Any]]:
+        """The partition events due ``elapsed_s`` after step 0 (``{t_s, event}``; t_s None:
+        the run's end), kept for the report."""
+        t_s = round(elapsed_s, 3) if elapsed_s != float("inf") else None
+        due = [{"t_s": t_s, "event": line} for line in self.schedule.poll(elapsed_s)]
+        self.events += due
+        return due
 
     def remove(self, index: int) -> None:
         self.lab.remove_host(index)

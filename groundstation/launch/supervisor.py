@@ -111,11 +111,11 @@ class Supervisor:
         return [c for c in children if c.popen.poll() is None]
 
     def stop_all(self, grace_s: float = 5.0) -> None:
-        """SIGTERM every group (router last), then SIGKILL what is left; reap everything."""
-        order = [c for c in self.children if c.role != "router"] + [
-            c for c in self.children if c.role == "router"
-        ]
-        for group in (order[:-1] if len(order) > 1 else order, order[-1:]):
+        """SIGTERM every group (the routers last: the lab's routers per group too), then
+        SIGKILL what is left; reap everything."""
+        routers = [c for c in self.children if c.role == "router"]
+        rest = [c for c in self.children if c.role != "router"]
+        for group in (rest, routers):
             running = [c for c in group if c.popen.poll() is None]
             for c in running:
                 c.killed = True

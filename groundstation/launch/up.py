@@ -82,7 +82,6 @@ if TYPE_CHECKING:  # the keystore needs `cryptography`: imported when a run make
 
 #: metres of the communication radius r (the mission's scale makes normalised r this long)
 DEFAULT_RANGE_M = 100.0
-#: a relay that dies is started again this many times at most (then it is a crash)
 
 
 # ----------------------------------------------------------------------------------------
@@ -428,7 +427,8 @@ def run(config: UpConfig, log: Any) -> Outcome:
     inside = contextlib.ExitStack()
     try:
         if config.hosts.kind == "netns":
-            hosts = Netns(config.hosts, spec.n, sup.start, log, lambda c: _ready(c, "ready", 30.0),
+            started = lambda c, path: sup.wait_ready(c, path, 30.0) is not None  # noqa: E731
+            hosts = Netns(config.hosts, spec.n, sup.start, log, started,
                           config.endpoint.split("/", 1)[0])  # fmt: skip
         inside.enter_context(hosts.inside())  # where this process's Zenoh session runs
         sup.place = hosts.wrap
@@ -436,7 +436,6 @@ def run(config: UpConfig, log: Any) -> Outcome:
         bound = _start_router(config, hosts, sup, sec)
         if config.hosts.kind == "loopback":  # the port the router chose
             hosts = Loopback(bound[0])
-            sup.place = hosts.wrap
         ep = hosts.endpoint
         sec = replace(sec, endpoint=ep)
         _operator_hint(sec, hosts.operator, log)
@@ -496,16 +495,6 @@ def _start_router(config: UpConfig, hosts: Hosts, sup: Supervisor, sec: Security
     for group, name, flags in hosts.routers():  # the lab's router per group (--topology)
         sup.start("router", group, [*router, *flags, *sec.identity(name), *sec.access_control()])
     return bound
-
-
-def _ready(child: Child, text: str, timeout_s: float) -> bool:
-    """Whether ``child`` wrote ``text`` to its log within the timeout (and is still alive)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and child.popen.poll() is None:
-        if text in child.log_path.read_text(errors="replace"):
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def _serve_mission(
@@ -738,6 +727,8 @@ class _Supervision:
             if not row.at_cvt:  # paced lockstep: the relay may forward this step now
                 self.ack_pub.put(encode_ack(Ack(row.step, (*gone, *self.newly_lost))))
                 self.newly_lost.clear()
+            for i in gone:  # the lab: the whole host goes (namespace deleted), after the ack:
+                self.hosts.remove(i)  # its subprocesses must not hold up the paced relay
         if not monitor.result.metrics["step"]:
             if time.monotonic() - self.started > config.start_timeout_s:
                 outcome.failure = f"no step within {config.start_timeout_s} s of the start"
@@ -750,10 +741,8 @@ class _Supervision:
 
     def lab_events(self, elapsed_s: float) -> None:
         """The lab's partitions due ``elapsed_s`` after step 0: logged and published."""
-        for line in self.hosts.poll(elapsed_s):
-            self.log(f"up: {line}")
-            event = {"t_s": round(elapsed_s, 3) if math.isfinite(elapsed_s) else None,
-                     "event": line}  # fmt: skip
+        for event in self.hosts.poll(elapsed_s):
+            self.log(f"up: {event['event']}")
             self.session.put(
                 topics.lab_event(self.config.spec.swarm), topics.LAB_EVENT.encode(event)
             )
@@ -830,7 +819,6 @@ class _Supervision:
         self.removed_at = step
         for i in self.killed:
             self.sup.kill(self.agents[i])
-            self.hosts.remove(i)  # the lab: its whole host goes (namespace deleted)
         self.monitor.mark_dead(self.killed)
         self.log(f"up: step {step}: SIGKILLed agents {self.killed}")
         return self.killed
@@ -859,6 +847,18 @@ class _Supervision:
             self.take_events(time.monotonic())
         time.sleep(0.05)
         self.take_events(time.monotonic())
+        # a robot that left during the mission (said why: stuck, released...) and whose process
+        # was still ending when the mission did: lost all the same (seen with a fast lockstep
+        # run that ended while the stuck robot's agent closed its session)
+        left = [
+            c for c in sup.crashed()
+            if c.role == "agent" and c.index is not None
+            and self.statuses.get(str(c.index), {}).get("phase") == "lost"
+        ]  # fmt: skip
+        self.lose(
+            _losses(left, self.statuses, lost, self.config.spec.n),
+            {c.index for c in left if c.index is not None},
+        )
         if self.recording is not None:
             self.recording.keep_going()  # one that died at the end: its gap is reported
             self.recording.finish()

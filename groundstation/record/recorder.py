@@ -175,6 +175,7 @@ class Recorder:
             self.writer.add_metadata("run", dict(run_meta))
         #: the topics the recorder has a schema for (the rest: ``cvt_swarm.Other`` or raw)
         self.known = [(t.pattern(), t.template, t.schema) for t in topics.TOPICS if t.schema]
+        self.kinds: dict[str, tuple[str, Any]] = {}  #: key -> (template, schema) of ``known``
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         self.sequence: Counter[int] = Counter()
@@ -234,9 +235,12 @@ class Recorder:
         pub_ns = received_ns
         if attachment is not None and len(attachment) == 8:
             pub_ns = int.from_bytes(attachment, "little")
-        template, schema = next(
-            ((t, s) for pattern, t, s in self.known if pattern.fullmatch(rel)), ("", None)
-        )
+        kind = self.kinds.get(rel)
+        if kind is None:  # once per key: the registry's patterns are not matched per sample
+            kind = self.kinds[rel] = next(
+                ((t, s) for pattern, t, s in self.known if pattern.fullmatch(rel)), ("", None)
+            )
+        template, schema = kind
         if schema is None:  # a topic this recorder does not know: JSON if it parses, else raw
             try:
                 json.loads(payload)

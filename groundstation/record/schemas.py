@@ -4,6 +4,7 @@ the derived metrics, the recorder's own counters and any unknown JSON topic."""
 
 from __future__ import annotations
 
+import functools
 import json
 from typing import Any
 
@@ -74,6 +75,7 @@ def dumps(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
+@functools.cache  # the recorder asks for it at every JSON write
 def schema_bytes(name: str) -> bytes:
     """The JSON Schema ``name`` of :data:`DECODED`, encoded."""
     return dumps(DECODED[name])

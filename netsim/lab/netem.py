@@ -35,9 +35,10 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 from types import FrameType
 
-from agent.runtime.process import supervised
+from agent.runtime.process import report_ready, supervised
 from netsim.lab.netns import LabUnavailable, entered, in_ns, run, tc
 
 RATE = re.compile(r"^(\d+(?:\.\d+)?)(bit|kbit|mbit|gbit)$")
@@ -226,9 +227,10 @@ class Queue:
         self.sock.close()
 
 
-def serve(links: dict[str, tuple[float, float]], seed: int, ready: object = None) -> int:
+def serve(links: dict[str, tuple[float, float]], seed: int, ready: Path | None = None) -> int:
     """Hold every queued packet of each namespace ``ns`` for ``delay +- jitter`` ms
-    (``links[ns] = (delay_ms, jitter_ms)``) until SIGINT/SIGTERM."""
+    (``links[ns] = (delay_ms, jitter_ms)``) until SIGINT/SIGTERM; ``ready``: a file where
+    it says, once every queue is bound, that packets may flow (agent.runtime.process)."""
     rng = random.Random(seed)
     # Any wait of this process adds to every packet's delay. On a loaded machine it must run as
     # soon as a verdict is due, so it takes the lowest real-time priority. It sleeps in select
@@ -253,6 +255,8 @@ def serve(links: dict[str, tuple[float, float]], seed: int, ready: object = None
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, on_signal)
     print(f"netem: ready, {len(queues)} links", file=sys.stderr, flush=True)
+    if ready is not None:
+        report_ready(ready, {"links": len(queues)})
     try:
         while not stop:
             now = time.monotonic()
@@ -282,12 +286,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m netsim.lab.netem", description=__doc__)
     parser.add_argument("--link", action="append", required=True, metavar="NS:DELAY_MS:JITTER_MS")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ready-file", type=Path, help="written once every queue is bound")
     args = parser.parse_args(argv)
     links: dict[str, tuple[float, float]] = {}
     for text in args.link:
         ns, delay, jitter = text.rsplit(":", 2)
         links[ns] = (float(delay), float(jitter))
-    return serve(links, args.seed)
+    return serve(links, args.seed, args.ready_file)
 
 
 if __name__ == "__main__":

@@ -14,8 +14,6 @@ from netsim.vehicle.autopilot import AutopilotOptions
 
 __all__ = ["TimeMode", "VehiclesConfig", "system_id_for"]
 
-#: the swarm ids the Zenoh keys allow (the same rule as the mission's)
-
 
 class TimeMode(StrEnum):
     """How vehicle time advances (:mod:`netsim.vehicle.emulator`)."""
