@@ -241,6 +241,15 @@ def swarm(*args: str) -> list[str]:
 CORRIDOR = SCENARIO_DIR / "corridor.toml"
 
 
+def gs(swarm_id: str, endpoint: str, *args: str, timeout_s: float = 120.0) -> Any:
+    """``swarm gs ARGS`` against ``endpoint`` over plain TCP (the tests' swarms): the
+    CompletedProcess."""
+    return subprocess.run(
+        swarm("gs", *args, "--swarm", swarm_id, "--connect", endpoint, "--insecure-plain-tcp"),
+        capture_output=True, text=True, timeout=timeout_s, cwd=ROOT,
+    )  # fmt: skip
+
+
 def up_corridor(
     tmp_path: Path, *args: str, timeout_s: float = 120.0
 ) -> tuple[int, dict, dict, Path]:

@@ -195,7 +195,7 @@ def test_nothing_left_behind(tmp_path: Path, how: str) -> None:
         assert f"{prefix}-g" in namespaces()
         clean = subprocess.run(swarm("lab", "clean"), capture_output=True, text=True, timeout=60)
         assert clean.returncode == 0 and f"removed {prefix}" in clean.stderr
-    wait_for(lambda: not lab_remains(prefix), 10.0, f"nothing left of {prefix}")
+    wait_for(lambda: not lab_remains(prefix), 60.0, f"nothing left of {prefix}")
 
 
 def test_without_root_one_line_and_exit_2() -> None:

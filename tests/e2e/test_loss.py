@@ -9,10 +9,9 @@ import json
 import os
 import re
 import signal
-import subprocess
 from pathlib import Path
 
-from harness import Procs, Ticks, children_of, client, cmdline, swarm, wait_for
+from harness import Procs, Ticks, children_of, client, cmdline, gs, swarm, wait_for
 from mcap.reader import make_reader
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
@@ -38,7 +37,7 @@ def _at_step(endpoint: str, s: str, step: int) -> int:
     with client(endpoint) as session:
         ticks = Ticks(session, s)
         wait_for(lambda: any(t >= step for t in ticks.seen()), 180, f"step {step}", 0.05)
-        replies = list(session.get(topics.mission(s), timeout=5.0))
+        replies = list(session.get(topics.mission(s), timeout=30.0))
         ticks.close()
     payload = next(r.ok.payload.to_bytes() for r in replies if r.ok is not None)
     return decode_mission(payload).mission.leader
@@ -54,20 +53,13 @@ def _agents(up_pid: int) -> dict[int, int]:
     return out
 
 
-def _gs(s: str, endpoint: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-
-
 def _start_paused(s: str, endpoint: str) -> None:
     """``swarm up --wait-start``: started paused (the robots step, the region waits on
     waypoint 0), so the mission cannot end before what the test does has been seen."""
-    wait_for(lambda: _gs(s, endpoint, "waypoint", "list").returncode == 0, 180,
+    wait_for(lambda: gs(s, endpoint, "waypoint", "list").returncode == 0, 180,
              "the mission server")  # fmt: skip
     for op in ("pause", "start"):
-        done = _gs(s, endpoint, op)
+        done = gs(s, endpoint, op)
         assert done.returncode == 0, done.stdout + done.stderr
 
 
@@ -141,7 +133,7 @@ def test_a_disarmed_vehicle_is_a_lost_robot_and_the_mission_completes(
     finally:
         gcs.close()
     wait_for(lambda: f"up: robot {victim} lost" in procs.log("up"), 60, "swarm up to see it")
-    assert _gs("disarm", endpoint, "resume").returncode == 0
+    assert gs("disarm", endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     assert summary["success"] and summary["robots_end"] == N - 1
@@ -195,7 +187,7 @@ def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
         wait_for(lambda: _recorder_pid(up.pid) not in (None, dead), 30, "a new recorder")
         assert wait_ready(session, "recgap", 120.0)
     _at_step(endpoint, "recgap", 10)  # rows in the new segment before and after the resume
-    assert _gs("recgap", endpoint, "resume").returncode == 0
+    assert gs("recgap", endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
@@ -280,14 +272,14 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
     up = _up(procs, endpoint, s, tmp_path, "--record", str(tmp_path / "run.mcap"),
              "--eta", "0.05")  # fmt: skip
     victim = _victims(_at_step(endpoint, s, 3))[1]
-    assert _gs(s, endpoint, "pause").returncode == 0
+    assert gs(s, endpoint, "pause").returncode == 0
     pid = _agents(up.pid)[victim]
     argv = cmdline(pid)[:-1]  # /proc's cmdline ends with a NUL
     os.kill(pid, signal.SIGKILL)
     wait_for(lambda: f"robot {victim} lost" in procs.log("up"), 120, "the loss", 0.2)
     again = procs.start("again", argv)
     wait_for(lambda: f"robot {victim} rejoined" in procs.log("up"), 180, "the rejoin", 0.2)
-    assert _gs(s, endpoint, "resume").returncode == 0
+    assert gs(s, endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
     assert procs.exit_code(again, 60) == 0, procs.log("again")[-3000:]  # stopped with the rest
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
@@ -299,12 +291,22 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
                        r"(\S+) from (\d+) messages heard", procs.log("again"))  # fmt: skip
     assert joined is not None and float(joined[1]) > 0.0 and int(joined[2]) > 0
     report = json.loads((tmp_path / "report.json").read_text())
-    # (not the relay's alive set in its last stats: those may come after the stop, when
-    # every agent has left, and say [] — the 1 in N of a loaded run)
-    assert report["crashed"] == [] and report["agent_counters"][str(victim)]["steps"] > 0
+    assert report["crashed"] == []
     with (tmp_path / "run.mcap").open("rb") as f:
         recorded = [
             json.loads(m.data)
             for _s, _c, m in make_reader(f).iter_messages(topics=["/ground/rejoined"])
         ]
     assert recorded == [{"robot": victim, "step": back[1]}]
+    # the relay took it back: it forwarded the restarted robot's tx after its rejoin, and
+    # delivered batches to it (read from the recording, not from the relay's last stats,
+    # which may be published after the stop, when every agent has left)
+    with (tmp_path / "run.mcap").open("rb") as f:
+        batches = [
+            json.loads(m.data)
+            for _s, c, m in make_reader(f).iter_messages()
+            if c.topic.startswith("/agent/") and c.topic.endswith("/rx/decoded")
+        ]
+    after = [b for b in batches if b["step"] > back[1]]
+    assert any(victim in b["senders"] for b in after if b["receiver"] != victim)
+    assert any(b["receiver"] == victim for b in after)

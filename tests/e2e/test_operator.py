@@ -13,22 +13,22 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
-from harness import ROOT, Procs, children_of, client, cmdline, free_udp_ports, swarm, wait_for
+from harness import (
+    CORRIDOR,
+    Procs,
+    children_of,
+    client,
+    cmdline,
+    free_udp_ports,
+    gs,
+    swarm,
+    wait_for,
+)
 
 from agent.codec.mission import decode_mission
 from agent.net import topics
 from groundstation.launch.up import DEFAULT_RANGE_M
-from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.metrics import hop_counts
-
-CORRIDOR = SCENARIO_DIR / "corridor.toml"
-
-
-def _gs(s: str, endpoint: str, *args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        swarm("gs", *args, "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp"),
-        capture_output=True, text=True, timeout=timeout_s, cwd=ROOT,
-    )  # fmt: skip
 
 
 def _up(
@@ -47,7 +47,7 @@ def _served(s: str, endpoint: str, n: int) -> str:
     """The waypoint listing, once the server answers and all n agents are up."""
 
     def ready() -> str | None:
-        done = _gs(s, endpoint, "waypoint", "list", "--timeout", "2")
+        done = gs(s, endpoint, "waypoint", "list", "--timeout", "2")
         return done.stdout if done.returncode == 0 else None
 
     listing = wait_for(ready, 90, "the mission server to answer", poll_s=0.2)
@@ -63,7 +63,7 @@ def _bad(done: subprocess.CompletedProcess, match: str) -> None:
 
 
 def _status(s: str, endpoint: str) -> dict:
-    done = _gs(s, endpoint, "status", "--once", "--json")
+    done = gs(s, endpoint, "status", "--once", "--json")
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
 
@@ -95,25 +95,27 @@ def _hops(positions_m: list[list[float]]) -> list[list[int]]:
 
 def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint: str) -> None:
     s, n = "ops1", 10
-    up = _up(procs, tmp_path, s, endpoint, n)
+    # a relay step deadline longer than any stop below: the SIGSTOPped robot misses no step
+    # however long the operator's call takes on a loaded machine
+    up = _up(procs, tmp_path, s, endpoint, n, "--step-timeout-s", "60")
     listing = _served(s, endpoint, n)
     assert "held until start" in listing and len(listing.splitlines()) == 1 + 6
 
     # bad input: one line, exit 2, nothing sent
     bad_file = tmp_path / "bad.toml"
     bad_file.write_text(CORRIDOR.read_text().replace("a = 0.65, b = 0.49", "a = -1, b = 0.49"))
-    _bad(_gs(s, endpoint, "mission", "load", str(bad_file)), r"waypoint\[0\]\.shape\.a")
-    _bad(_gs(s, endpoint, "mission", "load", str(tmp_path / "nope.toml")), "no such scenario")
-    _bad(_gs(s, endpoint, "waypoint", "add", "1", "nan"), "must be finite")
-    _bad(_gs(s, endpoint, "waypoint", "add", "1", "2", "--to", "99"), r"robot ids in 0\.\.9")
-    _bad(_gs(s, endpoint, "waypoint", "clear-after", "-1"), "waypoint -1 does not exist")
-    nobody = _gs("elsewhere", endpoint, "pause", "--timeout", "1")
+    _bad(gs(s, endpoint, "mission", "load", str(bad_file)), r"waypoint\[0\]\.shape\.a")
+    _bad(gs(s, endpoint, "mission", "load", str(tmp_path / "nope.toml")), "no such scenario")
+    _bad(gs(s, endpoint, "waypoint", "add", "1", "nan"), "must be finite")
+    _bad(gs(s, endpoint, "waypoint", "add", "1", "2", "--to", "99"), r"robot ids in 0\.\.9")
+    _bad(gs(s, endpoint, "waypoint", "clear-after", "-1"), "waypoint -1 does not exist")
+    nobody = gs("elsewhere", endpoint, "pause", "--timeout", "1")
     assert nobody.returncode == 1 and "no mission server for swarm 'elsewhere'" in nobody.stderr
 
     # paused before the start: every robot starts with the region held on waypoint 0
-    held = _gs(s, endpoint, "pause")
+    held = gs(s, endpoint, "pause")
     assert held.returncode == 0 and "held; the mission starts paused" in held.stdout
-    started = _gs(s, endpoint, "start")
+    started = gs(s, endpoint, "start")
     assert started.returncode == 0, started.stdout + started.stderr
     assert f"acknowledged by {n}/{n} live agents" in started.stdout
     table = wait_for(lambda: _stepped(_status(s, endpoint)), 60, "telemetry from every robot")
@@ -121,15 +123,15 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
     assert table["not_acknowledged"] == []
     assert {r["phase"] for r in table["per_robot"]} == {"paused"}
     assert all(r["v"] == 0.0 for r in table["per_robot"])
-    _bad(_gs(s, endpoint, "waypoint", "clear-after", "0"), "cannot remove waypoint 1")
+    _bad(gs(s, endpoint, "waypoint", "clear-after", "0"), "cannot remove waypoint 1")
 
     # a mission file on a running swarm: only the waypoints after the current one may change
     moved_w1 = tmp_path / "moved_w1.toml"
     moved_w1.write_text(CORRIDOR.read_text().replace("center = [1.4, 0.0]", "center = [1.5, 0.0]"))
-    _bad(_gs(s, endpoint, "mission", "load", str(moved_w1)), "waypoint 1 differs")
+    _bad(gs(s, endpoint, "mission", "load", str(moved_w1)), "waypoint 1 differs")
     moved_w5 = tmp_path / "moved_w5.toml"
     moved_w5.write_text(CORRIDOR.read_text().replace("center = [2.9, 3.0]", "center = [2.9, 3.1]"))
-    loaded = _gs(s, endpoint, "mission", "load", str(moved_w5))
+    loaded = gs(s, endpoint, "mission", "load", str(moved_w5))
     assert loaded.returncode == 0, loaded.stdout + loaded.stderr
     assert f"revision 1 (6 waypoints, sent to every robot): acknowledged by {n}/{n}" in (
         loaded.stdout
@@ -139,7 +141,7 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
     hops = _hops(json.loads((tmp_path / "logs" / "positions.json").read_text()))
     target = int(np.argmax([max(h) for h in hops]))
     assert min(min(h) for h in hops) >= 0 and max(hops[target]) >= 2  # connected, multi-hop
-    added = _gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--to", str(target))
+    added = gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--to", str(target))
     assert added.returncode == 0, added.stdout + added.stderr
     assert f"sent to robots [{target}], flooding): acknowledged by {n}/{n}" in added.stdout
     heard_from: dict[int, int] = {}
@@ -152,7 +154,7 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
             heard_from[i] = int(how.group(2))
     far = [i for i in heard_from if hops[target][i] >= 2]
     assert far and all(heard_from[i] != target for i in far)  # relayed by another robot
-    listing = _gs(s, endpoint, "waypoint", "list").stdout
+    listing = gs(s, endpoint, "waypoint", "list").stdout
     assert listing.startswith("revision 2, paused") and "  6  x    2.9000  y    4.2000" in listing
     assert "  5  x    2.9000  y    3.1000" in listing
 
@@ -168,9 +170,11 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
         os.kill(pid, signal.SIGSTOP)
         try:
             # the stopped robot stays stopped for the whole call: the timeout only has to let
-            # the n - 1 live ones answer on a loaded machine (2 s did not, twice), and stays
-            # below the relay's 5 s step deadline, so the stopped robot misses no step
-            resumed = _gs(s, endpoint, "resume", "--timeout", "4")
+            # the n - 1 live ones answer on a loaded machine (2 s did not, twice); the relay's
+            # step deadline (60 s above) outlasts it, so the stopped robot misses no step.
+            # Well below Zenoh's 10 s session lease, with the CLI's own start: a robot stopped
+            # for longer loses its session, and the CLI then rightly says it "died meanwhile"
+            resumed = gs(s, endpoint, "resume", "--timeout", "5")
         finally:
             os.kill(pid, signal.SIGCONT)
         assert resumed.returncode == 1
@@ -195,15 +199,15 @@ def test_killed_agent_is_not_alive_and_abort_ends_the_mission(
     # swarm up SIGKILLs one of the four at step 2 (the scripted fault: a known step)
     up = _up(procs, tmp_path, s, endpoint, n, "--kill-at", "2", "--kill-fraction", "0.25")
     _served(s, endpoint, n)
-    assert _gs(s, endpoint, "pause").returncode == 0
-    assert _gs(s, endpoint, "start").returncode == 0
+    assert gs(s, endpoint, "pause").returncode == 0
+    assert gs(s, endpoint, "start").returncode == 0
     table = wait_for(
         lambda: (t := _status(s, endpoint))["alive"] == n - 1 and t, 30, "a robot to be gone"
     )
     dead = [r["robot"] for r in table["per_robot"] if not r["alive"]]
     assert len(dead) == 1 and table["not_acknowledged"] == []  # the dead owe nothing
-    _bad(_gs(s, endpoint, "waypoint", "add", "3", "1", "--to", str(dead[0])), "not alive")
-    aborted = _gs(s, endpoint, "abort")
+    _bad(gs(s, endpoint, "waypoint", "add", "3", "1", "--to", str(dead[0])), "not alive")
+    aborted = gs(s, endpoint, "abort")
     assert aborted.returncode == 0, aborted.stdout + aborted.stderr
     assert "acknowledged by 3/3 live agents" in aborted.stdout
     assert up.wait(timeout=60) == 1
@@ -221,8 +225,8 @@ def test_teleoperated_waypoint_floods_while_the_swarm_moves(
     s, n = "ops3", 10
     up = _up(procs, tmp_path, s, endpoint, n, "--realtime", "--period-s", "0.2", "--eta", "0.15")
     _served(s, endpoint, n)
-    assert _gs(s, endpoint, "start").returncode == 0
-    added = _gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--teleop", "1")
+    assert gs(s, endpoint, "start").returncode == 0
+    added = gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--teleop", "1")
     assert added.returncode == 0, added.stdout + added.stderr
     assert f"sent to robots [0], flooding): acknowledged by {n}/{n}" in added.stdout
     old_final = 5.0
@@ -253,18 +257,18 @@ def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
         "serve", swarm("gs", "serve", "--swarm", s, "--connect", endpoint, "--insecure-plain-tcp")
     )
     none = wait_for(
-        lambda: (d := _gs(s, endpoint, "waypoint", "list", "--timeout", "2")).returncode == 2 and d,
+        lambda: (d := gs(s, endpoint, "waypoint", "list", "--timeout", "2")).returncode == 2 and d,
         60,
         "the server",
         poll_s=0.2,
     )
     assert "no mission loaded yet" in none.stderr
-    loaded = _gs(s, endpoint, "mission", "load", "corridor", "-n", "1", "--realtime")
+    loaded = gs(s, endpoint, "mission", "load", "corridor", "-n", "1", "--realtime")
     assert loaded.returncode == 1 and "no live agent to acknowledge it" in loaded.stderr
-    added = _gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--scale", "0.5", "--timeout", "1")
+    added = gs(s, endpoint, "waypoint", "add", "2.9", "4.2", "--scale", "0.5", "--timeout", "1")
     assert added.returncode == 1 and "no live agent" in added.stderr
     for command in ("start", "pause"):
-        assert _gs(s, endpoint, command, "--timeout", "1").returncode == 1  # nobody there yet
+        assert gs(s, endpoint, command, "--timeout", "1").returncode == 1  # nobody there yet
     with client(endpoint) as session:
         replies = list(session.get(topics.mission(s), timeout=5.0))
         for garbage in (b"\xff", b"[]", b'{"op": "fly"}', b'{"op": "waypoint_add"}'):
@@ -291,9 +295,9 @@ def test_serve_alone_takes_a_mission_and_a_late_agent_takes_the_standing_orders(
         "the late agent to be paused",
     )
     assert table["not_acknowledged"] == [] and table["per_robot"][0]["revision"] == 1
-    listing = _gs(s, endpoint, "waypoint", "list").stdout
+    listing = gs(s, endpoint, "waypoint", "list").stdout
     assert listing.startswith("revision 1, paused, heading to waypoint 1")
-    text = _gs(s, endpoint, "status", "--once").stdout.splitlines()
+    text = gs(s, endpoint, "status", "--once").stdout.splitlines()
     assert text[0].startswith("swarm ops4: 1/1 alive, paused, revision 1 (7 waypoints)")
     assert text[2].startswith("robot alive           phase  step  wp       v       o     n_i")
     assert text[3].split()[:3] == ["0", "yes", "paused"]

@@ -6,25 +6,18 @@ reaches robot 0; robot 1 publishing as robot 0 is refused by robot 0, whichever 
 from __future__ import annotations
 
 import json
-import socket
 import threading
 from pathlib import Path
 
 import pytest
 import zenoh
-from harness import wait_for
+from harness import free_tcp_port, wait_for
 
 from agent.net.access import access_control, roles
 from agent.net.zenoh_config import TlsFiles, ZenohOptions, zenoh_config
 from groundstation.keys import create_keystore, issue
 
 S = "peeracl"
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.mark.parametrize(
@@ -44,7 +37,7 @@ def test_a_peer_refuses_a_peer_that_publishes_as_another_robot(
         issue(store, name, ips=["127.0.0.1"])
     acl = tmp_path / "acl.json"
     acl.write_text(json.dumps(access_control(roles(S, range(2), direct=True))))
-    endpoint = f"tls/127.0.0.1:{_port()}"
+    endpoint = f"tls/127.0.0.1:{free_tcp_port()}"
 
     def options(name: str) -> ZenohOptions:
         tls = TlsFiles(store.ca_certificate, store.certificate(name), store.key(name))

@@ -9,14 +9,11 @@ import subprocess
 from pathlib import Path
 
 import numpy as np
-from harness import ROOT, swarm
+from harness import CORRIDOR, ROOT, swarm
 
 from netsim.scenario.loader import load_scenario
-from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.impairment import Impairment
 from netsim.sim.simulator import SimConfig, run
-
-CORRIDOR = SCENARIO_DIR / "corridor.toml"
 
 
 def test_impaired_lockstep_processes_reproduce_the_simulator(tmp_path: Path) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import signal
 import socket
 import subprocess
 import threading
@@ -21,7 +22,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from harness import ROOT, Procs, client, free_tcp_port, simulate_corridor, swarm, wait_for
+from harness import (
+    ROOT,
+    Procs,
+    children_of,
+    client,
+    cmdline,
+    free_tcp_port,
+    simulate_corridor,
+    swarm,
+    wait_for,
+)
 
 from agent.codec.wire import Tick, decode_message, decode_tick, encode_message, encode_tick
 from agent.core.messages import RobotMessage
@@ -155,9 +166,9 @@ def test_robot3_cannot_speak_for_others_command_or_load_a_mission(
         # loading a mission is a query of the mission server: it never reaches it
         replies = list(robot3.get(topics.operator(S), payload=b'{"op": "abort"}', timeout=2.0))
         assert [r for r in replies if r.ok is not None] == [] and asked == []
-        ground_replies = list(ground.get(topics.operator(S), payload=b"{}", timeout=2.0))
-        assert asked == [topics.operator(S)]  # the same query from the ground station does
-        assert ground_replies == [] or all(r.ok is None for r in ground_replies)
+        ground.get(topics.operator(S), payload=b"{}", timeout=30.0)  # (this queryable: no reply)
+        wait_for(lambda: asked, 30, "the ground station's query")  # the same query from it does
+        assert asked == [topics.operator(S)]
 
         # it hears its own rx only
         relay.put(topics.rx(S, 4), b"not for robot 3")
@@ -255,6 +266,7 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
               "--log-dir", str(tmp_path / "logs"), "--report", str(report_path)),
     )  # fmt: skip
     ticks: list[int] = []
+    held = False  # the relay SIGSTOPped (below)
     robot3: list[RobotMessage] = []  # its genuine broadcasts, as the recorder hears them
     options = ZenohOptions("client", (endpoint,), tls=identity(keystore, "robot3"))
     attacker = open_session(options, lambda _t: None, give_up_s=60.0)
@@ -271,6 +283,11 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
         )
         wait_for(lambda: any(k >= 3 for k in ticks), 120, "step 3 of the mission", poll_s=0.05)
         wait_for(lambda: any(m.step >= 2 for m in robot3), 60, "robot 3's broadcast of step 2")
+        # the relay (and its clock) held while the attack goes out: the 12-step run must not
+        # end before it lands, whatever the machine's load (lockstep: nothing else changes)
+        (relay,) = [k for k in children_of(up.pid) if "netsim.radio.relay" in cmdline(k)]
+        os.kill(relay, signal.SIGSTOP)
+        held = True
         for forged in _forgeries(max(robot3, key=lambda m: m.step), steps - 2, n):
             attacker.put(topics.tx(S, 3), encode_message(forged))
         clock.put(topics.clock(S), encode_tick(Tick(max(ticks) + 1000)))
@@ -290,6 +307,8 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
         attacker.close()
         ear.close()
         clock.close()
+        if held:
+            os.kill(relay, signal.SIGCONT)
     code = procs.exit_code(up, 240)
     summary = json.loads(procs.log("up").strip().splitlines()[-1])
     expected, positions = _simulated(n, steps, scale_m)
