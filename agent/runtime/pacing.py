@@ -100,8 +100,8 @@ class LockstepPacer:
             counters.clock_jump += 1
             return
         self.ticked = True
-        if self.tick is not None:  # a tick came before the previous one could be served
-            counters.skipped_steps += tick.step - self.tick.step
+        # a tick that comes before the previous one could be served replaces it: the steps
+        # between are counted once, by the loop when it serves this one (skipped_steps)
         self.tick = tick
         self.tick_deadline_s = now_s + self.timeout_s
 

@@ -135,11 +135,11 @@ def test_lockstep_counts_skipped_and_stale_ticks() -> None:
     pacer.on_tick(Tick(1), 10.0, counters)
     pacer.on_tick(Tick(2), 10.5, counters)
     pacer.on_tick(Tick(3), 10.75, counters)
-    pacer.on_tick(Tick(4), 11.0, counters)  # ticks 1..3 never served: 3 skipped
-    assert (counters.skipped_steps, pacer.tick, pacer.tick_deadline_s) == (3, Tick(4), 16.0)
+    pacer.on_tick(Tick(4), 11.0, counters)  # ticks 1..3 never served: the loop counts them
+    assert (counters.skipped_steps, pacer.tick, pacer.tick_deadline_s) == (0, Tick(4), 16.0)
     pacer.on_tick(Tick(4), 11.0, counters)  # a repeat
     pacer.on_tick(Tick(2), 11.0, counters)  # an older one
-    assert (counters.clock_stale, counters.skipped_steps, pacer.tick) == (2, 3, Tick(4))
+    assert (counters.clock_stale, pacer.tick) == (2, Tick(4))
     vehicle.pos = (1.0, 2.0, 400)
     assert pacer.due(11.0, initial_state(0, corridor_spec().mission), vehicle) is None
     pacer.on_heard(Heard(3, ()), 11.0, counters)
@@ -289,4 +289,4 @@ def test_lockstep_refuses_a_tick_that_jumps_until_its_successor_confirms_it() ->
     assert (counters.clock_jump, counters.clock_stale, pacer.tick) == (2, 0, Tick(8))
     pacer.on_tick(Tick(20), 11.5, counters)  # ticks lost in a reconnection: 20, then 21
     pacer.on_tick(Tick(21), 12.0, counters)  # confirms it
-    assert (counters.clock_jump, counters.skipped_steps, pacer.tick) == (3, 13, Tick(21))
+    assert (counters.clock_jump, pacer.tick) == (3, Tick(21))

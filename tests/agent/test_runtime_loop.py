@@ -270,6 +270,26 @@ def test_a_lockstep_step_publishes_one_tx_and_sends_one_target() -> None:
     assert len(robot.tx()) == 2 and len(robot.vehicle.targets) == 1
 
 
+def test_ticks_it_could_not_serve_are_counted_once_as_skipped_steps() -> None:
+    """Ticks 1, 2 and 3 come before step 1 could be taken (a stall of this process): step 3
+    is taken, and steps 1 and 2 are counted once (the pacer counted them too: 4)."""
+    robot = Robot()
+    spec = corridor_spec()
+    robot.mission(spec)
+    robot.rt.step_if_due(robot.now())
+    robot.event("clock", topics.clock(S), encode_tick(Tick(0)))
+    batch = encode_batch_messages(-1, [_neighbour(0, -0.25), _neighbour(2, 0.75)])
+    robot.event("heard", topics.rx(S, ROBOT), batch)
+    assert robot.rt.step_if_due(robot.now())  # step 0
+    for k in (1, 2, 3):
+        robot.event("clock", topics.clock(S), encode_tick(Tick(k)))
+    robot.vehicle.pos = (0.0, 25.0, 3 * spec.period_ms)
+    batch = encode_batch_messages(2, [_neighbour(0, -0.25, 2), _neighbour(2, 0.75, 2)])
+    robot.event("heard", topics.rx(S, ROBOT), batch)
+    assert robot.rt.step_if_due(robot.now())
+    assert (robot.rt.state.step, robot.rt.counters.skipped_steps) == (4, 2)
+
+
 def test_foreign_senders_are_counted_and_left_out_of_the_inbox() -> None:
     robot = Robot()
     robot.mission(corridor_spec())
