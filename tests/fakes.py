@@ -77,6 +77,9 @@ class FakeVehicle:
         self.holds.append(time_boot_ms)
         return self.pos
 
+    def repeat_unanswered(self, now_s: float, period_ms: int) -> bool:
+        return False  # it answers every setpoint at once
+
     def ready(self) -> bool:
         return self.is_ready
 

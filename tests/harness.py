@@ -106,6 +106,20 @@ def wait_for(
         time.sleep(poll_s)
 
 
+def drive(link: Any, until: Callable[[], object], timeout_s: float = 10.0) -> None:
+    """Run an ``agent.mavlink.link.VehicleLink``'s loop duties (what agent.runtime.loop does
+    each round) until ``until()``."""
+
+    def step() -> object:
+        now = time.monotonic()
+        link.poll()
+        link.heartbeat_if_due(now)
+        link.service(now)
+        return until()
+
+    wait_for(step, timeout_s, "the link", poll_s=0.01)
+
+
 @contextlib.contextmanager
 def emulator_thread(config: Any, **kwargs: Any) -> Iterator[Any]:
     """A ``netsim.vehicle.emulator.VehicleEmulator`` serving on its own thread; stopped, joined and

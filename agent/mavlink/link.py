@@ -55,6 +55,9 @@ __all__ = ["Endpoint", "LinkStats", "VehicleLink", "parse_endpoint"]  # endpoint
 
 HEARTBEAT_PERIOD_S = 1.0
 STREAM_PERIOD_S = 0.2  #: setpoints go out at least this often while streaming
+#: lockstep: a step's setpoint that its vehicle has not answered this long is sent again (its
+#: emulator restarted, from a checkpoint that may not have it: docs/failures.md)
+ANSWER_WAIT_S = 1.0
 #: messages an autopilot sends that the agent reads nothing from (not counted as foreign)
 _IGNORED = frozenset(
     (
@@ -87,6 +90,7 @@ class LinkStats:
     acks: int = 0  #: COMMAND_ACKs from the autopilot
     sent: int = 0  #: datagrams sent
     unsent: int = 0  #: frames not sent: no peer or connection yet, a full buffer or queue
+    repeated: int = 0  #: lockstep setpoints sent again, unanswered (:meth:`repeat_unanswered`)
 
     def as_dict(self) -> dict[str, int]:
         """The counters by name."""
@@ -359,6 +363,23 @@ class VehicleLink:
             assert last is not None
             elapsed_ms = int((now_s - last[4]) * 1000.0)
             self.send_target(last[0], last[1], last[2], (last[3] + elapsed_ms) & UINT32_MAX)
+
+    def repeat_unanswered(self, now_s: float, period_ms: int) -> bool:
+        """Lockstep: the last setpoint again, with its stamp k*T, when no position stamped
+        (k+1)*T has come for :data:`ANSWER_WAIT_S` since it was sent; whether it was.  A
+        vehicle emulator restarted from its checkpoint may never have had it (it died with
+        it in its socket), and the step waits for its answer.  To a vehicle that had it, the
+        repeat is stale and only answered (netsim.vehicle.emulator): nothing changes, so a
+        slow vehicle is never driven twice.  Only after the first step's setpoint: the ones
+        before arming are a stream, not steps."""
+        last, pos = self._last_sent, self._position
+        if last is None or now_s - last[4] < ANSWER_WAIT_S:
+            return False
+        if pos is not None and pos[2] >= (last[3] + period_ms) & UINT32_MAX:
+            return False
+        self.send_target(last[0], last[1], last[2], last[3])
+        self.stats.repeated += 1
+        return True
 
     def hold_here(self, time_boot_ms: int) -> tuple[float, float, int] | None:
         """Send the vehicle's latest reported position as its target; returns that position,

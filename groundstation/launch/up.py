@@ -13,10 +13,11 @@ stalled run), 2 bad input, 130 interrupted.  Ctrl-C / SIGTERM stop every child. 
 process that ends on its own (killed, crashed, or left because its vehicle is lost), or whose
 vehicle refused to arm, is a lost robot: the paper's failure, the swarm goes on without it
 and the summary names it and why (docs/failures.md); one whose agent comes back rejoins.  With
-``--strict`` it ends the run, as a vehicle emulator that dies always does.  A router or a
-relay that dies is started again (the sessions reconnect, the relay resumes at the agents'
-step; docs/failures.md); a recorder that dies is restarted into the next segment of the
-recording, the gap marked (groundstation.launch.recording).
+``--strict`` it ends the run.  A router, a relay or a vehicle emulator that dies is started
+again, with or without ``--strict`` (the sessions reconnect, the relay resumes at the agents'
+step, the emulator resumes its checkpoint on the same ports; docs/failures.md); a recorder
+that dies is restarted into the next segment of the recording, the gap marked
+(groundstation.launch.recording).
 Children also get SIGTERM from the kernel if this process dies (PR_SET_PDEATHSIG), so none is
 left behind.
 
@@ -536,19 +537,26 @@ def _start_world(
     positions_file.write_text(json.dumps(positions_m))
     ready = config.log_dir / "vehicles-ready.json"
     ready.unlink(missing_ok=True)
+    checkpoint = config.log_dir / "vehicles-checkpoint.json"
+    checkpoint.unlink(missing_ok=True)
     mode_flag = "--lockstep" if spec.time_mode is TimeMode.LOCKSTEP else "--realtime"
     vehicles = sup.start(
         "vehicles",
         None,
         [py, "-m", "netsim.vehicle.main", "--positions", str(positions_file),
-         "--base-port", "0", "--ready-file", str(ready), mode_flag,
-         "--period-s", repr(spec.period_s), "--swarm", s, *config.vehicle_args, *placed,
-         *sec.signing("{i}"), *sec.zargs("vehicles")],
+         "--base-port", "0", "--ready-file", str(ready), "--checkpoint", str(checkpoint),
+         mode_flag, "--period-s", repr(spec.period_s), "--swarm", s, *config.vehicle_args,
+         *placed, *sec.signing("{i}"), *sec.zargs("vehicles")],
     )  # fmt: skip
     doc = sup.wait_ready(vehicles, ready, 60.0)
     if doc is None:
         raise _ChildFailed(f"the vehicles did not bind their ports (see {vehicles.log_path})")
     ports = [int(p) for p in doc["ports"]]
+    # a restart binds the same ports (the agents are udpout: to them) and resumes the world
+    # where the checkpoint has it (netsim.vehicle.checkpoint; docs/failures.md)
+    at = vehicles.argv.index("--base-port")
+    vehicles.argv[at : at + 2] = ["--ports", ",".join(map(str, ports)),
+                                  "--resume-from", str(checkpoint)]  # fmt: skip
     if not config.direct:
         sup.start(
             "netsim",
@@ -891,9 +899,9 @@ class _Supervision:
 
 
 #: infrastructure started again when it exits: the others reconnect to the router (Zenoh
-#: sessions retry it), the relay resumes at the step the agents' repeated broadcasts name
-#: (docs/failures.md)
-RESTARTED = ("router", "netsim")
+#: sessions retry it), the relay resumes at the step the agents' repeated broadcasts name, the
+#: vehicle emulator resumes its checkpoint on the same ports (docs/failures.md)
+RESTARTED = ("router", "netsim", "vehicles")
 MAX_RESTARTS = 5
 #: how long the token of a rejoined robot may be gone before it is lost again: every token
 #: goes with the router, and comes back once it is restarted and the sessions reconnected

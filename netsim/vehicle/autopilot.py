@@ -40,7 +40,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import TypeAlias
+from typing import Any, TypeAlias
 
 from agent.mavlink.autopilot import (
     Flavour,
@@ -52,6 +52,7 @@ from agent.mavlink.autopilot import (
 )
 from agent.mavlink.codec import POSITION_ONLY_TYPE_MASK
 from agent.mavlink.setup import mavlink
+from netsim.vehicle.checkpoint import finite_vector
 
 __all__ = [
     "FORCE_MAGIC",
@@ -303,6 +304,40 @@ class Autopilot:
                 out.append(_text(mavlink.MAV_SEVERITY_INFO, "Landing detected, disarmed"))
         return out
 
+    # -- a checkpoint (netsim.vehicle.checkpoint): the emulator restarted, the vehicle not
+
+    def state(self) -> dict[str, Any]:
+        """Everything that changes in flight, as JSON values (:meth:`restore` takes it back)."""
+        return {
+            "has_estimate": self.has_estimate,
+            "armed": self.armed,
+            "mode": self.mode.value,
+            "landed": int(self.landed),
+            "failsafe": self.failsafe,
+            "target": None if self.target is None else list(self.target),
+            "last_setpoint_ms": self.last_setpoint_ms,
+            "counters": self.counters.as_dict(),
+            "since_ms": self._since_ms,
+            "land_from": None if self._land_from is None else list(self._land_from),
+        }
+
+    def restore(self, doc: dict[str, Any]) -> None:
+        """Take back a :meth:`state`.  Raises ValueError (or KeyError, TypeError) on a
+        malformed one."""
+        target, land_from = doc["target"], doc["land_from"]
+        last = doc["last_setpoint_ms"]
+        self.has_estimate = _flag(doc["has_estimate"])
+        self.armed = _flag(doc["armed"])
+        self.mode = Mode(doc["mode"])
+        self.landed = LandedState(doc["landed"])
+        self.failsafe = _flag(doc["failsafe"])
+        self.target = None if target is None else _point(target)
+        self.last_setpoint_ms = None if last is None else _ms(last)
+        self.counters = AutopilotCounters(**{k: _ms(v) for k, v in doc["counters"].items()})
+        self._since_ms = _ms(doc["since_ms"])
+        self._land_from = None if land_from is None else (_ms(land_from[0]),
+                                                          finite_vector(land_from[1:], 1)[0])
+
     def _start_landing(self, now_ms: int, down_m: float) -> None:
         self.mode, self.landed = Mode.LAND, LandedState.LANDING
         self._land_from = (now_ms, down_m)
@@ -460,6 +495,23 @@ class Autopilot:
             time_ms & 0xFFFFFFFF, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY_TYPE_MASK,
             n, e, d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
         )  # fmt: skip
+
+
+def _flag(value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"not true or false: {value!r}")
+    return value
+
+
+def _ms(value: object) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise ValueError(f"not a count of ms >= 0: {value!r}")
+    return value
+
+
+def _point(value: object) -> tuple[float, float, float]:
+    n, e, d = finite_vector(value, 3)
+    return n, e, d
 
 
 def ping_reply(msg: Message) -> Message | None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
+from pathlib import Path
 
 from agent.codec.mission import SWARM_ID
 from agent.mavlink.codec import finite
@@ -57,6 +58,9 @@ class VehiclesConfig:
     #: fault injection: (vehicle index, vehicle time in ms) from which that vehicle no longer
     #: moves, though it stays armed, in offboard and reporting (a stuck robot, docs/failures.md)
     freeze: tuple[tuple[int, int], ...] = ()
+    #: write the simulated world here as it changes (netsim.vehicle.checkpoint), so that a
+    #: restarted process resumes it (``--resume-from``)
+    checkpoint: Path | None = None
 
     def __post_init__(self) -> None:
         if not self.initial_m:

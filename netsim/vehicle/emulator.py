@@ -63,6 +63,7 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -88,6 +89,12 @@ from netsim.vehicle.autopilot import (
     ping_reply,
     position_messages,
     total_counters,
+)
+from netsim.vehicle.checkpoint import (
+    VERSION,
+    CheckpointError,
+    finite_vector,
+    write_checkpoint,
 )
 from netsim.vehicle.config import TimeMode, VehiclesConfig, system_id_for
 from netsim.vehicle.kinematics import kinematic_step
@@ -186,7 +193,10 @@ class VehicleEmulator:
         publish_stats: Publish | None = None,
         clock: Callable[[], float] = time.monotonic,
         log: Log | None = None,
+        resume: dict[str, Any] | None = None,
     ) -> None:
+        """``resume``: a checkpoint (:mod:`netsim.vehicle.checkpoint`) to start from, its
+        vehicles where they were; raises :class:`CheckpointError` when it does not fit."""
         self.config = config
         self._publish_truth = publish_truth
         self._publish_stats = publish_stats
@@ -235,6 +245,15 @@ class VehicleEmulator:
         #: too, does not trip every vehicle's offboard failsafe at once
         self._stalled_ms = 0
         self._lockstep_ms = 0  #: lockstep: the latest step time any vehicle here was sent
+        self._dirty = False  #: the state changed since the checkpoint was written
+        self.resumed = resume is not None
+        if resume is not None:
+            try:
+                self._restore(resume)
+            except BaseException:
+                self.close()
+                raise
+        self._write_checkpoint()  # before anyone learns the ports: a restart finds one
 
     def _bind(self, index: int) -> socket.socket:
         port = self.config.port_for(index)
@@ -295,6 +314,7 @@ class VehicleEmulator:
             "time_mode": str(self.config.time_mode),
             "uptime_s": round(self._clock() - self._start_s, 3),
             "stalled_s": self._stalled_ms / 1000.0,
+            "resumed": self.resumed,
             "totals": self.totals().as_dict(),
             "autopilot": self.autopilot_totals().as_dict(),
             "dropped_by_vehicle": {
@@ -302,6 +322,84 @@ class VehicleEmulator:
             },
         }
         return topics.VEHICLE_STATS.encode(doc)
+
+    # --- the checkpoint (netsim.vehicle.checkpoint) ----------------------------------------
+
+    def checkpoint(self) -> dict[str, Any]:
+        """The simulated world of this process, as JSON values (:meth:`_restore` takes it)."""
+        cfg = self.config
+        return {
+            "version": VERSION,
+            "time_mode": str(cfg.time_mode),
+            "period_ms": cfg.period_ms,
+            "first_index": cfg.first_index,
+            "count": cfg.count,
+            "sim_ms": self._sim_ms,
+            "stalled_ms": self._stalled_ms,
+            "lockstep_ms": self._lockstep_ms,
+            "vehicles": [
+                {
+                    "index": v.index,
+                    "time_ms": v.time_ms,
+                    "started": v.started,
+                    "following": v.following,
+                    "position": self._pos[v.slot].tolist(),
+                    "velocity": self._vel[v.slot].tolist(),
+                    "target": self._target[v.slot].tolist(),
+                    "autopilot": v.autopilot.state(),
+                }
+                for v in self.vehicles
+            ],
+        }
+
+    def _restore(self, doc: dict[str, Any]) -> None:
+        """Start from checkpoint ``doc``: the same vehicles, in the same time mode and
+        period, each where it was; the realtime clock goes on from where it was when
+        :meth:`run` begins (the restart's gap is not time the vehicles lived)."""
+        cfg = self.config
+        mine = (str(cfg.time_mode), cfg.period_ms, cfg.first_index, cfg.count)
+        theirs = tuple(doc.get(k) for k in ("time_mode", "period_ms", "first_index", "count"))
+        if theirs != mine:
+            raise CheckpointError(
+                f"checkpoint of (time mode, period ms, first index, count) {theirs}, "
+                f"this process runs {mine}"
+            )
+        try:
+            clocks = [doc[k] for k in ("sim_ms", "stalled_ms", "lockstep_ms")]
+            if not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0
+                       for c in clocks):  # fmt: skip
+                raise ValueError(f"clocks {clocks}: not counts of ms")
+            self._sim_ms, self._stalled_ms, self._lockstep_ms = clocks
+            entries = doc["vehicles"]
+            if [e["index"] for e in entries] != [v.index for v in self.vehicles]:
+                raise ValueError("not the vehicles of this process")
+            for v, e in zip(self.vehicles, entries, strict=True):
+                if not isinstance(e["time_ms"], int) or e["time_ms"] < 0:
+                    raise ValueError(f"vehicle {v.index}: time {e['time_ms']!r}")
+                if not isinstance(e["started"], bool) or not isinstance(e["following"], bool):
+                    raise ValueError(f"vehicle {v.index}: started/following not true or false")
+                v.time_ms, v.started, v.following = e["time_ms"], e["started"], e["following"]
+                self._pos[v.slot] = finite_vector(e["position"], 3)
+                self._vel[v.slot] = finite_vector(e["velocity"], 3)
+                self._target[v.slot] = finite_vector(e["target"], 3)
+                v.autopilot.restore(e["autopilot"])
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise CheckpointError(f"checkpoint: malformed: {exc!r}") from None
+
+    def resumed_at(self) -> str:
+        """Where the world is, in one line (logged on a resume)."""
+        armed = sum(v.autopilot.armed for v in self.vehicles)
+        if self.config.time_mode is TimeMode.LOCKSTEP:
+            steps = [v.time_ms // self.config.period_ms for v in self.vehicles]
+            when = f"vehicles at steps {min(steps)}..{max(steps)}"
+        else:
+            when = f"vehicle time {self._sim_ms / 1000.0:.3f} s"
+        return f"{when}, {armed} of {len(self.vehicles)} armed"
+
+    def _write_checkpoint(self) -> None:
+        self._dirty = False
+        if self.config.checkpoint is not None:
+            write_checkpoint(self.config.checkpoint, self.checkpoint())
 
     # --- the loop -------------------------------------------------------------------------
 
@@ -316,6 +414,8 @@ class VehicleEmulator:
         cfg = self.config
         tick_s = 1.0 / cfg.rate_hz
         now = self._clock()
+        if self.resumed:  # realtime: the clock goes on from the checkpoint's millisecond
+            self._start_s = now - self._sim_ms / 1000.0
         next_tick = now
         next_heartbeat = now
         next_stats = now + cfg.stats_period_s
@@ -336,6 +436,8 @@ class VehicleEmulator:
             if now >= next_tick:
                 self._tick(now)
                 next_tick = _next_time(next_tick, tick_s, now)
+            if self._dirty:  # before the truth: a truth the relay has is in the checkpoint
+                self._write_checkpoint()
             self._flush_truth()
             if now >= next_stats:
                 self._emit(self._publish_stats, self.stats_json())
@@ -410,6 +512,7 @@ class VehicleEmulator:
             now_ms = vehicle.time_ms
         down = float(self._pos[vehicle.slot, 2])
         replies = vehicle.autopilot.handle(now_ms, msg, down, vehicle.home)
+        self._write_checkpoint()  # before the ACK: a restart never forgets what it answered
         self._send(vehicle, b"".join(vehicle.codec.encode(m) for m in replies), only_to=addr)
         self._sync(vehicle, now_ms)
 
@@ -431,9 +534,12 @@ class VehicleEmulator:
             self._pos[slot, 2] = self._target[slot, 2] = down
             self._vel[slot, 2] = 0.0
         texts = ap.update(now_ms, float(self._pos[slot, 2]))
+        if texts or down is not None:
+            self._dirty = True
         if texts:
             self._send(vehicle, b"".join(vehicle.codec.encode(m) for m in texts))
         if ap.following != vehicle.following:
+            self._dirty = True
             vehicle.following = ap.following
             if ap.following and self.config.time_mode is TimeMode.LOCKSTEP:
                 # engaged now: the failsafe counts from the swarm's step, not from the one its
@@ -449,6 +555,7 @@ class VehicleEmulator:
         target = (float(msg.x), float(msg.y), float(msg.z))  # float32 values, exactly
         lockstep = cfg.time_mode is TimeMode.LOCKSTEP
         stamp = max(msg.time_boot_ms, vehicle.autopilot.last_setpoint_ms or 0)
+        self._dirty = True  # the autopilot's setpoint and its time, at least
         if not vehicle.autopilot.on_setpoint(stamp if lockstep else self._autopilot_ms(), target):
             vehicle.stats.ignored += 1  # not armed or not in offboard: remembered, not followed
             return
@@ -493,6 +600,7 @@ class VehicleEmulator:
                 vehicle.autopilot.has_estimate = True
         if self.config.time_mode is TimeMode.REALTIME:
             self._integrate(now)
+            self._dirty = True  # the positions moved
             for vehicle in self.vehicles:
                 self._sync(vehicle, self._autopilot_ms(now))
                 self._send_position(vehicle, full=True)

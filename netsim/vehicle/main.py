@@ -25,6 +25,7 @@ from agent.net import topics
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
 from agent.runtime.process import report_ready, supervised
 from netsim.vehicle.autopilot import add_autopilot_arguments, autopilot_options_from_args
+from netsim.vehicle.checkpoint import CheckpointError, load_checkpoint
 from netsim.vehicle.config import TimeMode, VehiclesConfig
 from netsim.vehicle.emulator import Log, Publish, VehicleEmulator
 
@@ -102,6 +103,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="I@S",
         help="fault: vehicle I stops moving at S seconds of its clock (lockstep k*T, realtime "
         "since this process started) but stays armed, in offboard and reporting (repeatable)",
+    )
+    g.add_argument(
+        "--checkpoint",
+        type=Path,
+        metavar="FILE",
+        help="write the simulated world (positions, setpoints, autopilot states, clocks) here "
+        "as it changes, so that a restarted process resumes it (netsim.vehicle.checkpoint)",
+    )
+    g.add_argument(
+        "--resume-from",
+        type=Path,
+        metavar="FILE",
+        help="start from this checkpoint: every vehicle where it was, armed or not, in its "
+        "mode, with its setpoint; the clocks go on (the same flags as the process that wrote it)",
     )
     add_autopilot_arguments(parser)
     add_zenoh_args(parser)
@@ -192,6 +207,7 @@ def config_from_args(args: argparse.Namespace) -> VehiclesConfig:
             autopilot=autopilot_options_from_args(args),
             netns=tuple(args.netns.split(",")) if args.netns else None,
             freeze=freeze,
+            checkpoint=args.checkpoint,
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -231,19 +247,31 @@ def _zenoh_put(put: Callable[[bytes], object], what: str, say: Log) -> Publish:
     return publish
 
 
-def run(config: VehiclesConfig, log: Log | None = None, ready_file: Path | None = None) -> int:
+def run(
+    config: VehiclesConfig,
+    log: Log | None = None,
+    ready_file: Path | None = None,
+    resume_from: Path | None = None,
+) -> int:
     """Run the vehicles until SIGINT/SIGTERM (must be called from the main thread).
 
     Returns the exit code: 0 after a clean stop, 2 when a socket cannot be bound (a port is
-    taken).  Logs one ``ready`` line, with the ports, once the sockets are bound and Zenoh is
-    connected, and the counters on exit.  ``ready_file``: the bound ports are written there
-    as soon as the sockets are bound (agent.runtime.process.report_ready)."""
+    taken) or the checkpoint ``resume_from`` cannot be used.  Logs one ``ready`` line, with
+    the ports, once the sockets are bound and Zenoh is connected, and the counters on exit.
+    ``ready_file``: the bound ports are written there as soon as the sockets are bound
+    (agent.runtime.process.report_ready)."""
     say = log or _log.info
     try:
-        emulator = VehicleEmulator(config, log=say)
+        resume = None if resume_from is None else load_checkpoint(resume_from)
+        emulator = VehicleEmulator(config, log=say, resume=resume)
+    except CheckpointError as exc:
+        say(f"error: {exc}")
+        return 2
     except OSError as exc:  # a taken port, an address this host does not have
         say(f"error: {exc.strerror or exc}")
         return 2
+    if resume_from is not None:
+        say(f"resumed from {resume_from}: {emulator.resumed_at()}")
     phase = "starting"  # -> "running" -> "done"
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -328,7 +356,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         sys.stderr.write(f"swarm vehicles: {exc}\n")
         return 2
-    return run(config, ready_file=args.ready_file)
+    return run(config, ready_file=args.ready_file, resume_from=args.resume_from)
 
 
 if __name__ == "__main__":

@@ -113,14 +113,27 @@ def test_ctrl_c_of_swarm_up_leaves_no_orphan(procs: Procs, endpoint: str, tmp_pa
     assert "interrupted" in procs.log("up")
 
 
-def test_a_crashing_child_brings_the_run_down(procs: Procs, endpoint: str, tmp_path: Path) -> None:
-    """The vehicle emulator (the relay is restarted instead: test_a_killed_relay_...)."""
+def test_a_child_that_keeps_crashing_brings_the_run_down(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """The vehicle emulator is restarted when it dies (tests/e2e/test_vehicle_restart.py), at
+    most MAX_RESTARTS = 5 times: killed a sixth time, it ends the run, and no child is left."""
     up, kids = _up_long(procs, endpoint, "crash", tmp_path)
-    vehicles = next(k for k in kids if "netsim.vehicle.main" in cmdline(k))
-    os.kill(vehicles, signal.SIGKILL)
+
+    def vehicles() -> list[int]:
+        return [k for k in children_of(up.pid) if "netsim.vehicle.main" in cmdline(k)]
+
+    for restart in range(1, 6):
+        (pid,) = vehicles()
+        os.kill(pid, signal.SIGKILL)
+        wait_for(lambda pid=pid: vehicles() not in ([], [pid]), 60, f"restart {restart}")
+        assert f"restarted (restart {restart})" in procs.log("up")
+    kids = children_of(up.pid)
+    os.kill(vehicles()[0], signal.SIGKILL)
     assert up.wait(timeout=30) == 1
     assert [k for k in kids if alive(k)] == []
-    assert "vehicles exited with code -9" in procs.log("up")
+    assert "up: vehicles exited with code -9" in procs.log("up")
+    assert "restart 6" not in procs.log("up")
 
 
 def test_a_killed_relay_is_restarted_and_the_lockstep_resumes_where_it_was(

@@ -1,7 +1,8 @@
 """A lost robot is a lost robot (issue 11): three agents SIGKILLed from outside a running
 ``swarm up``, or one vehicle DISARMed by a third party, leave the swarm; the others finish the
 mission and the summary names every lost robot and why.  ``--strict`` fails at once naming
-every dead robot.  Lockstep, N = 10: outcomes and step counts, never times."""
+every dead robot.  Infrastructure killed mid-mission (router, recorder, vehicle emulator) is
+restarted and the mission goes on.  Lockstep, N = 10: outcomes and step counts, never times."""
 
 from __future__ import annotations
 
@@ -11,7 +12,18 @@ import re
 import signal
 from pathlib import Path
 
-from harness import Procs, Ticks, children_of, client, cmdline, gs, swarm, wait_for
+import numpy as np
+from harness import (
+    Procs,
+    Ticks,
+    children_of,
+    client,
+    cmdline,
+    gs,
+    simulate_corridor,
+    swarm,
+    wait_for,
+)
 from mcap.reader import make_reader
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
@@ -310,3 +322,55 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
     after = [b for b in batches if b["step"] > back[1]]
     assert any(victim in b["senders"] for b in after if b["receiver"] != victim)
     assert any(b["receiver"] == victim for b in after)
+
+
+SCALE_M = 211.5  #: as tests/e2e/test_equivalence.py: the simulator's positions, bit for bit
+
+
+def _vehicles(up_pid: int) -> int:
+    (pid,) = [p for p in children_of(up_pid) if "netsim.vehicle.main" in cmdline(p)]
+    return pid
+
+
+def test_a_killed_vehicle_emulator_resumes_and_the_lockstep_run_is_the_simulators(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """Lockstep, N = 10: SIGKILL the vehicles process at step 15.  swarm up restarts it; it
+    resumes its checkpoint on the same ports; each agent repeats its step's unanswered
+    setpoint (agent.mavlink.link.VehicleLink.repeat_unanswered); the run succeeds with every
+    robot and no collision, and its positions at every step are the simulator's, bit for
+    bit (the restart costs time, never a step)."""
+    s = "vehres"
+    positions = tmp_path / "positions.npy"
+    # a generous step deadline: the restart (a new Python process and Zenoh session) must not
+    # make the relay give up on a robot on a loaded machine, which would change the run
+    up = _up(procs, endpoint, s, tmp_path, "--scale-m", repr(SCALE_M),
+             "--positions-out", str(positions), "--step-timeout-s", "30")  # fmt: skip
+    with client(endpoint) as session:
+        ticks = Ticks(session, s)
+        wait_for(lambda: any(t >= 15 for t in ticks.seen()), 180, "step 15", 0.05)
+        first = _vehicles(up.pid)
+        os.kill(first, signal.SIGKILL)
+        assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+        seen = sorted(set(ticks.seen()))
+        ticks.close()
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
+    assert summary["collisions"] == 0
+    assert "the vehicles exited with code -9; restarted (restart 1)" in procs.log("up")
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and report["lost"] == {}
+    assert report["restarted"] == {"vehicles": 1}
+    assert seen == list(range(seen[0], seen[-1] + 1))  # every step ticked: none skipped
+    vehicles_log = procs.log("logs/vehicles")
+    assert "resumed from " in vehicles_log and f"{N} of {N} armed" in vehicles_log
+    sim = simulate_corridor(N, False, SCALE_M)
+    assert summary == sim.summary()
+    got, want = np.load(positions), np.array(sim.positions)
+    assert got.shape == want.shape
+    assert np.array_equal(got, want, equal_nan=True)  # bit for bit
+    counters = report["agent_counters"]
+    assert all(c["timeouts_rx"] == c["timeouts_position"] == 0 for c in counters.values())
+    # every robot flew on with the vehicle it had armed: the restart did not disarm it
+    for status in report["agent_status"].values():
+        assert status["autopilot"]["phase"] == "engaged", status

@@ -12,7 +12,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from harness import emulator_thread, wait_for
+from harness import drive, emulator_thread, wait_for
 
 from agent.mavlink.autopilot import Flavour, Mode, Phase
 from agent.mavlink.link import VehicleLink
@@ -33,19 +33,6 @@ def realtime(
         autopilot=AutopilotOptions(**autopilot),  # type: ignore[arg-type]
         initial_m=tuple(initial), base_port=0, zenoh=None, time_mode=TimeMode.REALTIME,
     )  # fmt: skip
-
-
-def drive(link: VehicleLink, until: object, timeout_s: float = 10.0) -> None:
-    """Run the link's loop duties (what agent.runtime.loop does each round) until ``until()``."""
-
-    def step() -> object:
-        now = time.monotonic()
-        link.poll()
-        link.heartbeat_if_due(now)
-        link.service(now)
-        return until()  # type: ignore[operator]
-
-    wait_for(step, timeout_s, "the link", poll_s=0.01)
 
 
 @pytest.fixture
