@@ -6,11 +6,13 @@ restarted and the mission goes on.  Lockstep, N = 10: outcomes and step counts, 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
 import signal
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from harness import (
@@ -372,5 +374,43 @@ def test_a_killed_vehicle_emulator_resumes_and_the_lockstep_run_is_the_simulator
     counters = report["agent_counters"]
     assert all(c["timeouts_rx"] == c["timeouts_position"] == 0 for c in counters.values())
     # every robot flew on with the vehicle it had armed: the restart did not disarm it
+    for status in report["agent_status"].values():
+        assert status["autopilot"]["phase"] == "engaged", status
+
+
+def test_a_killed_vehicle_emulator_resumes_and_the_realtime_run_holds_then_goes_on(
+    procs: Procs, endpoint: str, tmp_path: Path
+) -> None:
+    """Realtime (T = 0.1 s), N = 10: SIGKILL the vehicles process once the robots have
+    stepped 30 periods.  The vehicles stand still while no emulator runs (the world's clock
+    with them: it goes on from the checkpoint's millisecond), the agents ride out the silence
+    (well within their 10 s link-lost bound), no autopilot's offboard failsafe fires because
+    of it, and the mission succeeds with every robot."""
+    s = "vehresrt"
+    steps: list[int] = []
+
+    def on_telemetry(sample: Any) -> None:
+        with contextlib.suppress(ValueError, KeyError):
+            steps.append(int(json.loads(sample.payload.to_bytes())["step"]))
+
+    up = _up(procs, endpoint, s, tmp_path, "--realtime", "--eta", "0.05")
+    with client(endpoint) as session:
+        sub = session.declare_subscriber(topics.telemetry_all(s), on_telemetry)
+        wait_for(lambda: max(steps, default=-1) >= 30, 180, "step 30", 0.05)
+        os.kill(_vehicles(up.pid), signal.SIGKILL)
+        assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
+        sub.undeclare()
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
+    assert summary["collisions"] == 0
+    assert "the vehicles exited with code -9; restarted (restart 1)" in procs.log("up")
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and report["lost"] == {}
+    assert report["restarted"] == {"vehicles": 1}
+    log = procs.log("logs/vehicles")
+    assert "resumed from " in log and f"{N} of {N} armed" in log
+    # an offboard failsafe would have released its vehicle, and its agent left (lost): each
+    # flew to the end the vehicle it had armed (the emulator's own count also has the
+    # failsafes of the run's end, when the agents stopped before it)
     for status in report["agent_status"].values():
         assert status["autopilot"]["phase"] == "engaged", status
