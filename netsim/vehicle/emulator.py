@@ -46,6 +46,11 @@ every vehicle signs what it sends (MAVLink 2 signing, :mod:`agent.mavlink.signin
 unsigned and wrongly signed frames, counting them (``unsigned``, ``bad_signature``); its own
 timestamps start from the wall clock (it keeps no state file).
 
+With a checkpoint file (``--checkpoint``) the state of the simulated world is written as it
+changes, and an emulator constructed with ``resume`` starts from one
+(:mod:`netsim.vehicle.checkpoint` says when and why): a restarted process does not teleport,
+disarm or reboot its vehicles.
+
 This module is the emulator itself (sockets, selector loop, MAVLink handling); its
 configuration is :mod:`netsim.vehicle.config`, the realtime motion
 :mod:`netsim.vehicle.kinematics`, and the process (flags, Zenoh, signals) is

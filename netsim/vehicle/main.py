@@ -5,6 +5,8 @@ outputs (truth, stats, liveliness), its signals.  With ``--signing-key FILE`` ev
 what it sends and rejects unsigned and wrongly signed frames.  The counters are logged on exit
 and published as JSON on ``.../vehicles/stats`` every second.  Liveliness tokens
 ``.../alive/vehicle/<i>`` say which vehicles are up.  SIGINT/SIGTERM stop it cleanly.
+``--checkpoint FILE`` keeps the simulated world in FILE; ``--resume-from FILE`` starts from it
+(:mod:`netsim.vehicle.checkpoint`: how ``swarm up`` restarts a dead emulator).
 """
 
 from __future__ import annotations
