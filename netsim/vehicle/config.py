@@ -75,7 +75,11 @@ class VehiclesConfig:
                 raise ValueError(f"{len(self.ports)} ports for {len(self.initial_m)} vehicles")
             if any(not 0 < p <= 65535 for p in self.ports):
                 raise ValueError("ports must be in 1..65535")
-            duplicates = sorted({p for p in self.ports if self.ports.count(p) > 1})
+            # a port is taken per network namespace: the lab's vehicles, each bound in its
+            # robot's (--netns), may have the same ephemeral port (a restart asks for them)
+            where = self.netns or ("",) * len(self.ports)
+            bound = list(zip(where, self.ports, strict=False))
+            duplicates = sorted({p for ns, p in bound if bound.count((ns, p)) > 1})
             if duplicates:
                 raise ValueError(f"duplicate vehicle port(s): {duplicates}")
         elif self.base_port != 0 and not (

@@ -6,6 +6,7 @@ no record."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -15,7 +16,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import CORRIDOR, PY, ROOT, cmdline, simulate_corridor, swarm, up_corridor, wait_for
+from harness import (
+    CORRIDOR,
+    PY,
+    ROOT,
+    children_of,
+    cmdline,
+    simulate_corridor,
+    swarm,
+    up_corridor,
+    wait_for,
+)
 
 from netsim.lab.hosts import STATE_DIR
 from netsim.lab.netns import LabUnavailable, check_rights, namespaces, pids_in, run
@@ -71,6 +82,42 @@ def test_lockstep_in_namespaces_reproduces_the_simulator(tmp_path: Path, fault: 
     for counters in report["agent_counters"].values():
         assert counters["timeouts_rx"] == counters["timeouts_position"] == 0
     assert lab_remains(report["lab"]["prefix"]) == []
+
+
+def test_a_killed_vehicle_emulator_is_restarted_in_the_lab(tmp_path: Path) -> None:
+    """The lab's emulator (one process in the ground host, each vehicle's socket in its robot
+    host) SIGKILLed at step 10: swarm up restarts it the same way as on one host, each socket
+    again in its robot's namespace on its port; the run is the simulator's, bit for bit."""
+    n, scale_m = 6, 211.5
+    positions, report = tmp_path / "positions.npy", tmp_path / "report.json"
+    proc, err = _start(tmp_path, "-n", str(n), "--scale-m", repr(scale_m), "--no-fault",
+                       "--json", "--report", str(report), "--positions-out", str(positions),
+                       "--step-timeout-s", "30")  # fmt: skip
+    checkpoint = tmp_path / "logs" / "vehicles-checkpoint.json"
+
+    def at_step_10() -> bool:
+        with contextlib.suppress(OSError, ValueError):
+            doc = json.loads(checkpoint.read_text())
+            return min(v["time_ms"] for v in doc["vehicles"]) >= 10_000
+        return False
+
+    try:
+        wait_for(at_step_10, 300, "step 10", 0.05)
+        (pid,) = [k for k in children_of(proc.pid) if "netsim.vehicle.main" in cmdline(k)]
+        os.kill(pid, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=400)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, err.read_text()[-3000:]
+    sim = simulate_corridor(n, False, scale_m)
+    assert json.loads(out.decode().strip().splitlines()[-1]) == sim.summary()
+    assert np.array_equal(np.load(positions), np.array(sim.positions), equal_nan=True)
+    r = json.loads(report.read_text())
+    assert r["restarted"] == {"vehicles": 1} and r["lost"] == {} and r["crashed"] == []
+    assert "resumed from " in (tmp_path / "logs" / "vehicles.log").read_text()
+    assert lab_remains(r["lab"]["prefix"]) == []
 
 
 def _start(

@@ -143,6 +143,10 @@ def test_config_rejects_duplicate_and_out_of_range_ports() -> None:
         config((0, 0), (1, 1), base_port=65535)
     with pytest.raises(ValueError, match="swarm id"):
         config((0, 0), swarm="a/b")
+    # a port is taken per network namespace: the lab's robots may have the same one
+    config((0, 0), (1, 1), ports=(15000, 15000), netns=("lab-r0", "lab-r1"))
+    with pytest.raises(ValueError, match=r"duplicate vehicle port\(s\): \[15000\]"):
+        config((0, 0), (1, 1), ports=(15000, 15000), netns=("lab-r0", "lab-r0"))
 
 
 def test_cli_positions_are_indexed_by_vehicle(tmp_path: Path) -> None:
