@@ -85,7 +85,7 @@ from agent.mavlink.codec import (
 from agent.mavlink.setup import mavlink
 from agent.mavlink.signing import Signing
 from agent.net import topics
-from netsim.lab.netns import entered
+from netsim.lab.netns import entered, namespaces
 from netsim.vehicle.autopilot import (
     GEODETIC_ORIGIN,
     Autopilot,
@@ -226,6 +226,7 @@ class VehicleEmulator:
         self._closed = False
         self._truth_batch: dict[int, list[TruthItem]] = {}
         self._frozen_logged: set[int] = set()
+        self.resumed = resume is not None
         self.vehicles: list[_Vehicle] = []
         try:
             for slot in range(n):
@@ -251,7 +252,6 @@ class VehicleEmulator:
         self._stalled_ms = 0
         self._lockstep_ms = 0  #: lockstep: the latest step time any vehicle here was sent
         self._dirty = False  #: the state changed since the checkpoint was written
-        self.resumed = resume is not None
         if resume is not None:
             try:
                 self._restore(resume)
@@ -263,7 +263,13 @@ class VehicleEmulator:
     def _bind(self, index: int) -> socket.socket:
         port = self.config.port_for(index)
         netns = self.config.netns
-        with entered(netns[index - self.config.first_index]) if netns else contextlib.nullcontext():
+        ns = netns[index - self.config.first_index] if netns else None
+        if ns is not None and self.resumed and ns not in namespaces():
+            # the lab removed this robot's host (its fault) since the process began: nobody can
+            # reach its vehicle any more, which stays in the world as it was, bound here
+            self._log(f"vehicle {index}: its host {ns} is gone; bound in this one, any port")
+            ns, port = None, 0
+        with entered(ns) if ns is not None else contextlib.nullcontext():
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # no SO_REUSEADDR, deliberately
         try:
             sock.bind((self.config.host, port))

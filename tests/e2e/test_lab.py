@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -84,25 +85,33 @@ def test_lockstep_in_namespaces_reproduces_the_simulator(tmp_path: Path, fault: 
     assert lab_remains(report["lab"]["prefix"]) == []
 
 
-def test_a_killed_vehicle_emulator_is_restarted_in_the_lab(tmp_path: Path) -> None:
+@pytest.mark.parametrize("fault", [False, True], ids=["no-fault", "hosts-deleted"])
+def test_a_killed_vehicle_emulator_is_restarted_in_the_lab(tmp_path: Path, fault: bool) -> None:
     """The lab's emulator (one process in the ground host, each vehicle's socket in its robot
-    host) SIGKILLed at step 10: swarm up restarts it the same way as on one host, each socket
-    again in its robot's namespace on its port; the run is the simulator's, bit for bit."""
-    n, scale_m = 6, 211.5
+    host) SIGKILLed mid-mission (with the scenario's fault: a few steps after the failed
+    robots' hosts were deleted): swarm up restarts it as on one host, each socket again in its
+    robot's namespace on its port (a deleted host's vehicle, which nobody can reach, bound in
+    the ground host); the run is the simulator's, bit for bit."""
+    n, scale_m = 10 if fault else 6, 211.5
     positions, report = tmp_path / "positions.npy", tmp_path / "report.json"
-    proc, err = _start(tmp_path, "-n", str(n), "--scale-m", repr(scale_m), "--no-fault",
-                       "--json", "--report", str(report), "--positions-out", str(positions),
-                       "--step-timeout-s", "30")  # fmt: skip
+    proc, err = _start(tmp_path, "-n", str(n), "--scale-m", repr(scale_m),
+                       *(() if fault else ("--no-fault",)), "--json", "--report", str(report),
+                       "--positions-out", str(positions), "--step-timeout-s", "30")  # fmt: skip
     checkpoint = tmp_path / "logs" / "vehicles-checkpoint.json"
 
-    def at_step_10() -> bool:
+    def at_step(k: int) -> bool:
         with contextlib.suppress(OSError, ValueError):
             doc = json.loads(checkpoint.read_text())
-            return min(v["time_ms"] for v in doc["vehicles"]) >= 10_000
+            return max(v["time_ms"] for v in doc["vehicles"]) >= k * 1000
         return False
 
+    def removed_at() -> int | None:
+        found = re.search(r"up: step (\d+): SIGKILLed agents", err.read_text())
+        return None if found is None else int(found[1])
+
     try:
-        wait_for(at_step_10, 300, "step 10", 0.05)
+        kill_at = (wait_for(removed_at, 300, "the fault") + 3) if fault else 10
+        wait_for(lambda: at_step(kill_at), 300, f"step {kill_at}", 0.05)
         (pid,) = [k for k in children_of(proc.pid) if "netsim.vehicle.main" in cmdline(k)]
         os.kill(pid, signal.SIGKILL)
         out, _ = proc.communicate(timeout=400)
@@ -111,12 +120,15 @@ def test_a_killed_vehicle_emulator_is_restarted_in_the_lab(tmp_path: Path) -> No
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert proc.returncode == 0, err.read_text()[-3000:]
-    sim = simulate_corridor(n, False, scale_m)
+    sim = simulate_corridor(n, fault, scale_m)
     assert json.loads(out.decode().strip().splitlines()[-1]) == sim.summary()
     assert np.array_equal(np.load(positions), np.array(sim.positions), equal_nan=True)
     r = json.loads(report.read_text())
-    assert r["restarted"] == {"vehicles": 1} and r["lost"] == {} and r["crashed"] == []
-    assert "resumed from " in (tmp_path / "logs" / "vehicles.log").read_text()
+    assert r["restarted"] == {"vehicles": 1} and r["crashed"] == []
+    assert r["killed"] == sim.removed and bool(sim.removed) == fault
+    log = (tmp_path / "logs" / "vehicles.log").read_text()
+    assert "resumed from " in log
+    assert log.count("is gone; bound in this one") == len(sim.removed)
     assert lab_remains(r["lab"]["prefix"]) == []
 
 
