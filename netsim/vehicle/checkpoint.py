@@ -8,12 +8,17 @@ its autopilot's state (armed, mode, failsafe, the last setpoint's time,
 :meth:`netsim.vehicle.autopilot.Autopilot.state`), and the process's clocks (the realtime
 millisecond clock, its stalls, the lockstep step time).  ``--resume-from FILE`` starts from it.
 
-When: in lockstep after every loop round that changed the state (a setpoint taken, a
-command, a failsafe stage), before that round's truth is published, so a truth the relay has
-is in the checkpoint; in realtime at every telemetry tick (``--rate-hz``), which is when the
-positions change.  A command's new state is written before its COMMAND_ACK goes out, so an
-agent never hears an ACK its restarted vehicle forgot.  Written aside and renamed
-(``os.replace``): a SIGKILL leaves the old file or the new one, never half of one.
+When: in realtime at every telemetry tick (``--rate-hz``), which is when the positions move,
+so a restarted vehicle is where it last reported itself; in lockstep after a loop round that
+changed the state (a setpoint, a failsafe stage), at most every ``CHECKPOINT_PERIOD_S`` (50
+ms: a rename costs about 1.5 ms on ext4 here, and a lockstep swarm may take hundreds of
+setpoints a second), since a step's setpoint that the checkpoint missed is sent again by its
+agent (agent.mavlink.link.VehicleLink.repeat_unanswered) and puts the vehicle exactly where
+the lost process had put it (a lockstep vehicle is put on its target).  A clean stop writes
+the last state.  A command's new state is written at
+once, before its COMMAND_ACK goes out, so an agent never hears an ACK its restarted vehicle
+forgot (an arming is not repeated).  Written aside and renamed (``os.replace``): a SIGKILL
+leaves the old file or the new one, never half of one.
 
 Why a file and not a replay of MAVLink: the state is small (N vehicles of a few numbers),
 the write is one rename, and the restarted process needs nobody else to rebuild it.

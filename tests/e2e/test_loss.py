@@ -337,16 +337,18 @@ def _vehicles(up_pid: int) -> int:
 def test_a_killed_vehicle_emulator_resumes_and_the_lockstep_run_is_the_simulators(
     procs: Procs, endpoint: str, tmp_path: Path
 ) -> None:
-    """Lockstep, N = 10: SIGKILL the vehicles process at step 15.  swarm up restarts it; it
-    resumes its checkpoint on the same ports; each agent repeats its step's unanswered
-    setpoint (agent.mavlink.link.VehicleLink.repeat_unanswered); the run succeeds with every
-    robot and no collision, and its positions at every step are the simulator's, bit for
-    bit (the restart costs time, never a step)."""
+    """Lockstep, N = 10, ``--strict``: SIGKILL the vehicles process at step 15.  swarm up
+    restarts it (infrastructure: also under --strict); it resumes its checkpoint on the same
+    ports; each agent repeats its step's unanswered setpoint
+    (agent.mavlink.link.VehicleLink.repeat_unanswered); the run succeeds with every robot and
+    no collision, and its positions at every step are the simulator's, bit for bit (the
+    restart costs time, never a step)."""
     s = "vehres"
     positions = tmp_path / "positions.npy"
     # a generous step deadline: the restart (a new Python process and Zenoh session) must not
     # make the relay give up on a robot on a loaded machine, which would change the run
-    up = _up(procs, endpoint, s, tmp_path, "--scale-m", repr(SCALE_M),
+    # --strict: a robot that dies ends the run; the emulator is infrastructure, restarted
+    up = _up(procs, endpoint, s, tmp_path, "--scale-m", repr(SCALE_M), "--strict",
              "--positions-out", str(positions), "--step-timeout-s", "30")  # fmt: skip
     with client(endpoint) as session:
         ticks = Ticks(session, s)
