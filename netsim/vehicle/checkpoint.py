@@ -8,14 +8,17 @@ its autopilot's state (armed, mode, failsafe, the last setpoint's time,
 :meth:`netsim.vehicle.autopilot.Autopilot.state`), and the process's clocks (the realtime
 millisecond clock, its stalls, the lockstep step time).  ``--resume-from FILE`` starts from it.
 
-When: in realtime at every telemetry tick (``--rate-hz``), which is when the positions move,
-so a restarted vehicle is where it last reported itself; in lockstep after a loop round that
-changed the state (a setpoint, a failsafe stage), at most every ``CHECKPOINT_PERIOD_S`` (50
-ms: a rename costs about 1.5 ms on ext4 here, and a lockstep swarm may take hundreds of
-setpoints a second), since a step's setpoint that the checkpoint missed is sent again by its
-agent (agent.mavlink.link.VehicleLink.repeat_unanswered) and puts the vehicle exactly where
-the lost process had put it (a lockstep vehicle is put on its target).  A clean stop writes
-the last state.  A command's new state is written at
+When: after every loop round that changed the state (a setpoint, a command, a failsafe
+stage; in realtime every telemetry tick, ``--rate-hz``, which is when the positions move),
+before that round's truth is published.  So a restarted realtime vehicle is where it last
+reported itself, and in lockstep a truth the relay has is in the checkpoint: the relay ticks
+step k only once every vehicle's state at k is written, so a resumed vehicle is never more
+than one step behind the swarm's latest setpoint (its offboard failsafe, which counts the
+swarm's step time, does not fire for the restart), and a step's setpoint that died with the
+process is sent again by its agent (agent.mavlink.link.VehicleLink.repeat_unanswered).  (A
+first version wrote lockstep checkpoints at most every 50 ms: a vehicle resumed two steps
+behind the others then failed safe, 4 of 10 robots lost in a run.)  A clean stop writes the
+last state.  A command's new state is written at
 once, before its COMMAND_ACK goes out, so an agent never hears an ACK its restarted vehicle
 forgot (an arming is not repeated).  Written aside and renamed (``os.replace``): a SIGKILL
 leaves the old file or the new one, never half of one.

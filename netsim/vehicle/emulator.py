@@ -114,9 +114,6 @@ MAX_SUBSTEP_S = 0.01  #: realtime integration step at most this long
 #: machine that runs the agents too), and its autopilots' clock leaves the stall out
 STALL_S = 0.2
 _READS_PER_ROUND = 64  #: datagrams read from one socket before serving the others
-#: lockstep: the checkpoint is written at most this often (a rename on ext4 costs about
-#: 1.5 ms here); realtime at every tick, a command's state at once (netsim.vehicle.checkpoint)
-CHECKPOINT_PERIOD_S = 0.05
 
 _log = logging.getLogger(__name__)
 
@@ -433,7 +430,6 @@ class VehicleEmulator:
         next_tick = now
         next_heartbeat = now
         next_stats = now + cfg.stats_period_s
-        next_checkpoint = now
         while not self._stopping:
             deadline = min(next_tick, next_heartbeat, next_stats)
             timeout = max(0.0, deadline - self._clock())
@@ -451,9 +447,8 @@ class VehicleEmulator:
             if now >= next_tick:
                 self._tick(now)
                 next_tick = _next_time(next_tick, tick_s, now)
-            if self._dirty and (now >= next_checkpoint or cfg.time_mode is TimeMode.REALTIME):
-                self._write_checkpoint()  # realtime: at every tick, where the vehicles moved
-                next_checkpoint = now + CHECKPOINT_PERIOD_S
+            if self._dirty:  # before the truth: a truth the relay has is in the checkpoint
+                self._write_checkpoint()
             self._flush_truth()
             if now >= next_stats:
                 self._emit(self._publish_stats, self.stats_json())

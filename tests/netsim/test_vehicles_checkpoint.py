@@ -13,6 +13,7 @@ from pathlib import Path
 
 from harness import drive, emulator_thread
 
+from agent.codec.truth import decode_truth
 from agent.mavlink.autopilot import Mode, Phase
 from agent.mavlink.link import ANSWER_WAIT_S, VehicleLink
 from netsim.vehicle.autopilot import Autopilot, AutopilotConfig
@@ -141,3 +142,28 @@ def test_a_checkpoint_that_does_not_fit_is_one_line_and_exit_2(tmp_path: Path) -
         lines: list[str] = []
         assert run(_config(TimeMode.LOCKSTEP, ckpt), lines.append, resume_from=bad) == 2, name
         assert len(lines) == 1 and lines[0].startswith("error: checkpoint"), (name, lines)
+
+
+def test_every_lockstep_truth_is_in_the_checkpoint_when_it_is_published(tmp_path: Path) -> None:
+    """The relay ticks step k once every vehicle's truth of k is in, so a truth published
+    before its state is written could let the swarm run a step ahead of a restarted vehicle,
+    whose failsafe would then fire (netsim.vehicle.checkpoint): each truth's stamp is, when
+    it goes out, at most each of its vehicles' time in the checkpoint file."""
+    ckpt = tmp_path / "vehicles.json"
+    behind: list[tuple[int, int, int]] = []
+    stamps: list[int] = []
+
+    def on_truth(payload: bytes) -> None:
+        stamp, items = decode_truth(payload)
+        times = {v["index"]: v["time_ms"] for v in load_checkpoint(ckpt)["vehicles"]}
+        stamps.append(stamp)
+        behind.extend((stamp, i, times[i]) for i, *_ in items if times[i] < stamp * T_MS)
+
+    with emulator_thread(_config(TimeMode.LOCKSTEP, ckpt), publish_truth=on_truth) as emu:
+        link = _engaged(emu.ports[0], TimeMode.LOCKSTEP)
+        with link:
+            for k in range(5):
+                link.send_target(11.0 + k, 20.0, -5.0, k * T_MS)
+                drive(link, lambda k=k: (link.position() or (0, 0, -1))[2] == (k + 1) * T_MS)
+            drive(link, lambda: 5 in stamps)
+    assert behind == []
