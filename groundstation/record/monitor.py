@@ -28,6 +28,7 @@ from agent.core.cell import Cell
 from agent.core.controller import Method
 from agent.core.units import from_ned_m
 from agent.net import topics
+from groundstation.record.sketch import QuantileSketch
 from netsim.sim.evaluation import (
     append_row,
     at_final_cvt,
@@ -85,8 +86,10 @@ class Monitor:
         self.malformed: dict[str, int] = defaultdict(int)
         self.left_out: dict[int, int] = defaultdict(int)
         self.skipped_rows: list[int] = []  #: lockstep steps of which nothing came
-        self.latencies_ms: list[float] = []
-        self.step_durations_s: list[float] = []
+        #: every received message's latency and every step's duration, as counts in bounded
+        #: buckets (a list of them grew with the run: docs/failures.md "Soak")
+        self.latencies_ms = QuantileSketch()
+        self.step_durations_s = QuantileSketch()
         self.schedule = (
             constant_speed_schedule(
                 spec.mission.trajectory,
@@ -98,7 +101,8 @@ class Monitor:
             else None
         )
         self.last_row_s = time.monotonic()
-        self.row_times_s: list[float] = []  #: monotonic time each row was computed
+        self.rows = 0  #: rows computed
+        self.first_row_s = self.latest_row_s = 0.0  #: monotonic time of the first, latest
 
     def set_mission(self, spec: MissionSpec) -> None:
         """A new waypoint revision (groundstation.operator.mission_server): the end is decided on
@@ -159,7 +163,7 @@ class Monitor:
             return
         t = replace(t, received_s=now_s)
         self.latencies_ms.extend(t.rx_latency_ms)
-        self.step_durations_s.append(t.step_s)
+        self.step_durations_s.add(t.step_s)
         self.telemetry_latest[t.robot] = t
         if self.lockstep and t.step >= self.next_step:
             self.telemetry_at[t.step][t.robot] = t
@@ -262,7 +266,9 @@ class Monitor:
         full[live] = live_pos
         self.result.positions.append(full)
         self.prev_region = region
-        self.row_times_s.append(time.monotonic())
+        self.latest_row_s = time.monotonic()
+        self.first_row_s = self.first_row_s if self.rows else self.latest_row_s
+        self.rows += 1
         # the row that reaches the CVT ends the mission before it is judged, as in the simulator
         failure = "" if k == self.cvt_reached_at else step_failure(k, stats)
         if failure and not self.result.failure:
@@ -308,12 +314,11 @@ class Monitor:
 
     def report(self) -> dict[str, Any]:
         """Counters beyond the summary: what was dropped, who was left out, agent counters."""
-        lat = np.asarray(self.latencies_ms) if self.latencies_ms else None
-        dur = np.asarray(self.step_durations_s) if self.step_durations_s else None
-        rows = self.row_times_s
+        lat, dur, rows = self.latencies_ms, self.step_durations_s, self.rows
+        span_s = self.latest_row_s - self.first_row_s
         return {
-            "rows": len(rows),
-            "rows_per_s": (len(rows) - 1) / (rows[-1] - rows[0]) if len(rows) > 1 else 0.0,
+            "rows": rows,
+            "rows_per_s": (rows - 1) / span_s if rows > 1 and span_s > 0 else 0.0,
             "monitor_malformed": dict(self.malformed),
             "left_out": {str(i): c for i, c in sorted(self.left_out.items())},
             "skipped_rows": self.skipped_rows,
@@ -323,15 +328,12 @@ class Monitor:
             "agent_link": {
                 str(i): t.raw.get("link", {}) for i, t in sorted(self.telemetry_latest.items())
             },
+            # the quantiles: within 0.5% of numpy's (groundstation.record.sketch)
             "rx_latency_ms": None
-            if lat is None
-            else {
-                "count": int(lat.size),
-                "median": float(np.median(lat)),
-                "p99": float(np.percentile(lat, 99)),
-            },
+            if not lat.count
+            else {"count": lat.count, "median": lat.quantile(0.5), "p99": lat.quantile(0.99)},
             "step_s": None
-            if dur is None
-            else {"median": float(np.median(dur)), "p99": float(np.percentile(dur, 99))},
+            if not dur.count
+            else {"median": dur.quantile(0.5), "p99": dur.quantile(0.99)},
         }
 
