@@ -61,7 +61,7 @@ import zenoh
 from mcap.exceptions import InvalidMagic, McapError
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from agent.codec.mission import SWARM_ID
 from agent.core.consensus import UNKNOWN_AGE
@@ -80,8 +80,17 @@ from groundstation.record.schemas import dumps, schema_bytes
 from netsim.sim.evaluation import METRIC_COLUMNS
 
 FLUSH_S = 0.25  #: close and write the chunk in progress at least this often (wall clock)
-QUEUE_LIMIT = 20_000  #: samples waiting for the loop; more are dropped and counted
+#: samples waiting for the loop; more are dropped and counted.  A backlog stays in resident
+#: memory once drained (about 10 KB a sample, ``bench/bench_burst_memory.py``: 20 000 cost the
+#: soak's recorder hundreds of MB), and what is queued is lost on SIGKILL: about 3 s of input
+#: at N = 20 (1500 samples/s, docs/failures.md "Soak")
+QUEUE_LIMIT = 5_000
 CHUNK_BYTES = 1 << 20  #: and whenever it holds this much
+#: the summary's chunk, metadata and attachment indexes, not the per-chunk message indexes: the
+#: writer keeps every chunk's index until the footer, and a message index makes it one entry
+#: per channel in the chunk (9 KB a chunk at N = 20, 4 chunks a second: it grew with the run,
+#: docs/failures.md "Soak"); without them a reader filtering by topic opens every chunk
+INDEXES = IndexType.CHUNK | IndexType.METADATA | IndexType.ATTACHMENT
 READY_ROLE = "recorder"  #: liveliness ``.../alive/recorder/0`` once subscribed
 
 
@@ -168,7 +177,9 @@ class Recorder:
     ) -> None:
         self.swarm = swarm
         compression = CompressionType.ZSTD
-        self.writer = Writer(stream, chunk_size=CHUNK_BYTES, compression=compression)
+        self.writer = Writer(
+            stream, chunk_size=CHUNK_BYTES, compression=compression, index_types=INDEXES
+        )
         self.writer.start(profile="", library="cvt-swarm recorder")
         self.writer.add_metadata("swarm", {"swarm": swarm, "started_ns": str(time.time_ns())})
         if run_meta:  # the run's settings beyond the mission (groundstation.record.derive.RunInfo)
@@ -568,7 +579,8 @@ def recover(src: Path, dst: Path) -> Recovered:
         except OSError as exc:
             raise UsageError(f"{dst}: cannot write: {exc.strerror or exc}") from exc
         with fout:
-            writer = Writer(fout, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+            writer = Writer(fout, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD,
+                            index_types=INDEXES)  # fmt: skip
             writer.start(profile="", library="cvt-swarm recover")
             schema_ids: dict[int, int] = {}
             channel_ids: dict[int, int] = {}
