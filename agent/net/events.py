@@ -44,11 +44,15 @@ class Event:
 class WakeQueue:
     """A SimpleQueue whose ``put`` also wakes a ``select`` on :meth:`fileno`.  With a ``limit``,
     an event that finds that many queued is dropped and counted in :attr:`dropped` (a loop
-    that falls behind loses the newest input, not its memory)."""
+    that falls behind loses the newest input, not its memory: a backlog costs about 10 KB of
+    resident memory per sample, kept after it is drained, ``bench/bench_burst_memory.py``),
+    except the events of the kinds in ``kept`` (rare, and each one a change of state that
+    no later sample repeats: liveliness)."""
 
-    def __init__(self, limit: int | None = None) -> None:
+    def __init__(self, limit: int | None = None, kept: frozenset[str] = frozenset()) -> None:
         self._queue: queue.SimpleQueue[Event] = queue.SimpleQueue()
         self.limit = limit
+        self.kept = kept
         self.dropped = 0
         self._dropped_lock = threading.Lock()  # put runs on several Zenoh threads
         self._read_fd, self._write_fd = os.pipe()
@@ -59,7 +63,8 @@ class WakeQueue:
         return self._read_fd
 
     def put(self, event: Event) -> None:
-        if self.limit is not None and self._queue.qsize() >= self.limit:
+        full = self.limit is not None and self._queue.qsize() >= self.limit
+        if full and event.kind not in self.kept:
             with self._dropped_lock:
                 self.dropped += 1
             return

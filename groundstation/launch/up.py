@@ -423,7 +423,7 @@ def run(config: UpConfig, log: Any) -> Outcome:
     hosts: Hosts = Loopback(config.endpoint)
     session = None
     keep: list[Any] = []
-    q = WakeQueue()
+    q = WakeQueue(EVENT_LIMIT, kept=frozenset({"alive"}))
     inside = contextlib.ExitStack()
     try:
         if config.hosts.kind == "netns":
@@ -874,6 +874,7 @@ class _Supervision:
         outcome.report = {
             "agent_status": self.statuses,
             **self.monitor.report(),
+            "events_dropped": self.q.dropped,
             "killed": self.killed,
             "removed_at": self.removed_at,
             "crashed": outcome.crashed,
@@ -890,6 +891,10 @@ class _Supervision:
         return outcome
 
 
+#: events queued for the supervision loop; more are dropped and counted (``events_dropped``
+#: in the report), liveliness changes excepted: a backlog stays in resident memory after it
+#: is drained (about 10 KB a sample, ``bench/bench_burst_memory.py``; docs/failures.md "Soak")
+EVENT_LIMIT = 5_000
 #: infrastructure started again when it exits: the others reconnect to the router (Zenoh
 #: sessions retry it), the relay resumes at the step the agents' repeated broadcasts name
 #: (docs/failures.md)
