@@ -42,7 +42,7 @@ def consumer(args: argparse.Namespace) -> int:
     session = open_session(options, print)
     q = WakeQueue(args.queue_limit)
     sub = session.declare_subscriber("burst/**", sample_callback(q, "s"))
-    token = session.liveliness().declare_token("burst/ready")
+    token = session.liveliness().declare_token(f"burst/ready/{os.getpid()}")
     peak, taken, quiet_since = 0, 0, time.monotonic()
     while time.monotonic() - quiet_since < args.quiet_s:
         events = q.drain()
@@ -71,7 +71,7 @@ def producer(args: argparse.Namespace) -> int:
     add_zenoh_args(parser)
     options = options_from_args(parser.parse_args([*ZARGS, "--connect", args.connect]))
     session = open_session(options, print)
-    while not list(session.liveliness().get("burst/ready", timeout=1.0)):
+    while len(list(session.liveliness().get("burst/ready/*", timeout=1.0))) < args.consumers:
         pass
     payload = bytes(args.size)
     import zenoh
@@ -97,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--work-ms", type=float, default=1.0, help="the consumer's per sample")
     parser.add_argument("--queue-limit", type=int, default=None)
+    parser.add_argument("--consumers", type=int, default=1, help="as slow as each other: the "
+                        "router's links to them all fill")  # fmt: skip
     parser.add_argument("--block", action="store_true", help="publish with congestion control "
                         "BLOCK (as swarm up's acks and commands), not DROP")  # fmt: skip
     parser.add_argument("--quiet-s", type=float, default=3.0, help="drained: this long empty")
@@ -117,8 +119,10 @@ def main(argv: list[str] | None = None) -> int:
         endpoint = json.loads(ready.read_text())["listen"][0]
         own = list(sys.argv[1:] if argv is None else argv)
         child = [PY, __file__, *own, "--connect", endpoint, "--role"]
+        more = [subprocess.Popen([*child, "consumer"], stdout=subprocess.DEVNULL)
+                for _ in range(args.consumers - 1)]  # fmt: skip
         cons = subprocess.Popen([*child, "consumer"], stdout=subprocess.PIPE, text=True)
-        procs.append(cons)
+        procs += [*more, cons]
         time.sleep(2.0)
         first = {"router": _rss_mb(router.pid), "consumer": _rss_mb(cons.pid)}
         prod = subprocess.Popen([*child, "producer"])
@@ -138,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
                 p.terminate()
                 p.wait(10)
     print(f"burst: {args.rate:.0f}/s x {args.size} B for {args.seconds:.0f} s, consumer "
-          f"{args.work_ms} ms each, queue limit {args.queue_limit}"
+          f"{args.work_ms} ms each ({args.consumers} of them), queue limit {args.queue_limit}"
           f"{', BLOCK' if args.block else ''}")  # fmt: skip
     print(f"  router    RSS first {first['router']:.0f} MB, peak {peak['router']:.0f} MB, "
           f"last {last_router:.0f} MB")

@@ -372,6 +372,8 @@ class Soak:
         crashes = self.crashes(report)
         checks.append(("crashes", not crashes, "; ".join(crashes) or "none"))
         checks += self.memory(duration)
+        checks.append(("events dropped", None, f"swarm up {report.get('events_dropped')} "
+                       "(its queue full)"))  # fmt: skip
         checks += self.recording(report)
         checks.append(("load average", None, self.load_text()))
         (self.out / "soak.json").write_text(json.dumps({
