@@ -29,7 +29,28 @@ from pathlib import Path
 from bench_realtime import _rss_mb  # beside this file
 
 PY = sys.executable
-ZARGS = ["--insecure-plain-tcp"]
+
+
+def zargs(keys: Path | None, name: str) -> list[str]:
+    """Plain TCP, or TLS with ``name``'s certificate from a ``swarm up`` keystore (``--tls-keys``:
+    its ``logs/keys``)."""
+    if keys is None:
+        return ["--insecure-plain-tcp"]
+    if name == "router":  # access control on (the router requires it), everything allowed
+        acl = keys / "burst-acl.json"
+        messages = ["put", "delete", "declare_subscriber", "declare_queryable", "query", "reply",
+                    "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+        acl.write_text(json.dumps({
+            "enabled": True, "default_permission": "deny",
+            "rules": [{"id": "all", "permission": "allow", "flows": ["ingress", "egress"],
+                       "messages": messages, "key_exprs": ["burst/**"]}],
+            "subjects": [{"id": "all", "cert_common_names": ["recorder", "robot0"]}],
+            "policies": [{"id": "all", "rules": ["all"], "subjects": ["all"]}],
+        }))  # fmt: skip
+        return [*zargs(keys, "router-tls"), "--access-control", str(acl)]
+    name = "router" if name == "router-tls" else name
+    return ["--tls-ca", str(keys / "ca.pem"), "--tls-certificate", str(keys / f"{name}.pem"),
+            "--tls-key", str(keys / f"{name}.key")]  # fmt: skip
 
 
 def consumer(args: argparse.Namespace) -> int:
@@ -38,8 +59,8 @@ def consumer(args: argparse.Namespace) -> int:
 
     parser = argparse.ArgumentParser()
     add_zenoh_args(parser)
-    options = options_from_args(parser.parse_args([*ZARGS, "--connect", args.connect]))
-    session = open_session(options, print)
+    argv = [*zargs(args.tls_keys, "recorder"), "--connect", args.connect]
+    session = open_session(options_from_args(parser.parse_args(argv)), print)
     q = WakeQueue(args.queue_limit)
     sub = session.declare_subscriber("burst/**", sample_callback(q, "s"))
     token = session.liveliness().declare_token(f"burst/ready/{os.getpid()}")
@@ -69,8 +90,8 @@ def producer(args: argparse.Namespace) -> int:
 
     parser = argparse.ArgumentParser()
     add_zenoh_args(parser)
-    options = options_from_args(parser.parse_args([*ZARGS, "--connect", args.connect]))
-    session = open_session(options, print)
+    argv = [*zargs(args.tls_keys, "robot0"), "--connect", args.connect]
+    session = open_session(options_from_args(parser.parse_args(argv)), print)
     while len(list(session.liveliness().get("burst/ready/*", timeout=1.0))) < args.consumers:
         pass
     payload = bytes(args.size)
@@ -102,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block", action="store_true", help="publish with congestion control "
                         "BLOCK (as swarm up's acks and commands), not DROP")  # fmt: skip
     parser.add_argument("--quiet-s", type=float, default=3.0, help="drained: this long empty")
+    parser.add_argument("--tls-keys", type=Path, metavar="DIR", help="TLS with the keys of a "
+                        "swarm up's log folder (logs/keys), not plain TCP")  # fmt: skip
     parser.add_argument("--role", choices=("consumer", "producer"), help=argparse.SUPPRESS)
     parser.add_argument("--connect", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -110,11 +133,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.role == "producer":
         return producer(args)
     ready = Path(tempfile.mkdtemp(prefix="burst-")) / "router.json"
-    router = subprocess.Popen([PY, "-m", "groundstation.launch.router", *ZARGS, "--listen",
-                               "tcp/127.0.0.1:0", "--ready-file", str(ready)])  # fmt: skip
+    listen = "tcp/127.0.0.1:0" if args.tls_keys is None else "tls/127.0.0.1:0"
+    router = subprocess.Popen([PY, "-m", "groundstation.launch.router",
+                               *zargs(args.tls_keys, "router"), "--listen", listen,
+                               "--ready-file", str(ready)])  # fmt: skip
     procs = [router]
     try:
         while not ready.exists():
+            if router.poll() is not None:
+                raise SystemExit(f"burst: the router exited with code {router.returncode}")
             time.sleep(0.1)
         endpoint = json.loads(ready.read_text())["listen"][0]
         own = list(sys.argv[1:] if argv is None else argv)
@@ -143,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                 p.wait(10)
     print(f"burst: {args.rate:.0f}/s x {args.size} B for {args.seconds:.0f} s, consumer "
           f"{args.work_ms} ms each ({args.consumers} of them), queue limit {args.queue_limit}"
-          f"{', BLOCK' if args.block else ''}")  # fmt: skip
+          f"{', BLOCK' if args.block else ''}{', TLS' if args.tls_keys else ''}")  # fmt: skip
     print(f"  router    RSS first {first['router']:.0f} MB, peak {peak['router']:.0f} MB, "
           f"last {last_router:.0f} MB")
     print(f"  consumer  RSS first {first['consumer']:.0f} MB, peak {peak['consumer']:.0f} MB, "
