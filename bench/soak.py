@@ -27,6 +27,7 @@ warm-up, plus 5 MB), and every segment readable with the gap marked.
 from __future__ import annotations
 
 import argparse
+import bisect
 import itertools
 import json
 import math
@@ -446,6 +447,11 @@ class Soak:
                 continue
             times = [t / 1e9 for _topic, t, _d in r.messages]
             silence = max((b - a for a, b in itertools.pairwise(times)), default=0.0)
+            stats = recorder_stats(path)
+            # from the first step on (before it, the swarm is quiet while it gets ready)
+            first = next((k for k, m in enumerate(r.messages) if m[0] == "/ground/ack"), 0)
+            quiet = silences(times[first:], stats, self.args.silence_s)
+            rows.append(silence_row(path.name, quiet, stats, len(times)))
             marked = _gap_marks(path) if r.complete else []
             gap = r.metadata.get("gap", {})
             needs_mark = i > 0
@@ -469,6 +475,81 @@ class Soak:
             return "-"
         return (f"1-min load average min {min(ones):.1f}, median {statistics.median(ones):.1f}"
                 f", max {max(ones):.1f} on {os.cpu_count()} cores")
+
+
+@dataclass(frozen=True, slots=True)
+class Silence:
+    """A stretch of a segment with no received sample recorded."""
+
+    start_s: float  #: receive time of the sample before it (seconds since the epoch)
+    length_s: float
+    #: samples the recorder's full queue turned away across it, by its ``/recorder/stats``
+    #: (0: nothing accounts for it)
+    dropped: int
+
+
+def silences(times_s: list[float], stats: list[tuple[float, int]], longer_than_s: float
+             ) -> list[Silence]:  # fmt: skip
+    """Every stretch longer than ``longer_than_s`` between two received samples (``times_s``,
+    receive times in file order), with the drops the recorder counted across it: the
+    ``dropped`` of its last ``/recorder/stats`` (``stats``: (log time s, dropped), in file
+    order) at or before the stretch's start against that of its first one at or after the
+    stretch's end (or its last one).  The recorder writes its stats at every flush, stamped
+    with the wall clock, also while it works through a full queue, so a stretch in which it
+    turned samples away has stats in it that say how many."""
+    at = [t for t, _ in stats]
+    out = []
+    for a, b in itertools.pairwise(times_s):
+        if b - a <= longer_than_s:
+            continue
+        before = bisect.bisect_right(at, a) - 1
+        after = min(bisect.bisect_left(at, b), len(at) - 1)
+        d0 = stats[before][1] if before >= 0 else 0
+        d1 = stats[after][1] if after >= 0 else 0
+        out.append(Silence(a, b - a, max(0, d1 - d0)))
+    return out
+
+
+def silence_row(name: str, quiet: list[Silence], stats: list[tuple[float, int]],
+                received: int) -> tuple[str, bool, str]:  # fmt: skip
+    """The check on a segment's silences: each must be accounted for by counted drops (the
+    recorder's queue was full: ``groundstation.record.recorder.QUEUE_LIMIT``)."""
+    dropped = stats[-1][1] if stats else 0
+    unmarked = [q for q in quiet if q.dropped == 0]
+    share = dropped / (dropped + received) if dropped + received else 0.0
+    longest = sorted(quiet, key=lambda q: -q.length_s)[:4]
+    text = (f"{len(quiet)} longer than the limit, {len(unmarked)} not accounted for; the "
+            f"recorder's queue turned away {dropped} samples ({100 * share:.0f}% of those it "
+            f"was handed)")  # fmt: skip
+    if longest:
+        text += "; longest: " + ", ".join(
+            f"{q.length_s:.1f} s ({q.dropped} dropped)" for q in longest)
+    if unmarked:
+        text += "; not accounted for: " + ", ".join(
+            f"{q.length_s:.1f} s at {q.start_s:.1f}" for q in unmarked[:4])
+    return (f"silences {name}", not unmarked, text)
+
+
+def recorder_stats(path: Path) -> list[tuple[float, int]]:
+    """(log time s, dropped) of every ``/recorder/stats`` of a segment, in file order, as far
+    as it reads (a segment cut by a SIGKILL too; the report's reader leaves the recorder's own
+    topics out)."""
+    from mcap.records import Channel, Message
+
+    from groundstation.record.recorder import mcap_records, open_mcap
+
+    out: list[tuple[float, int]] = []
+    stats_ids: set[int] = set()
+    with open_mcap(path) as f:
+        try:
+            for record in mcap_records(f, path):
+                if isinstance(record, Channel) and record.topic == "/recorder/stats":
+                    stats_ids.add(record.id)
+                elif isinstance(record, Message) and record.channel_id in stats_ids:
+                    out.append((record.log_time / 1e9, int(json.loads(record.data)["dropped"])))
+        except Exception:  # a cut tail: as far as read_recording reads
+            pass
+    return out
 
 
 def _gap_marks(path: Path) -> list[dict[str, Any]]:
@@ -495,6 +576,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sample-s", type=float, default=10.0)
     parser.add_argument("--warmup-s", type=float, default=120.0)
     parser.add_argument("--rss-tolerance", type=float, default=0.10)
+    parser.add_argument("--silence-s", type=float, default=2.0, help="a stretch of a segment "
+                        "longer than this with no received sample (from the first step on) must "
+                        "be accounted for")
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--out", type=Path, default=ROOT / "out" / "soak")
     args = parser.parse_args(argv)
