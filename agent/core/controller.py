@@ -40,7 +40,7 @@ from agent.core.hearing import (
     staleness,
     with_staleness,
 )
-from agent.core.messages import RobotMessage, latest_by_sender
+from agent.core.messages import RobotMessage, exchanges, latest_by_sender
 from agent.core.params import Params
 from agent.core.region import Trajectory, as_points, estimate_motion, extrapolate
 from agent.core.regulation import Neighbours, regulate
@@ -266,12 +266,14 @@ def step(
     v_lim = limit_velocity(traj.leg_length(state.progress), p.eta, p.r, hold)  # eq. (4)
 
     if mission.method is Method.PROPOSED:
-        told = neighbours(heard)
+        # an announcement of a robot that has not stepped is no exchange (messages.exchanges)
+        joined = [j for j, m in enumerate(heard) if exchanges(m, k, p.max_age)]
+        told = neighbours([heard[j] for j in joined])
         if ages is not None:  # a neighbour's pose as of now (agent.core.hearing)
             told = replace(
                 told,
                 progress=np.array(
-                    [extrapolated_progress(traj, m, a) for m, a in zip(heard, ages, strict=True)],
+                    [extrapolated_progress(traj, heard[j], ages[j]) for j in joined],
                     dtype=float,
                 ),
             )

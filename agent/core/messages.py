@@ -55,3 +55,16 @@ def latest_by_sender(inbox: Iterable[RobotMessage], robot: int) -> list[RobotMes
         if seen is None or m.step > seen.step:
             newest[m.sender] = m
     return [newest[s] for s in sorted(newest)]
+
+
+def exchanges(message: RobotMessage, step: int, max_age: int = 0) -> bool:
+    """Whether ``message`` takes part in the consensus of a robot's step ``step`` (Alg. 2
+    l.2-3).  An announcement (step -1, ``controller.initial_message``) carries the state of a
+    robot that has not stepped yet, the swarm's at step 0 (progress 0): an exchange at step 0
+    (delayed: within ``max_age`` steps of age, ``Params.max_age``), no exchange later.  Later
+    it comes from a robot (re)started mid-mission, and averaged in it pulls every neighbour's
+    region estimate back toward where the mission began: in the soak (bench/soak.py) a
+    rejoining robot's announcement took two neighbours' progress from 9.69 to 7.28 and 8.09
+    in one step, their targets jumped r/2 back, and the plausibility screens of their own
+    neighbours then dropped them.  Its position still counts (the robot is there)."""
+    return message.step >= 0 or step - 1 - message.step <= max_age

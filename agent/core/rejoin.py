@@ -10,7 +10,8 @@ consensus estimates ``x`` of v and o take their neighbours' mean too; the integr
 ``z`` start at 0, as every robot's did at step 0, which keeps the sum of the z over the swarm
 (the invariant of dynamic average consensus) what it was.  For ff14 it takes the most recent
 region pose its neighbours know (Alg. 1 l.6 extrapolates from it).  Hearing nobody, it can
-only keep its own state, at the swarm's step.
+only keep its own state, at the swarm's step.  An announcement (step -1) is not a
+neighbour's word: it is another robot's state before its first step (``messages.exchanges``).
 
 Pure: messages in, state out.
 """
@@ -23,14 +24,16 @@ from dataclasses import replace
 
 from agent.core.consensus import ConsensusState
 from agent.core.controller import RobotState
-from agent.core.messages import RobotMessage, latest_by_sender
+from agent.core.messages import RobotMessage, exchanges, latest_by_sender
 
 __all__ = ["rejoined_state"]
 
 
 def rejoined_state(state: RobotState, step: int, inbox: Iterable[RobotMessage]) -> RobotState:
     """``state`` (its own, as it started) for step ``step``, from what it heard (module doc)."""
-    heard = latest_by_sender(inbox, state.robot)  # sender order: the same sums everywhere
+    # sender order: the same sums everywhere; not another late joiner's announcement (its
+    # step-0 state: messages.exchanges)
+    heard = [m for m in latest_by_sender(inbox, state.robot) if exchanges(m, step)]
     if not heard:
         return replace(state, step=step)
     progress = _mean([m.progress for m in heard])

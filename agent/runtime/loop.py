@@ -51,7 +51,7 @@ from agent.core.controller import (
     initial_state,
     step,
 )
-from agent.core.messages import RobotMessage
+from agent.core.messages import RobotMessage, exchanges
 from agent.core.plan import Plan
 from agent.core.plausibility import Screen
 from agent.core.rejoin import rejoined_state
@@ -648,7 +648,9 @@ class AgentRuntime:
         if plan is None:
             return False
         joining = self.counters.steps == 0 and plan.step > 0
-        if joining and not plan.inbox:  # (re)started mid-mission, nobody heard yet
+        # (re)started mid-mission, nobody heard yet that is in the mission (an announcement
+        # is another robot's state before its first step: agent.core.messages.exchanges)
+        if joining and not any(exchanges(m, plan.step) for m in plan.inbox):
             if not self._joining_alone:
                 self.log(f"restarted mid-mission (step {plan.step}): hearing nobody, no word "
                          "on where the region is; not stepping until a neighbour is heard")

@@ -1,16 +1,21 @@
 """agent.core.rejoin: a robot that starts late takes its neighbours' word for the region, v
-and o; the integral states start at 0; hearing nobody it keeps its own state."""
+and o; the integral states start at 0; hearing nobody it keeps its own state.  Its
+announcement is no exchange for its neighbours (agent.core.messages.exchanges)."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
+import pytest
 from harness import robot_message
 from hypothesis import given
 from hypothesis import strategies as st
 
 from agent.core.consensus import ConsensusState, FloodTable
-from agent.core.controller import RobotState
+from agent.core.controller import Method, Mission, RobotState, initial_message, initial_state, step
+from agent.core.params import Params
+from agent.core.region import Pose, Trajectory
 from agent.core.rejoin import rejoined_state
 
 N = 6
@@ -68,3 +73,45 @@ def test_the_mean_stays_within_what_was_heard() -> None:
     (hypothesis found it); the estimate is theirs exactly."""
     inbox = [_heard(j, 6.919721552962034, 0.0, 0.0) for j in range(1, 6)]
     assert rejoined_state(_fresh(), 5, inbox).progress == 6.919721552962034
+
+
+def test_another_late_joiner_s_announcement_is_not_a_neighbour_s_word() -> None:
+    announced = _heard(3, 0.0, 0.0, 0.0, step=-1)  # controller.initial_message: step 0's state
+    assert rejoined_state(_fresh(), 12, [announced, _heard(4, 2.0, 0.0, 0.0)]).progress == 2.0
+    assert rejoined_state(_fresh(), 12, [announced]) == replace(_fresh(), step=12)
+
+
+@pytest.mark.parametrize("max_age", [0, 3])
+def test_an_announcement_after_step_0_is_no_exchange(max_age: int) -> None:
+    """A robot restarted mid-mission announces itself (step -1) with the swarm's step-0 state
+    before its first step.  Its neighbours take its position for their cells but not its
+    progress, v and o into their consensus: in the soak (bench/soak.py, N = 8, realtime) the
+    rejoining robot's progress 0 took two neighbours' region estimates from 9.69 to 7.28 and
+    8.09 in one step, their targets jumped r/2 back, and their neighbours' plausibility screens
+    dropped them (the per-robot path only: no robot starts late in the batch simulator)."""
+    square = np.array([(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])
+    traj = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((4.0, 0.0), 0.0, square)))
+    mission = Mission(traj, Params.for_swarm(3, 1.0, max_age=max_age), Method.PROPOSED)
+    on_the_way = dict(step=500, progress=0.6, progress_prev=0.59,
+                      velocity=ConsensusState(0.01, 0.002))  # fmt: skip
+    me = replace(initial_state(0, mission), **on_the_way)
+    neighbour = initial_message(replace(initial_state(1, mission), **on_the_way), (2.6, 0.0))
+    late = initial_message(initial_state(2, mission), (2.3, 0.3))
+    assert (neighbour.step, late.step, late.progress) == (499, -1, 0.0)
+    told = step(me, (2.2, 0.0), [neighbour, late], mission)
+    as_if_in = replace(late, progress=0.6, velocity=ConsensusState(0.01, 0.002),
+                       overspeed=ConsensusState(0.5, 0.1))  # fmt: skip
+    other = step(me, (2.2, 0.0), [neighbour, as_if_in], mission)
+    alone = step(me, (2.2, 0.0), [neighbour], mission)
+    for s in (other.state, alone.state):
+        assert (told.state.progress, told.state.velocity, told.state.overspeed) == (
+            s.progress, s.velocity, s.overspeed)  # fmt: skip
+    if max_age == 0:  # its position is in the cell (age-aware: too old, 500 > 3, forgotten)
+        assert told.report.deploy.cell == other.report.deploy.cell != alone.report.deploy.cell
+    # at step 0 every robot's state is step 0's: the announcements are the exchange (Alg. 2),
+    # and with age-aware neighbours, as long as they are young enough (max_age)
+    for k in range(max_age + 1):
+        me = replace(initial_state(0, mission), step=k)
+        first = [step(me, (-0.2, 0.0), [replace(late, progress=x, position=(0.2, 0.0))],
+                      mission) for x in (0.0, 0.1)]  # fmt: skip
+        assert first[0].state.progress != first[1].state.progress
