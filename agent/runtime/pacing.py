@@ -211,6 +211,11 @@ class RealtimePacer:
                 self.heard[m.sender] = (now_s, m)
 
     def due(self, now_s: float, state: RobotState, link: PositionSource) -> StepPlan | None:
+        # a process starved of CPU between two steps (the soak's load, 11-44 on 2 cores) wakes
+        # periods late: it steps once, now, on the current period, not on the first one it
+        # missed; stamped with the missed one, its message would look that many periods older
+        # to its neighbours than it is (agent.core.hearing), and theirs younger to it
+        self.index = max(self.index, math.floor((now_s - self.t0_s) / self.period_s))
         scheduled = self.t0_s + self.index * self.period_s
         if now_s < scheduled:
             return None

@@ -267,6 +267,26 @@ def test_realtime_skips_the_periods_a_slow_step_ran_into() -> None:
     assert counters == Counters()
 
 
+def test_realtime_woken_periods_late_steps_on_the_current_period() -> None:
+    """A process starved between two steps: it wakes in period 5, not 1, and steps once, as
+    period 5 (its message then has the age it has); the loop counts periods 1..4 skipped."""
+    pacer, clock, vehicle, counters = _realtime()
+    pacer.command_start(None, 1000.0)
+    assert pacer.start(1000.0, vehicle)
+    state = initial_state(0, corridor_spec().mission)
+    plan = pacer.due(1000.0, state, vehicle)
+    assert plan is not None
+    clock.monotonic_s = 1000.125
+    pacer.taken(plan, counters)
+    assert pacer.index == 1
+    plan = pacer.due(1001.375, state, vehicle)  # woken more than a second late
+    assert plan is not None and (plan.step, plan.scheduled_s) == (5, 1001.25)
+    clock.monotonic_s = 1001.4
+    pacer.taken(plan, counters)
+    assert pacer.index == 6 and pacer.deadline_met(plan, 1001.4)
+    assert pacer.due(1001.4, state, vehicle) is None and counters == Counters()
+
+
 def test_realtime_time_boot_ms_counts_from_the_pacer_and_wraps() -> None:
     pacer, _, _, _ = _realtime()
     assert pacer.time_boot_ms(1000.0) == 0 and pacer.time_boot_ms(1001.5) == 1500

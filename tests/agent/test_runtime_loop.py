@@ -332,10 +332,12 @@ def test_realtime_holds_while_the_vehicle_is_silent_and_counts_the_late_step() -
     robot.rt.watch_links(robot.now())
     assert robot.rt.hold is Hold.VEHICLE and robot.rt.counters.holds == 1
     assert robot.vehicle.holds == [3500]  # the position as setpoint, at once
-    assert robot.rt.step_if_due(robot.now())  # step 1, due 3.25 s ago
+    # woken 3.25 s after step 1 was due: it steps once, on the current period (14), periods
+    # 1..13 skipped (agent.runtime.pacing: its message then has the age it has)
+    assert robot.rt.step_if_due(robot.now())
     assert robot.vehicle.targets[-1] == (0.0, 25.0, -10.0, 3500)  # holding: where it is
     c = robot.rt.counters
-    assert (c.steps, c.deadline_missed, c.skipped_steps) == (2, 1, 0)
+    assert (robot.rt.state.step, c.steps, c.deadline_missed, c.skipped_steps) == (15, 2, 0, 13)
     robot.vehicle.last_heard_monotonic = robot.now()
     robot.rt.watch_links(robot.now())
     assert robot.rt.hold is None and robot.rt.counters.holds == 1
@@ -343,7 +345,7 @@ def test_realtime_holds_while_the_vehicle_is_silent_and_counts_the_late_step() -
     robot.rt.watch_links(robot.now())
     assert robot.rt.step_if_due(robot.now())
     assert robot.vehicle.targets[-1][:2] != (0.0, 25.0)  # flying the mission again
-    assert (robot.rt.state.step, c.skipped_steps) == (16, 13)  # step 15: periods 2..14 gone
+    assert (robot.rt.state.step, c.skipped_steps) == (16, 13)  # step 15, the next period
     robot.clock.advance(5.25)  # now Zenoh too is silent; the vehicle first
     robot.vehicle.last_heard_monotonic = robot.now()
     robot.rt.watch_links(robot.now())
