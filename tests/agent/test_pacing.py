@@ -246,7 +246,7 @@ def test_realtime_taken_in_time_keeps_the_schedule_and_prunes_old_messages() -> 
     assert pacer.deadline_met(plan, 1000.125) and not pacer.deadline_met(plan, 1000.25)
 
 
-def test_realtime_skips_the_periods_a_slow_step_ran_into() -> None:
+def test_realtime_skips_the_periods_a_slow_step_ran_into_or_a_starved_process_slept() -> None:
     pacer, clock, vehicle, counters = _realtime()
     pacer.command_start(None, 1000.0)
     assert pacer.start(1000.0, vehicle)
@@ -264,27 +264,17 @@ def test_realtime_skips_the_periods_a_slow_step_ran_into() -> None:
     assert pacer.index == 6 and not pacer.deadline_met(plan, 1001.25)
     plan = pacer.due(1001.5, state, vehicle)
     assert plan is not None and plan.step == 6  # the loop counts the jump (periods 3..5)
+    clock.monotonic_s = 1001.625
+    pacer.taken(plan, counters)
+    assert pacer.index == 7
+    # a process starved between two steps wakes in period 11, not 7: it steps once, as period
+    # 11 (its message then has the age it has), and the loop counts periods 7..10 skipped
+    plan = pacer.due(1002.8, state, vehicle)
+    assert plan is not None and (plan.step, plan.scheduled_s) == (11, 1002.75)
+    clock.monotonic_s = 1002.875
+    pacer.taken(plan, counters)
+    assert pacer.index == 12 and pacer.deadline_met(plan, 1002.875)
     assert counters == Counters()
-
-
-def test_realtime_woken_periods_late_steps_on_the_current_period() -> None:
-    """A process starved between two steps: it wakes in period 5, not 1, and steps once, as
-    period 5 (its message then has the age it has); the loop counts periods 1..4 skipped."""
-    pacer, clock, vehicle, counters = _realtime()
-    pacer.command_start(None, 1000.0)
-    assert pacer.start(1000.0, vehicle)
-    state = initial_state(0, corridor_spec().mission)
-    plan = pacer.due(1000.0, state, vehicle)
-    assert plan is not None
-    clock.monotonic_s = 1000.125
-    pacer.taken(plan, counters)
-    assert pacer.index == 1
-    plan = pacer.due(1001.375, state, vehicle)  # woken more than a second late
-    assert plan is not None and (plan.step, plan.scheduled_s) == (5, 1001.25)
-    clock.monotonic_s = 1001.4
-    pacer.taken(plan, counters)
-    assert pacer.index == 6 and pacer.deadline_met(plan, 1001.4)
-    assert pacer.due(1001.4, state, vehicle) is None and counters == Counters()
 
 
 def test_realtime_time_boot_ms_counts_from_the_pacer_and_wraps() -> None:
