@@ -51,7 +51,7 @@ from agent.core.controller import (
     initial_state,
     step,
 )
-from agent.core.messages import RobotMessage, exchanges
+from agent.core.messages import RobotMessage
 from agent.core.plan import Plan
 from agent.core.plausibility import Screen
 from agent.core.rejoin import rejoined_state
@@ -651,9 +651,12 @@ class AgentRuntime:
         if plan is None:
             return False
         joining = self.counters.steps == 0 and plan.step > 0
-        # (re)started mid-mission, nobody heard yet that is in the mission (an announcement
-        # is another robot's state before its first step: agent.core.messages.exchanges)
-        if joining and not any(exchanges(m, plan.step) for m in plan.inbox):
+        # (re)started mid-mission, nobody heard yet.  Announcements alone do start it: around
+        # a robot that starts late (realtime: a first period after the start) its neighbours
+        # may not have stepped either (waiting for a stepped one held half of a realtime
+        # swarm through an operator's waypoint revision); rejoined_state leaves them out
+        # (agent.core.messages.exchanges): it starts from its own step-0 state, what they say
+        if joining and not plan.inbox:
             if not self._joining_alone:
                 self.log(f"restarted mid-mission (step {plan.step}): hearing nobody, no word "
                          "on where the region is; not stepping until a neighbour is heard")

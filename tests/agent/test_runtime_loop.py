@@ -334,6 +334,25 @@ def test_abort_holds_the_vehicle_where_it_is() -> None:
     assert robot.rt.stop_reason == "operator"
 
 
+def test_a_late_starter_hearing_only_announcements_steps_from_its_step_0_state() -> None:
+    """Realtime, the start 0.8 s ago (T = 0.25 s): its first step is a period > 3, and its
+    neighbours have not stepped either (only their announcements, step -1, are heard).  It
+    steps, from its own step-0 state (what they announce), instead of waiting for a stepped
+    neighbour (which held half of an e2e swarm through a waypoint revision)."""
+    robot = Robot()
+    spec = corridor_spec(TimeMode.REALTIME, period_s=0.25)
+    robot.mission(spec, kind="teleop")
+    robot.command("start", None, at_unix_s=robot.clock.time() - 0.8)
+    announced = [_neighbour(0, -0.25), _neighbour(2, 0.75)]
+    robot.event("heard", topics.rx(S, ROBOT), encode_batch_messages(-1, announced))
+    stepped = []
+    for _ in range(4):  # half a period each: the announcements stay fresh (hold_s = 2 T)
+        robot.clock.advance(0.125)
+        stepped.append(robot.rt.step_if_due(robot.now()))
+    assert any(stepped) and robot.rt.state.step > 4 and robot.rt.state.progress > 0.0
+    assert not any("hearing nobody" in line for line in robot.logs)
+
+
 def test_realtime_holds_while_the_vehicle_is_silent_and_counts_the_late_step() -> None:
     robot = Robot()  # vehicle_timeout_s 3 s, zenoh_timeout_s 5 s (the defaults)
     spec = corridor_spec(TimeMode.REALTIME, period_s=0.25)
