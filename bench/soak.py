@@ -49,10 +49,12 @@ from bench_realtime import _children, _rss_mb  # beside this file
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
 MB_SLACK = 5.0  #: memory flat: last <= first * (1 + tolerance) + this many MB
-#: seconds a patrol cycle (corridor and back) takes at eta 0.02 with 8 robots, measured by a
-#: short run of this script (2 cycles in 5.9 min); r, and with it the region's speed limit
-#: (eq. (4)), goes as 1/sqrt(n): the mission gets the cycles that fill --minutes, 10% more
-CYCLE_S_8 = 180.0
+#: seconds a patrol cycle (corridor and back) takes at eta 0.02 with 8 robots: the full soak of
+#: 17 December 19:10 (N = 20, 5 cycles in 18.2 min, 218 s a cycle) scaled by sqrt(8 / 20) (r,
+#: and with it the region's speed limit, eq. (4), goes as 1/sqrt(n)); an earlier short run
+#: (2 cycles in 5.9 min at N = 8) gave 180 s, and 20 minutes then got 18.2.  The mission gets
+#: the cycles that fill --minutes, 10% more
+CYCLE_S_8 = 138.0
 
 
 def patrol(cycles: int, n: int) -> str:
