@@ -62,6 +62,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import logging
+import math
 import os
 import selectors
 import socket
@@ -110,6 +111,9 @@ HEARTBEAT_PERIOD_S = 1.0
 MAX_PEERS = 8  #: addresses a vehicle answers at once (agent, ground stations)
 PEER_TIMEOUT_S = 10.0  #: a peer silent this long is no longer sent to
 MAX_SUBSTEP_S = 0.01  #: realtime integration step at most this long
+#: lockstep: a state changed by no step (setpoints streamed before arming) is written at most
+#: this often (seconds of the loop's clock; a step's state is written before its truth)
+CHECKPOINT_IDLE_S = 0.5
 #: realtime: the loop woke this much later than it asked to: this process stalled (a loaded
 #: machine that runs the agents too), and its autopilots' clock leaves the stall out
 STALL_S = 0.2
@@ -252,6 +256,7 @@ class VehicleEmulator:
         self._stalled_ms = 0
         self._lockstep_ms = 0  #: lockstep: the latest step time any vehicle here was sent
         self._dirty = False  #: the state changed since the checkpoint was written
+        self._written_s = -math.inf  #: when the checkpoint was last written (self._clock)
         if resume is not None:
             try:
                 self._restore(resume)
@@ -407,8 +412,9 @@ class VehicleEmulator:
             when = f"vehicle time {self._sim_ms / 1000.0:.3f} s"
         return f"{when}, {armed} of {len(self.vehicles)} armed"
 
-    def _write_checkpoint(self) -> None:
+    def _write_checkpoint(self, now: float | None = None) -> None:
         self._dirty = False
+        self._written_s = self._clock() if now is None else now
         if self.config.checkpoint is not None:
             write_checkpoint(self.config.checkpoint, self.checkpoint())
 
@@ -447,8 +453,16 @@ class VehicleEmulator:
             if now >= next_tick:
                 self._tick(now)
                 next_tick = _next_time(next_tick, tick_s, now)
-            if self._dirty:  # before the truth: a truth the relay has is in the checkpoint
-                self._write_checkpoint()
+            # before the truth: a truth the relay has is in the checkpoint.  Lockstep rounds
+            # without a truth (the setpoint streams before arming, which the agents repeat at
+            # 5 Hz) write at most every CHECKPOINT_IDLE_S: one write each made the 50-vehicle
+            # demo's start lose 17 robots to a starved emulator (their arming timed out)
+            if self._dirty and (
+                self._truth_batch
+                or cfg.time_mode is TimeMode.REALTIME
+                or now - self._written_s >= CHECKPOINT_IDLE_S
+            ):
+                self._write_checkpoint(now)
             self._flush_truth()
             if now >= next_stats:
                 self._emit(self._publish_stats, self.stats_json())
