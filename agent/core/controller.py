@@ -266,14 +266,14 @@ def step(
     v_lim = limit_velocity(traj.leg_length(state.progress), p.eta, p.r, hold)  # eq. (4)
 
     if mission.method is Method.PROPOSED:
-        # an announcement of a robot that has not stepped is no exchange (messages.exchanges)
-        joined = [j for j, m in enumerate(heard) if exchanges(m, k, p.max_age)]
-        told = neighbours([heard[j] for j in joined])
-        if ages is not None:  # a neighbour's pose as of now (agent.core.hearing)
-            told = replace(
+        if ages is None:  # an announcement after step 0 is no exchange (messages.exchanges)
+            told = neighbours([m for m in heard if exchanges(m, k)])
+        else:  # hearing.hear kept only announcements young enough to be one
+            told = neighbours(heard)
+            told = replace(  # a neighbour's pose as of now (agent.core.hearing)
                 told,
                 progress=np.array(
-                    [extrapolated_progress(traj, heard[j], ages[j]) for j in joined],
+                    [extrapolated_progress(traj, m, a) for m, a in zip(heard, ages, strict=True)],
                     dtype=float,
                 ),
             )

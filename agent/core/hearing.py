@@ -54,18 +54,12 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from agent.core.consensus import UNKNOWN_AGE, FloodTable
-from agent.core.messages import RobotMessage, latest_by_sender
+from agent.core.messages import RobotMessage, latest_by_sender, message_age
 from agent.core.params import Params
 from agent.core.region import RigidMotion, Trajectory
 from agent.core.speed import sat01
 
 Point = tuple[float, float]
-
-
-def message_age(step: int, message: RobotMessage) -> int:
-    """Steps since ``message``'s content, at the receiver's step ``step`` (module docstring);
-    0 for a message heard as early as the radio can deliver it (or from a robot ahead)."""
-    return max(0, step - 1 - message.step)
 
 
 def hear(

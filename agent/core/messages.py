@@ -57,14 +57,21 @@ def latest_by_sender(inbox: Iterable[RobotMessage], robot: int) -> list[RobotMes
     return [newest[s] for s in sorted(newest)]
 
 
-def exchanges(message: RobotMessage, step: int, max_age: int = 0) -> bool:
+def message_age(step: int, message: RobotMessage) -> int:
+    """Steps since ``message``'s content, at the receiver's step ``step`` (agent.core.hearing);
+    0 for a message heard as early as the radio can deliver it (or from a robot ahead)."""
+    return max(0, step - 1 - message.step)
+
+
+def exchanges(message: RobotMessage, step: int) -> bool:
     """Whether ``message`` takes part in the consensus of a robot's step ``step`` (Alg. 2
     l.2-3).  An announcement (step -1, ``controller.initial_message``) carries the state of a
-    robot that has not stepped yet, the swarm's at step 0 (progress 0): an exchange at step 0
-    (delayed: within ``max_age`` steps of age, ``Params.max_age``), no exchange later.  Later
-    it comes from a robot (re)started mid-mission, and averaged in it pulls every neighbour's
-    region estimate back toward where the mission began: in the soak (bench/soak.py) a
-    rejoining robot's announcement took two neighbours' progress from 9.69 to 7.28 and 8.09
-    in one step, their targets jumped r/2 back, and the plausibility screens of their own
-    neighbours then dropped them.  Its position still counts (the robot is there)."""
-    return message.step >= 0 or step - 1 - message.step <= max_age
+    robot that has not stepped yet, the swarm's at step 0 (progress 0): an exchange at step 0,
+    no exchange later (with age-aware neighbours, ``agent.core.hearing.hear`` keeps only the
+    announcements young enough to be one).  Later it comes from a robot (re)started
+    mid-mission, and averaged in it pulls every neighbour's region estimate back toward where
+    the mission began: in the soak (bench/soak.py) a rejoining robot's announcement took two
+    neighbours' progress from 9.69 to 7.28 and 8.09 in one step, their targets jumped r/2 back,
+    and the plausibility screens of their own neighbours then dropped them.  Its position
+    still counts (the robot is there)."""
+    return message.step >= 0 or message_age(step, message) == 0

@@ -238,8 +238,12 @@ class RealtimePacer:
 
     def pass_over(self, plan: StepPlan) -> None:
         """Let this period go by without a step (a restarted robot that has heard nobody)."""
-        self.index = max(self.index + 1, math.floor((self.clock.monotonic() - self.t0_s)
-                                                    / self.period_s) + 1)  # fmt: skip
+        self.index = self._next_index(self.clock.monotonic())
+
+    def _next_index(self, now_s: float) -> int:
+        """The period after this one, or after the one ``now_s`` is in if whole periods went
+        by (skipped: the loop counts them when the next step's index jumps)."""
+        return max(self.index + 1, math.floor((now_s - self.t0_s) / self.period_s) + 1)
 
     def time_boot_ms(self, now_s: float) -> int:
         """The setpoint stamp at monotonic time ``now_s``: ms since this pacer began (uint32)."""
@@ -247,10 +251,7 @@ class RealtimePacer:
 
     def taken(self, plan: StepPlan, counters: Counters) -> None:
         now = self.clock.monotonic()
-        self.index += 1
-        behind = math.floor((now - self.t0_s) / self.period_s) - self.index + 1
-        if behind > 0:  # whole periods went by while stepping: skip them (the loop counts
-            self.index += behind  # them when the next step's index jumps)
+        self.index = self._next_index(now)
         for sender in [s for s, (t, _) in self.heard.items() if t < now - self.hold_s]:
             del self.heard[sender]
 

@@ -27,7 +27,6 @@ from agent.core.hearing import (
     extrapolated_progress,
     followed,
     hear,
-    message_age,
     neighbourhood,
     predicted,
     previous,
@@ -36,7 +35,7 @@ from agent.core.hearing import (
     staleness,
     with_staleness,
 )
-from agent.core.messages import RobotMessage
+from agent.core.messages import RobotMessage, message_age
 from agent.core.params import Params
 from agent.core.region import Pose, RigidMotion, Trajectory
 
