@@ -450,18 +450,21 @@ class VehicleEmulator:
             if now >= next_heartbeat:
                 self._heartbeats(now)
                 next_heartbeat = _next_time(next_heartbeat, HEARTBEAT_PERIOD_S, now)
-            if now >= next_tick:
+            ticked = now >= next_tick
+            if ticked:
                 self._tick(now)
                 next_tick = _next_time(next_tick, tick_s, now)
             # before the truth: a truth the relay has is in the checkpoint.  Lockstep rounds
             # without a truth (the setpoint streams before arming, which the agents repeat at
             # 5 Hz) write at most every CHECKPOINT_IDLE_S: one write each made the 50-vehicle
-            # demo's start lose 17 robots to a starved emulator (their arming timed out)
+            # demo's start lose 17 robots to a starved emulator (their arming timed out).
+            # Realtime: at the ticks, when the positions move (a setpoint between two is in
+            # the next tick's write; the agents stream theirs at 5 Hz)
             if self._dirty and (
                 self._truth_batch
-                or cfg.time_mode is TimeMode.REALTIME
-                or now - self._written_s >= CHECKPOINT_IDLE_S
-            ):
+                or (ticked if cfg.time_mode is TimeMode.REALTIME
+                    else now - self._written_s >= CHECKPOINT_IDLE_S)
+            ):  # fmt: skip
                 self._write_checkpoint(now)
             self._flush_truth()
             if now >= next_stats:
@@ -628,8 +631,9 @@ class VehicleEmulator:
         if self.config.time_mode is TimeMode.REALTIME:
             self._integrate(now)
             self._dirty = True  # the positions moved
+            now_ms = self._autopilot_ms(now)  # one clock for every vehicle of the tick
             for vehicle in self.vehicles:
-                self._sync(vehicle, self._autopilot_ms(now))
+                self._sync(vehicle, now_ms)
                 self._send_position(vehicle, full=True)
             items = [(v.index, *self._north_east(v.slot)) for v in self.vehicles]
             self._emit(self._publish_truth, encode_truth(self._sim_ms, items))
