@@ -101,7 +101,6 @@ class Monitor:
             else None
         )
         self.last_row_s = time.monotonic()
-        self.rows = 0  #: rows computed
         self.first_row_s = self.latest_row_s = 0.0  #: monotonic time of the first, latest
 
     def set_mission(self, spec: MissionSpec) -> None:
@@ -189,7 +188,8 @@ class Monitor:
                 members = [i for i in sorted(tele) if i in truth and i not in out]
                 waiting = self.expected(k) - set(members)
                 late = k in self.first_seen_s and now_s - self.first_seen_s[k] > self.row_deadline_s
-                if (not members and self._lost_whole(k, now_s)) or (
+                moved_on = self._moved_on(k, now_s)
+                if (not members and moved_on) or (
                     waiting and late and self._reported_later(waiting, k)
                 ):  # what is missing of it was lost in flight (a router restart): a row of
                     # part of the swarm would judge robots that did step on their absence
@@ -198,7 +198,11 @@ class Monitor:
                         kept.pop(k, None)
                     self.next_step = k + 1
                     continue
-                if not members or (waiting and not late):
+                # a row without some expected robot only once the swarm has stepped on without
+                # it for the deadline: counted from step k's own reports, a router restart
+                # that outlasts the deadline (its sessions reconnecting under load) would cut a
+                # row of the robots whose reports came before the router died
+                if not members or (waiting and not moved_on):
                     break
                 for i in waiting:
                     self.left_out[i] += 1
@@ -264,11 +268,11 @@ class Monitor:
         )  # fmt: skip
         full = np.full((self.n, 2), np.nan)
         full[live] = live_pos
-        self.result.positions.append(full)
         self.prev_region = region
         self.latest_row_s = time.monotonic()
-        self.first_row_s = self.first_row_s if self.rows else self.latest_row_s
-        self.rows += 1
+        if not self.result.positions:  # one position row per row computed
+            self.first_row_s = self.latest_row_s
+        self.result.positions.append(full)
         # the row that reaches the CVT ends the mission before it is judged, as in the simulator
         failure = "" if k == self.cvt_reached_at else step_failure(k, stats)
         if failure and not self.result.failure:
@@ -299,10 +303,11 @@ class Monitor:
         r.success, r.steps, r.failure = end.success, end.steps, end.failure
         return r
 
-    def _lost_whole(self, k: int, now_s: float) -> bool:
-        """Lockstep: whether step ``k`` is over with nothing of it heard: a later step's
-        telemetry came more than the row deadline ago (every telemetry or truth of ``k`` was
-        lost in flight; without this the rows would wait for it forever)."""
+    def _moved_on(self, k: int, now_s: float) -> bool:
+        """Lockstep: whether the swarm stepped on past ``k`` long ago: a later step's first
+        telemetry came more than the row deadline ago.  Then what of ``k`` is still missing
+        will not come (lost in flight, or its robot is gone); without this the rows would
+        wait for it forever."""
         later = [s for s in self.first_seen_s if s > k]
         return bool(later) and now_s - self.first_seen_s[min(later)] > self.row_deadline_s
 
@@ -314,7 +319,7 @@ class Monitor:
 
     def report(self) -> dict[str, Any]:
         """Counters beyond the summary: what was dropped, who was left out, agent counters."""
-        lat, dur, rows = self.latencies_ms, self.step_durations_s, self.rows
+        lat, dur, rows = self.latencies_ms, self.step_durations_s, len(self.result.positions)
         span_s = self.latest_row_s - self.first_row_s
         return {
             "rows": rows,
