@@ -94,15 +94,18 @@ def wait_for(
     timeout_s: float = 3.0,
     what: str = "the condition",
     poll_s: float = 0.02,
+    on_timeout: Callable[[], str] | None = None,
 ) -> Any:
-    """Poll ``condition`` until it returns something truthy; fail the test after the timeout."""
+    """Poll ``condition`` until it returns something truthy; fail the test after the timeout
+    (with what ``on_timeout`` says then: the state that a failure in CI must show)."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = condition()
         if value:
             return value
         if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+            said = f"\n{on_timeout()}" if on_timeout is not None else ""
+            pytest.fail(f"timed out after {timeout_s} s waiting for {what}{said}")
         time.sleep(poll_s)
 
 
@@ -161,6 +164,30 @@ def alive(pid: int) -> bool:
     except OSError:
         return False
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def process_states(pids: list[int]) -> str:
+    """Each process's command line and each of its threads' name, state and kernel wait
+    channel: where a process that should have ended is stuck."""
+    lines = []
+    for pid in pids:
+        lines.append(f"pid {pid}: {' '.join(cmdline(pid)[:4])}")
+        try:
+            for task in sorted(Path(f"/proc/{pid}/task").iterdir()):
+                state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
+                name, wchan = (task / "comm").read_text().strip(), (task / "wchan").read_text()
+                lines.append(f"  thread {task.name} {name}: {state} {wchan}")
+        except OSError:
+            lines.append("  (gone)")
+    return "\n".join(lines)
+
+
+def log_tails(log_dir: Path, chars: int = 1500) -> str:
+    """The end of each ``*.log`` in ``log_dir``."""
+    return "\n".join(
+        f"== {f.name}\n{f.read_text(errors='replace')[-chars:]}"
+        for f in sorted(log_dir.glob("*.log"))
+    )
 
 
 def cmdline(pid: int) -> list[str]:

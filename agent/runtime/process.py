@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, MutableMapping
 from pathlib import Path
@@ -18,6 +19,11 @@ from typing import Any
 PARENT_PID_ENV = "SWARM_SUPERVISOR_PID"
 NICE_ENV = "SWARM_NICE"
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+#: how long a child whose supervisor died has for its own clean shutdown (the SIGTERM's)
+#: before it ends itself: a Zenoh close waiting on a router that died with the supervisor
+#: must not keep it alive
+ORPHAN_GRACE_S = 5.0
+ORPHAN_EXIT_CODE = 143  # what a SIGTERM that ended us would have said (128 + 15)
 
 
 def supervised_env(nice: int = 0) -> dict[str, str]:
@@ -32,7 +38,9 @@ def supervised(environ: MutableMapping[str, str] = os.environ) -> None:
     which Python documents as unsafe once threads exist), then check that it is still our
     parent (it may have died before we asked: then we leave now), then lower our priority
     by ``SWARM_NICE``.  Both variables are removed, so our own children are not bound to it.
-    Without them (a process started by hand) nothing changes."""
+    Without them (a process started by hand) nothing changes.  The SIGTERM starts a clean
+    shutdown, which a thread bounds: :data:`ORPHAN_GRACE_S` after the supervisor is gone,
+    the process ends at once (``os._exit``), whatever its main thread is waiting for."""
     parent = environ.pop(PARENT_PID_ENV, None)
     nice = environ.pop(NICE_ENV, None)
     if parent is not None:
@@ -43,8 +51,20 @@ def supervised(environ: MutableMapping[str, str] = os.environ) -> None:
             pass
         if str(os.getppid()) != parent:
             sys.exit(f"{os.path.basename(sys.argv[0])}: its supervisor (pid {parent}) is gone")
+        threading.Thread(
+            target=_end_when_orphaned, args=(int(parent),), name="orphan-watch", daemon=True
+        ).start()
     if nice:
         os.nice(int(nice))
+
+
+def _end_when_orphaned(parent: int, poll_s: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(poll_s)
+    time.sleep(ORPHAN_GRACE_S)
+    print(f"{os.path.basename(sys.argv[0])}: still here {ORPHAN_GRACE_S:g} s after its"
+          f" supervisor (pid {parent}) died: ending now", file=sys.stderr, flush=True)  # fmt: skip
+    os._exit(ORPHAN_EXIT_CODE)
 
 
 def report_ready(path: Path, doc: dict[str, Any]) -> None:

@@ -1,13 +1,17 @@
 """agent.runtime.process.supervised: a child of a supervisor sets its own parent-death signal
-and niceness in its main, and leaves at once if its supervisor is already gone."""
+and niceness in its main, leaves at once if its supervisor is already gone, and ends itself
+if its shutdown outlasts the supervisor's death by the grace."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
+from pathlib import Path
 
-from agent.runtime.process import NICE_ENV, PARENT_PID_ENV, supervised_env
+from harness import alive, wait_for
+
+from agent.runtime.process import NICE_ENV, ORPHAN_GRACE_S, PARENT_PID_ENV, supervised_env
 
 PROBE = """
 import ctypes, os
@@ -46,3 +50,40 @@ def test_unsupervised_nothing_changes() -> None:
         [sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=60
     )
     assert done.returncode == 0 and done.stdout.split() == ["0", str(os.nice(0)), "None", "None"]
+
+
+HUNG = """
+import signal, sys, time
+from agent.runtime.process import supervised
+supervised()
+signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a shutdown that never ends
+print("ready", flush=True)
+time.sleep(3600)
+"""
+
+SUPERVISOR = """
+import subprocess, sys, time
+from agent.runtime.process import supervised_env
+child = subprocess.Popen([sys.executable, "-c", sys.argv[1]], env=supervised_env(),
+                         stdout=sys.stdout, stderr=open(sys.argv[2], "w"))
+print(child.pid, flush=True)
+time.sleep(3600)
+"""
+
+
+def test_an_orphan_whose_shutdown_hangs_ends_itself_after_the_grace(tmp_path: Path) -> None:
+    """The supervisor is SIGKILLed and its child's SIGTERM shutdown hangs (here: ignored):
+    the child's own watch thread ends it ORPHAN_GRACE_S later, saying so."""
+    log = tmp_path / "child.err"
+    supervisor = subprocess.Popen(
+        [sys.executable, "-c", SUPERVISOR, HUNG, str(log)],
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert supervisor.stdout is not None
+    child = int(supervisor.stdout.readline())
+    assert supervisor.stdout.readline() == "ready\n"
+    supervisor.kill()
+    supervisor.wait(timeout=30)
+    wait_for(lambda: not alive(child), ORPHAN_GRACE_S + 30, "the orphan to end itself")
+    assert f"supervisor (pid {supervisor.pid}) died: ending now" in log.read_text()

@@ -21,6 +21,8 @@ from harness import (
     client,
     cmdline,
     free_udp_ports,
+    log_tails,
+    process_states,
     swarm,
     wait_for,
 )
@@ -116,7 +118,7 @@ def test_ctrl_c_of_swarm_up_leaves_no_orphan(procs: Procs, endpoint: str, tmp_pa
 def test_a_child_that_keeps_crashing_brings_the_run_down(
     procs: Procs, endpoint: str, tmp_path: Path
 ) -> None:
-    """The vehicle emulator is restarted when it dies (tests/e2e/test_vehicle_restart.py), at
+    """The vehicle emulator is restarted when it dies (tests/e2e/test_loss.py), at
     most MAX_RESTARTS = 5 times: killed a sixth time, it ends the run, and no child is left."""
     up, kids = _up_long(procs, endpoint, "crash", tmp_path)
 
@@ -127,7 +129,9 @@ def test_a_child_that_keeps_crashing_brings_the_run_down(
         (pid,) = vehicles()
         os.kill(pid, signal.SIGKILL)
         wait_for(lambda pid=pid: vehicles() not in ([], [pid]), 60, f"restart {restart}")
-        assert f"restarted (restart {restart})" in procs.log("up")
+        # swarm up logs the restart once the new child is started: it may be seen first
+        wait_for(lambda r=restart: f"restarted (restart {r})" in procs.log("up"), 30,
+                 f"restart {restart} logged")  # fmt: skip
     kids = children_of(up.pid)
     os.kill(vehicles()[0], signal.SIGKILL)
     assert up.wait(timeout=30) == 1
@@ -173,11 +177,19 @@ def test_sigkill_of_swarm_up_takes_every_child_down(
     procs: Procs, endpoint: str, tmp_path: Path
 ) -> None:
     """SIGKILL leaves ``swarm up`` no cleanup: each child asked the kernel itself, first thing
-    in its main, for SIGTERM when its supervisor dies (agent.runtime.process.supervised)."""
+    in its main, for SIGTERM when its supervisor dies, and ends itself if its shutdown takes
+    longer than the grace (agent.runtime.process.supervised)."""
     up, kids = _up_long(procs, endpoint, "kill9", tmp_path)
     os.kill(up.pid, signal.SIGKILL)
     assert up.wait(timeout=30) == -signal.SIGKILL
-    wait_for(lambda: not [k for k in kids if alive(k)], 60, "every child of swarm up to exit")
+
+    def left() -> list[int]:
+        return [k for k in kids if alive(k)]
+
+    def where() -> str:
+        return f"{process_states(left())}\nlogs:\n{log_tails(tmp_path / 'logs')}"
+
+    wait_for(lambda: not left(), 60, "every child of swarm up to exit", on_timeout=where)
 
 
 def test_two_launches_at_once_bind_their_own_ports(procs: Procs, tmp_path: Path) -> None:
