@@ -329,6 +329,27 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
 SCALE_M = 211.5  #: as tests/e2e/test_equivalence.py: the simulator's positions, bit for bit
 
 
+def _survived_the_vehicles_restart(procs: Procs, tmp_path: Path) -> tuple[dict, dict]:
+    """What both vehicle-emulator restart tests check once ``swarm up`` ended: the run
+    succeeded with every robot, the emulator was restarted once and resumed its checkpoint
+    with every vehicle armed, and every robot flew to the end the vehicle it had armed (an
+    offboard failsafe would have released it, and its agent left: lost; the emulator's own
+    count also has the failsafes of the run's end, when the agents stopped before it).
+    Returns the summary and the report."""
+    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
+    assert summary["collisions"] == 0
+    assert "the vehicles exited with code -9; restarted (restart 1)" in procs.log("up")
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["crashed"] == [] and report["lost"] == {}
+    assert report["restarted"] == {"vehicles": 1}
+    log = procs.log("logs/vehicles")
+    assert "resumed from " in log and f"{N} of {N} armed" in log
+    for status in report["agent_status"].values():
+        assert status["autopilot"]["phase"] == "engaged", status
+    return summary, report
+
+
 def _vehicles(up_pid: int) -> int:
     (pid,) = [p for p in children_of(up_pid) if "netsim.vehicle.main" in cmdline(p)]
     return pid
@@ -358,16 +379,8 @@ def test_a_killed_vehicle_emulator_resumes_and_the_lockstep_run_is_the_simulator
         assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
         seen = sorted(set(ticks.seen()))
         ticks.close()
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
-    assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
-    assert summary["collisions"] == 0
-    assert "the vehicles exited with code -9; restarted (restart 1)" in procs.log("up")
-    report = json.loads((tmp_path / "report.json").read_text())
-    assert report["crashed"] == [] and report["lost"] == {}
-    assert report["restarted"] == {"vehicles": 1}
+    summary, report = _survived_the_vehicles_restart(procs, tmp_path)
     assert seen == list(range(seen[0], seen[-1] + 1))  # every step ticked: none skipped
-    vehicles_log = procs.log("logs/vehicles")
-    assert "resumed from " in vehicles_log and f"{N} of {N} armed" in vehicles_log
     sim = simulate_corridor(N, False, SCALE_M)
     assert summary == sim.summary()
     got, want = np.load(positions), np.array(sim.positions)
@@ -375,9 +388,6 @@ def test_a_killed_vehicle_emulator_resumes_and_the_lockstep_run_is_the_simulator
     assert np.array_equal(got, want, equal_nan=True)  # bit for bit
     counters = report["agent_counters"]
     assert all(c["timeouts_rx"] == c["timeouts_position"] == 0 for c in counters.values())
-    # every robot flew on with the vehicle it had armed: the restart did not disarm it
-    for status in report["agent_status"].values():
-        assert status["autopilot"]["phase"] == "engaged", status
 
 
 def test_a_killed_vehicle_emulator_resumes_and_the_realtime_run_holds_then_goes_on(
@@ -402,17 +412,4 @@ def test_a_killed_vehicle_emulator_resumes_and_the_realtime_run_holds_then_goes_
         os.kill(_vehicles(up.pid), signal.SIGKILL)
         assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
         sub.undeclare()
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
-    assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
-    assert summary["collisions"] == 0
-    assert "the vehicles exited with code -9; restarted (restart 1)" in procs.log("up")
-    report = json.loads((tmp_path / "report.json").read_text())
-    assert report["crashed"] == [] and report["lost"] == {}
-    assert report["restarted"] == {"vehicles": 1}
-    log = procs.log("logs/vehicles")
-    assert "resumed from " in log and f"{N} of {N} armed" in log
-    # an offboard failsafe would have released its vehicle, and its agent left (lost): each
-    # flew to the end the vehicle it had armed (the emulator's own count also has the
-    # failsafes of the run's end, when the agents stopped before it)
-    for status in report["agent_status"].values():
-        assert status["autopilot"]["phase"] == "engaged", status
+    _survived_the_vehicles_restart(procs, tmp_path)

@@ -272,22 +272,33 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
     attacker = open_session(options, lambda _t: None, give_up_s=60.0)
     ear = open_session(replace(options, tls=identity(keystore, "recorder")), lambda _t: None)
     clock = open_session(replace(options, tls=identity(keystore, "relay")), lambda _t: None)
+    relay = 0
     try:
         from agent.codec.wire import decode_tick
 
-        sub = attacker.declare_subscriber(
-            topics.clock(S), lambda s: ticks.append(decode_tick(s.payload.to_bytes()).step)
-        )
+        def relays() -> list[int]:
+            return [k for k in children_of(up.pid) if "netsim.radio.relay" in cmdline(k)]
+
+        wait_for(lambda: len(relays()) == 1, 120, "the relay")
+        (relay,) = relays()
+
+        def on_tick(sample: zenoh.Sample) -> None:
+            # the relay (and its clock) held at tick 3, from the tick's own callback, while
+            # the attack goes out: the 12-step run must not go past the forged steps before
+            # they land, whatever the machine's load (lockstep: nothing else changes).  Held
+            # after a poll of the ticks instead, a loaded run had passed them (none dropped)
+            nonlocal held
+            ticks.append(decode_tick(sample.payload.to_bytes()).step)
+            if ticks[-1] >= 3 and not held:
+                os.kill(relay, signal.SIGSTOP)
+                held = True
+
+        sub = attacker.declare_subscriber(topics.clock(S), on_tick)
         heard = ear.declare_subscriber(
             topics.tx(S, 3), lambda s: robot3.append(decode_message(s.payload.to_bytes()))
         )
-        wait_for(lambda: any(k >= 3 for k in ticks), 120, "step 3 of the mission", poll_s=0.05)
+        wait_for(lambda: held, 120, "step 3 of the mission", poll_s=0.05)
         wait_for(lambda: any(m.step >= 2 for m in robot3), 60, "robot 3's broadcast of step 2")
-        # the relay (and its clock) held while the attack goes out: the 12-step run must not
-        # end before it lands, whatever the machine's load (lockstep: nothing else changes)
-        (relay,) = [k for k in children_of(up.pid) if "netsim.radio.relay" in cmdline(k)]
-        os.kill(relay, signal.SIGSTOP)
-        held = True
         for forged in _forgeries(max(robot3, key=lambda m: m.step), steps - 2, n):
             attacker.put(topics.tx(S, 3), encode_message(forged))
         clock.put(topics.clock(S), encode_tick(Tick(max(ticks) + 1000)))

@@ -85,3 +85,4 @@ def test_a_runs_file_that_is_not_one_is_one_line_and_exit_code_2(tmp_path: Path)
     )  # fmt: skip
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "radio-runs.csv" in proc.stderr
+    assert "not a radio sweep's runs" in proc.stderr  # not "no run of this grid yet"
