@@ -6,7 +6,9 @@
   :class:`groundstation.record.sketch.QuantileSketch` (as they are);
 * the mcap Writer's indexes, kept in memory until the footer, with the recorder's chunking
   (a chunk every ``FLUSH_S``, ``--channels`` channels in each): every index
-  (``IndexType.ALL``) or the recorder's :data:`groundstation.record.recorder.INDEXES`.
+  (``IndexType.ALL``) or the recorder's :data:`groundstation.record.recorder.INDEXES`;
+* the Monitor's per-step record (``SimResult.metrics`` and ``positions``, which the summary
+  and the CSV are made of): it grows with the run by design, per row as printed.
 
     python bench/bench_memory_structures.py             # N = 20, 10 minutes at 6.5 steps/s
 """
@@ -14,6 +16,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import random
 import sys
 import tempfile
@@ -23,8 +27,17 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, IndexType, Writer
 
+from agent.codec.mission import MissionSpec, TimeMode
+from agent.codec.truth import encode_truth
+from agent.core.controller import Method, Mission
+from agent.core.units import to_ned_m
+from agent.net import topics
+from groundstation.record.monitor import Monitor
 from groundstation.record.recorder import CHUNK_BYTES, FLUSH_S, INDEXES
 from groundstation.record.sketch import QuantileSketch
+from netsim.scenario.loader import load_scenario
+from netsim.scenario.shipped import SCENARIO_DIR
+from netsim.sim.simulator import SimConfig
 
 
 def heap_mb(build: Callable[[], object]) -> float:
@@ -73,12 +86,40 @@ def mcap_indexes(chunks: int, channels: int, indexes: IndexType) -> object:
     return held
 
 
+def monitor_rows(n: int, steps: int) -> object:
+    """A lockstep Monitor fed ``steps`` steps of ``n`` robots (truth and telemetry with a
+    hexagonal cell each), all its rows computed: what it holds at the end."""
+    sc = load_scenario(SCENARIO_DIR / "corridor.toml")
+    params = sc.mission_params(n=n)
+    mission = Mission(sc.trajectory, params, Method.PROPOSED, 0)
+    monitor = Monitor(MissionSpec(mission, "bench", TimeMode.LOCKSTEP, 1.0, 100.0),
+                      SimConfig(sc.trajectory, params, max_steps=steps + 1))  # fmt: skip
+    rng = random.Random(1)
+    positions = [(rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3)) for _ in range(n)]
+    h = params.r / 3
+    hexagon = [(h * math.cos(a * math.pi / 3), h * math.sin(a * math.pi / 3)) for a in range(6)]
+    for k in range(steps):
+        monitor.on_truth(encode_truth(k, [(i, *to_ned_m(p, 100.0)) for i, p in
+                                          enumerate(positions)]))  # fmt: skip
+        for i, (x, y) in enumerate(positions):
+            cell = {"center": [x, y], "radius": params.r / 3, "area": 0.1, "centroid": [x, y],
+                    "vertices": [[x + dx, y + dy] for dx, dy in hexagon]}  # fmt: skip
+            report = {"version": 1, "robot": i, "step": k, "progress": 0.0, "v": 0.0,
+                      "o": 0.0, "e_i": 0.0, "d_i": 0.0, "step_s": 0.01, "counters": {},
+                      "cell": cell}  # fmt: skip
+            monitor.on_telemetry(topics.telemetry("bench", i), json.dumps(report).encode(), k)
+        monitor.poll(float(k))
+    assert len(monitor.result.positions) == steps
+    return monitor.result
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-n", type=int, default=20)
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--steps-per-s", type=float, default=6.5, help="the soak's at N = 20")
     parser.add_argument("--channels", type=int, default=135, help="the soak's at N = 20")
+    parser.add_argument("--rows", type=int, default=3000, help="Monitor rows to measure")
     a = parser.parse_args(argv)
     seconds = a.minutes * 60.0
     steps = round(seconds * a.steps_per_s)
@@ -90,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     for label, kinds in (("IndexType.ALL (before)", IndexType.ALL), ("INDEXES (now)", INDEXES)):
         mb = heap_mb(lambda kinds=kinds: mcap_indexes(chunks, a.channels, kinds))
         print(f"  mcap Writer indexes, {label:<29} {mb:8.2f} MB")
+    rows = min(steps, a.rows)
+    mb = heap_mb(lambda: monitor_rows(a.n, rows))
+    print(f"  Monitor per-step record, {rows} rows: {mb:.2f} MB, {mb * 1e6 / rows:.0f} bytes a row")
     return 0
 
 

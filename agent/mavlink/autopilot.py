@@ -20,7 +20,10 @@ Sequence (:class:`Sequencer`, driven by :class:`agent.mavlink.link.VehicleLink`)
    (confirmation + 1), TEMPORARILY_REJECTED is retried after :data:`RETRY_S` (streaming on),
    both at most :data:`MAX_TRIES` times; DENIED, FAILED or UNSUPPORTED end it at once;
 5. engaged; from then on a HEARTBEAT saying disarmed or another mode (a failsafe, an operator)
-   is reported and respected: the agent does not re-arm or take control back by itself.
+   is reported and respected: the agent does not re-arm or take control back by itself.  One
+   exception: until a HEARTBEAT has said armed and in offboard, the engagement rests on what
+   the vehicle said before our commands took effect; a vehicle taken over in its failsafe hold
+   may land and disarm in between, and is then armed again, once (step 3).
 
 Every refusal is one log line naming the command, the result and the autopilot's last
 STATUSTEXT, and stays in :meth:`Sequencer.status` (the agent's status/telemetry).
@@ -216,6 +219,8 @@ class Sequencer:
         self._retry_at_s: float | None = None  #: TEMPORARILY_REJECTED: when to try again
         self._pending: Request | None = None
         self._tries = 0
+        self._confirmed = False  #: a HEARTBEAT said armed and in offboard since we engaged
+        self._rearmed = False  #: armed again once, the vehicle disarmed before confirming
 
     # -- inputs
 
@@ -244,7 +249,17 @@ class Sequencer:
             self._pending = None
             self._advance(now_s)
         elif self.phase is Phase.ENGAGED and now_s - self._since_s >= GRACE_S:
-            if not self.armed:
+            if self.armed and self._in_offboard():
+                self._confirmed = True
+            elif not self.armed and not self._confirmed and not self._rearmed:
+                # engaged on an "armed" the vehicle left before our mode change took effect:
+                # taken over in its failsafe hold, it landed and disarmed meanwhile (a
+                # restarted robot in the soak).  The sequence is not over: arm it, once
+                self._rearmed = True
+                self.log("autopilot: the vehicle disarmed before it was seen engaged; arming again")
+                self._enter(Phase.ARMING, now_s)
+                self._queue(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            elif not self.armed:
                 self._release("the vehicle disarmed")
             elif not self._in_offboard():
                 self._release(f"the vehicle left offboard: now {self._mode_text()}")
@@ -363,6 +378,7 @@ class Sequencer:
                 )
             return
         self._enter(Phase.ENGAGED, now_s)
+        self._confirmed = False
         self.log(f"autopilot: armed and in {self._mode_text()}")
 
     def _enter(self, phase: Phase, now_s: float) -> None:

@@ -180,3 +180,41 @@ def test_a_lost_ack_is_made_up_for_by_the_heartbeat() -> None:
     assert seq.phase is Phase.SWITCHING and mode is not None and mode.command == SET_MODE
     seq.on_heartbeat(2.0, PX4, CUSTOM | ARMED, OFFBOARD_PX4)
     assert seq.engaged and seq.poll(5.0) is None
+
+
+def test_a_vehicle_that_disarmed_during_the_takeover_is_armed_again_once() -> None:
+    """Taken over armed in its failsafe hold (its agent restarted), the vehicle lands and
+    disarms between our look and our mode change: the engagement rested on a stale "armed",
+    so the sequence arms it again, once; a second disarm before a confirmation is a release.
+    (The soak's restarted robot 6 was lost this way 0.7 s after taking OFFBOARD.)"""
+    lines: list[str] = []
+    seq = Sequencer(lines.append)
+    seq.on_heartbeat(0.0, PX4, CUSTOM | ARMED, HOLD_PX4)  # armed, in its failsafe hold
+    seq.on_position(0.0)
+    seq.request(0.0)
+    mode = seq.poll(STREAM_BEFORE_S)
+    assert mode is not None and mode.command == SET_MODE  # armed: no ARM first
+    seq.on_ack(0.6, SET_MODE, OK)  # meanwhile it landed and disarmed
+    assert seq.engaged and lines[-1] == "autopilot: armed and in OFFBOARD"
+    seq.on_heartbeat(1.3, PX4, CUSTOM, OFFBOARD_PX4)  # disarmed, in offboard
+    assert seq.phase is Phase.ARMING and seq.released is None
+    assert lines[-1] == "autopilot: the vehicle disarmed before it was seen engaged; arming again"
+    arm = seq.poll(1.3)
+    assert arm is not None and (arm.command, arm.params[0]) == (ARM, 1.0)
+    seq.on_ack(1.4, ARM, OK)
+    assert seq.engaged
+    seq.on_heartbeat(2.3, PX4, CUSTOM, OFFBOARD_PX4)  # disarmed again: no second time
+    assert seq.phase is Phase.RELEASED and seq.released == "the vehicle disarmed"
+
+
+def test_a_disarm_after_the_engagement_was_seen_is_respected() -> None:
+    """Once a HEARTBEAT said armed and in offboard, a disarm is the vehicle's (or an
+    operator's) decision: released, never armed again."""
+    seq, _ = ready_sequencer()
+    seq.poll(STREAM_BEFORE_S)
+    seq.on_ack(0.6, ARM, OK)
+    seq.poll(0.6)
+    seq.on_ack(0.7, SET_MODE, OK)
+    seq.on_heartbeat(1.5, PX4, CUSTOM | ARMED, OFFBOARD_PX4)  # seen engaged
+    seq.on_heartbeat(2.5, PX4, CUSTOM, OFFBOARD_PX4)
+    assert seq.phase is Phase.RELEASED and seq.poll(10.0) is None
