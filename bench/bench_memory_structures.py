@@ -8,7 +8,9 @@
   (a chunk every ``FLUSH_S``, ``--channels`` channels in each): every index
   (``IndexType.ALL``) or the recorder's :data:`groundstation.record.recorder.INDEXES`;
 * the Monitor's per-step record (``SimResult.metrics`` and ``positions``, which the summary
-  and the CSV are made of): it grows with the run by design, per row as printed.
+  and the CSV are made of), in memory (as it was; still so for ``swarm gs report``) or in
+  ``swarm up``'s :class:`groundstation.record.run_record.FileRecord`; the heap includes the
+  Monitor's own state, the same in both.
 
     python bench/bench_memory_structures.py             # N = 20, 10 minutes at 6.5 steps/s
 """
@@ -16,6 +18,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import random
@@ -34,6 +37,7 @@ from agent.core.units import to_ned_m
 from agent.net import topics
 from groundstation.record.monitor import Monitor
 from groundstation.record.recorder import CHUNK_BYTES, FLUSH_S, INDEXES
+from groundstation.record.run_record import FileRecord, RunRecord
 from groundstation.record.sketch import QuantileSketch
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
@@ -44,6 +48,7 @@ def heap_mb(build: Callable[[], object]) -> float:
     """The heap ``build()`` leaves allocated (what its result holds)."""
     tracemalloc.start()
     kept = build()
+    gc.collect()  # what is still held, not garbage waiting for the cycle collector
     current, _ = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     del kept
@@ -86,14 +91,16 @@ def mcap_indexes(chunks: int, channels: int, indexes: IndexType) -> object:
     return held
 
 
-def monitor_rows(n: int, steps: int) -> object:
+def monitor_rows(n: int, steps: int, record: RunRecord | None) -> object:
     """A lockstep Monitor fed ``steps`` steps of ``n`` robots (truth and telemetry with a
-    hexagonal cell each), all its rows computed: what it holds at the end."""
+    hexagonal cell each), all its rows computed, keeping them in ``record`` (None: in
+    memory): what it holds at the end."""
     sc = load_scenario(SCENARIO_DIR / "corridor.toml")
     params = sc.mission_params(n=n)
     mission = Mission(sc.trajectory, params, Method.PROPOSED, 0)
     monitor = Monitor(MissionSpec(mission, "bench", TimeMode.LOCKSTEP, 1.0, 100.0),
-                      SimConfig(sc.trajectory, params, max_steps=steps + 1))  # fmt: skip
+                      SimConfig(sc.trajectory, params, max_steps=steps + 1),
+                      record=record)  # fmt: skip
     rng = random.Random(1)
     positions = [(rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3)) for _ in range(n)]
     h = params.r / 3
@@ -109,8 +116,8 @@ def monitor_rows(n: int, steps: int) -> object:
                       "cell": cell}  # fmt: skip
             monitor.on_telemetry(topics.telemetry("bench", i), json.dumps(report).encode(), k)
         monitor.poll(float(k))
-    assert len(monitor.result.positions) == steps
-    return monitor.result
+    assert monitor.rows_computed == steps
+    return monitor
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,9 +138,19 @@ def main(argv: list[str] | None = None) -> int:
     for label, kinds in (("IndexType.ALL (before)", IndexType.ALL), ("INDEXES (now)", INDEXES)):
         mb = heap_mb(lambda kinds=kinds: mcap_indexes(chunks, a.channels, kinds))
         print(f"  mcap Writer indexes, {label:<29} {mb:8.2f} MB")
-    rows = min(steps, a.rows)
-    mb = heap_mb(lambda: monitor_rows(a.n, rows))
-    print(f"  Monitor per-step record, {rows} rows: {mb:.2f} MB, {mb * 1e6 / rows:.0f} bytes a row")
+    rows = a.rows
+    monitor_rows(a.n, 10, None)  # first-use allocations (caches, lazy imports) outside the count
+    with tempfile.TemporaryDirectory() as tmp:
+        kinds: dict[str, Callable[[], RunRecord | None]] = {
+            "in memory (before)": lambda: None,
+            "FileRecord (now)": lambda: FileRecord(Path(tmp) / "rows"),
+        }
+        for label, make in kinds.items():
+            half, whole = (heap_mb(lambda k=k, make=make: monitor_rows(a.n, k, make()))
+                           for k in (rows // 2, rows))  # fmt: skip
+            grows = (whole - half) * 1e6 / (rows - rows // 2)
+            print(f"  Monitor per-step record, {label:<20} {rows // 2} -> {rows} rows: "
+                  f"{half:6.2f} -> {whole:6.2f} MB, {grows:.0f} bytes a row")  # fmt: skip
     return 0
 
 

@@ -71,6 +71,7 @@ from groundstation.launch.recording import Recording, recorder_argv
 from groundstation.launch.supervisor import Child, Supervisor
 from groundstation.operator.mission_server import MissionServer, blocking_put
 from groundstation.record.monitor import Monitor
+from groundstation.record.run_record import FileRecord
 from netsim.lab.netns import LabError, LabUnavailable, check_rights
 from netsim.scenario.loader import load_scenario
 from netsim.sim.evaluation import central_leader, fault_due, fault_victims
@@ -617,7 +618,12 @@ class _Supervision:
         self.hosts = hosts
         self.first_step_at: float | None = None  #: when step 0 came: partitions count from it
         self.monitor = Monitor(
-            config.spec, config.sim, row_deadline_s=2 * config.step_timeout_s + 1.0
+            config.spec,
+            config.sim,
+            row_deadline_s=2 * config.step_timeout_s + 1.0,
+            # on disk until the summary: the memory of swarm up stays flat however long the
+            # mission (groundstation.record.run_record)
+            record=FileRecord(config.log_dir / "monitor-rows.pickle"),
         )
         server.on_change = self.monitor.set_mission
         self.started = time.monotonic()
@@ -737,7 +743,7 @@ class _Supervision:
                 self.newly_lost.clear()
             for i in gone:  # the lab: the whole host goes (namespace deleted), after the ack:
                 self.hosts.remove(i)  # its subprocesses must not hold up the paced relay
-        if not monitor.result.metrics["step"]:
+        if not monitor.rows_computed:
             if time.monotonic() - self.started > config.start_timeout_s:
                 outcome.failure = f"no step within {config.start_timeout_s} s of the start"
                 return False
@@ -761,7 +767,7 @@ class _Supervision:
         agent is still up (``exited`` lists those that are not) are removed by the next ack;
         the relay dropped the others when their liveliness token went, and an ack naming one
         could reach it after the token of the robot restarted (:meth:`rejoin_if_back`)."""
-        step = max(self.monitor.result.metrics["step"], default=-1)
+        step = self.monitor.last_row_step
         for i, why in lost.items():
             self.result.lost[i] = why
             self.result.out.add(i)

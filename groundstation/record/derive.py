@@ -25,6 +25,7 @@ from agent.codec.mission import MissionError, MissionSpec, decode_mission, same_
 from agent.net import topics
 from agent.net.topics import decode_ack
 from groundstation.record.monitor import Monitor, Row
+from groundstation.record.run_record import MemoryRecord, NoRecord
 from netsim.scenario.loader import Fault
 from netsim.sim.simulator import SimConfig
 
@@ -116,6 +117,9 @@ class Derivation:
     joined: bool = False
     #: liveliness seen before the mission (agents may declare theirs first): key -> (alive, t)
     early_alive: dict[str, tuple[bool, float]] = field(default_factory=dict)
+    #: keep the run's per-step record for a summary (``swarm gs report``); the recorder,
+    #: which writes each row as it comes, does not (groundstation.record.run_record)
+    keep_rows: bool = True
 
     def on_sample(self, topic: str, payload: bytes, now_s: float) -> None:
         """A sample on MCAP topic ``topic`` (``/truth``, ``/agent/3/telemetry`` ...)."""
@@ -159,7 +163,8 @@ class Derivation:
         except MissionError:
             self.malformed["/mission"] = self.malformed.get("/mission", 0) + 1
             return
-        self.monitor = Monitor(spec, sim_config(spec, self.run), self.row_deadline_s)
+        record = MemoryRecord() if self.keep_rows else NoRecord()
+        self.monitor = Monitor(spec, sim_config(spec, self.run), self.row_deadline_s, record)
         self.monitor.last_row_s = -math.inf  # realtime: the first row on our clock, not its own
         for key, (alive, at_s) in self.early_alive.items():
             self.on_alive(key, alive, at_s)
@@ -183,7 +188,7 @@ class Derivation:
         if monitor is None:
             return []
         rows: list[Row] = []
-        if self.joined and monitor.lockstep and not monitor.result.metrics["step"]:
+        if self.joined and monitor.lockstep and not monitor.rows_computed:
             # rows from the first step the recording has whole (it began amid another): every
             # robot that reported the next step (in lockstep, all live robots finished this
             # one) has this one's telemetry and truth

@@ -6,9 +6,11 @@ progress, v and o each robot reports), so ``swarm up`` prints the same summary a
 ``swarm sim``, and a lockstep run gives the same numbers.
 
 Lockstep: row k is computed once every robot expected at step k has sent its telemetry for
-step k and the truth of its vehicle at stamp k has arrived (or ``row_deadline_s`` passed
-since the first of them: the missing are left out).  Realtime: a row every period T from the
-latest truth and telemetry of the robots that are alive.
+step k and the truth of its vehicle at stamp k has arrived; a robot whose report of k was lost
+but who reported a later step skips the row (lost in flight), and once a later step's first
+report came ``row_deadline_s`` ago, the row goes on without the robots still missing.
+Realtime: a row every period T from the latest truth and telemetry of the robots that are
+alive.  Where the rows are kept: ``groundstation.record.run_record``.
 """
 
 from __future__ import annotations
@@ -28,9 +30,10 @@ from agent.core.cell import Cell
 from agent.core.controller import Method
 from agent.core.units import from_ned_m
 from agent.net import topics
+from groundstation.record.run_record import MemoryRecord, RunRecord
 from groundstation.record.sketch import QuantileSketch
 from netsim.sim.evaluation import (
-    append_row,
+    MetricRow,
     at_final_cvt,
     inadmissible_move,
     measured_view,
@@ -47,25 +50,33 @@ Point = tuple[float, float]
 
 @dataclass(frozen=True, slots=True)
 class Row:
-    """One computed step: who was in it and where."""
+    """One computed step: who was in it and where, and how it was judged."""
 
     step: int
     live: tuple[int, ...]
     true_sigma: float
     at_cvt: bool
+    metrics: MetricRow  #: the row of the metrics table (netsim.sim.evaluation.METRIC_COLUMNS)
+    positions: np.ndarray  #: (n, 2): every robot's true position, NaN where not in ``live``
     cells: tuple[Cell, ...] = ()  #: the cells the robots in ``live`` computed, in that order
 
 
 class Monitor:
-    """Feed it truth, telemetry and liveliness; it appends rows to ``result``."""
+    """Feed it truth, telemetry and liveliness; it computes rows, kept by its ``record``."""
 
     def __init__(
         self,
         spec: MissionSpec,
         sim_config: SimConfig,
         row_deadline_s: float = 10.0,
+        record: RunRecord | None = None,
     ) -> None:
         self.spec = spec
+        #: where the rows go (groundstation.record.run_record); the result has them after
+        #: :meth:`finish`, and as they come only with the default MemoryRecord
+        self.record: RunRecord = MemoryRecord() if record is None else record
+        self.rows_computed = 0
+        self.last_row_step = -1  #: the step of the latest row (-1: none yet)
         self.config = sim_config
         self.row_deadline_s = row_deadline_s
         self.result = SimResult(sim_config)
@@ -220,7 +231,7 @@ class Monitor:
                 for i in sorted(self.alive & self.expected())
                 if i in self.telemetry_latest and i in self.truth_latest
             ]
-            if members and not self.result.metrics["step"]:  # the first row: everyone in
+            if members and not self.rows_computed:  # the first row: everyone in
                 first = min(t.received_s for t in self.telemetry_latest.values())
                 if self.expected() - set(members) and now_s - first < self.row_deadline_s:
                     members = []
@@ -261,24 +272,24 @@ class Monitor:
         )
         if at_cvt and self.cvt_reached_at is None:
             self.cvt_reached_at = k
-        append_row(
-            self.result.metrics,
-            metric_row(k, true_sigma, sig, stats, view, region, self.prev_region, p.r,
-                       self.schedule),
-        )  # fmt: skip
+        metrics = metric_row(k, true_sigma, sig, stats, view, region, self.prev_region, p.r,
+                             self.schedule)  # fmt: skip
         full = np.full((self.n, 2), np.nan)
         full[live] = live_pos
+        self.record.keep(self.result, metrics, full)
         self.prev_region = region
         self.latest_row_s = time.monotonic()
-        if not self.result.positions:  # one position row per row computed
+        if not self.rows_computed:
             self.first_row_s = self.latest_row_s
-        self.result.positions.append(full)
+        self.rows_computed += 1
+        self.last_row_step = k
         # the row that reaches the CVT ends the mission before it is judged, as in the simulator
         failure = "" if k == self.cvt_reached_at else step_failure(k, stats)
         if failure and not self.result.failure:
             self.result.failure = failure
         self.last_row_s = time.monotonic() if self.lockstep else self.last_row_s
-        return Row(k, tuple(live), true_sigma, at_cvt, tuple(t.cell for t in reports))
+        return Row(k, tuple(live), true_sigma, at_cvt, metrics, full,
+                   tuple(t.cell for t in reports))  # fmt: skip
 
     def done(self) -> bool:
         """The mission has ended: CVT over the final region, or the step budget spent."""
@@ -290,6 +301,7 @@ class Monitor:
         """The result, as ``netsim.sim.simulator.run`` would have returned it; ``failure``: why
         the run stopped early, if it did (a step's own failure comes first)."""
         r = self.result
+        self.record.fill(r)
         r.removed = sorted(removed)
         r.removed_at = removed_at
         end = outcome(
@@ -319,7 +331,7 @@ class Monitor:
 
     def report(self) -> dict[str, Any]:
         """Counters beyond the summary: what was dropped, who was left out, agent counters."""
-        lat, dur, rows = self.latencies_ms, self.step_durations_s, len(self.result.positions)
+        lat, dur, rows = self.latencies_ms, self.step_durations_s, self.rows_computed
         span_s = self.latest_row_s - self.first_row_s
         return {
             "rows": rows,

@@ -200,7 +200,7 @@ class Recorder:
         self.derived = derived
         #: the run's settings (step budget, CVT tolerance) for the metrics; ValueError if bad
         self.run = RunInfo.from_metadata(run_meta or {})
-        self.derivation = Derivation(run=self.run)
+        self.derivation = Derivation(run=self.run, keep_rows=False)
         self.derived_error = ""
         self.latest_ns = 0  #: receive time of the newest sample so far
         self.live: LiveView | None = None  #: ``--live``: the derived channels, served
@@ -307,7 +307,7 @@ class Recorder:
     def _derived_failed(self, exc: Exception) -> None:
         self.derived_error = f"{type(exc).__name__}: {exc}"
         self.derived = False
-        self.derivation = Derivation(run=self.run)
+        self.derivation = Derivation(run=self.run, keep_rows=False)
 
     def poll_derived(self, now_s: float | None = None) -> None:
         """Rows the data so far completes, stamped with the receive time of the latest sample
@@ -320,14 +320,11 @@ class Recorder:
         now_ns = self.latest_ns
         try:
             rows = self.derivation.poll(self.latest_ns / 1e9 if now_s is None else now_s)
-            monitor = self.monitor
-            metrics = monitor.result.metrics
             for row in rows:
-                k = metrics["step"].index(row.step)
-                obj = {c: _jsonable(metrics[c][k]) for c in METRIC_COLUMNS if c in metrics}
+                obj = {c: _jsonable(row.metrics[c]) for c in METRIC_COLUMNS if c in row.metrics}
                 obj["live"] = list(row.live)
                 self._derived("/derived/metrics", dumps(obj), now_ns)
-                self._scene(row, monitor.result.positions[k][list(row.live)], now_ns)
+                self._scene(row, row.positions[list(row.live)], now_ns)
         except Exception as exc:
             self._derived_failed(exc)
 

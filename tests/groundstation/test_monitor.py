@@ -4,6 +4,9 @@ by cells (Sec. I: "the coverage of the region is high")."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 from harness import fake_telemetry, small_mission
 
 from agent.codec.mission import MissionSpec, TimeMode
@@ -13,7 +16,8 @@ from agent.core.params import Params
 from agent.core.region import Trajectory
 from agent.core.units import to_ned_m
 from agent.net import topics
-from groundstation.record.monitor import Monitor
+from groundstation.record.monitor import Monitor, Row
+from groundstation.record.run_record import FileRecord, NoRecord
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.simulator import SimConfig
@@ -85,3 +89,40 @@ def test_rows_go_on_without_a_robot_the_swarm_stepped_on_without() -> None:
     assert monitor.poll(12.5) == []  # step 2 came 10.5 s ago: within the deadline
     assert [row.live for row in monitor.poll(13.5)] == [(0, 1)]  # row 1; row 2 waits for 3
     assert monitor.left_out == {2: 1} and monitor.skipped_rows == []
+
+
+def _three_steps(monitor: Monitor) -> list[Row]:
+    rows = []
+    for k in range(3):
+        _report(monitor, k, [0, 1, 2], float(k))
+        rows += monitor.poll(float(k))
+    return rows
+
+
+def test_a_record_on_file_gives_the_result_the_same_rows_at_the_finish(tmp_path: Path) -> None:
+    """swarm up's FileRecord: nothing of the rows in memory while the run lasts, and at the
+    finish the very numbers a MemoryRecord holds (ints ints, floats the same floats)."""
+    path = tmp_path / "rows.pickle"
+    on_file = Monitor(small_mission("m", 3), SimConfig(*_corridor(3)), record=FileRecord(path))
+    in_memory = Monitor(small_mission("m", 3), SimConfig(*_corridor(3)))
+    rows = _three_steps(on_file)
+    assert [row.step for row in rows] == [row.step for row in _three_steps(in_memory)]
+    assert on_file.result.metrics["step"] == [] and on_file.result.positions == []
+    assert on_file.rows_computed == 3 and on_file.last_row_step == 2 and path.exists()
+    got, want = on_file.finish([], None), in_memory.finish([], None)
+    assert got.metrics == want.metrics and got.metrics["step"] == [0, 1, 2]
+    assert [type(k) for k in got.metrics["step"]] == [int, int, int]
+    assert np.array_equal(np.array(got.positions), np.array(want.positions), equal_nan=True)
+    assert got.summary() == want.summary() and not path.exists()
+    assert [row.metrics for row in rows] == [
+        {c: want.metrics[c][k] for c in want.metrics} for k in range(3)
+    ]  # each row carries its own, what the recorder writes
+
+
+def test_no_record_keeps_no_row() -> None:
+    """The recorder's NoRecord: rows computed and handed out, none kept."""
+    monitor = Monitor(small_mission("m", 3), SimConfig(*_corridor(3)), record=NoRecord())
+    rows = _three_steps(monitor)
+    assert [row.step for row in rows] == [0, 1, 2] and monitor.rows_computed == 3
+    assert monitor.result.metrics["step"] == [] and monitor.result.positions == []
+    assert rows[1].positions.shape == (3, 2) and not np.isnan(rows[1].positions).any()
