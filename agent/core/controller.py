@@ -265,11 +265,14 @@ def step(
         o_local = with_staleness(o_local, u, p)
     v_lim = limit_velocity(traj.leg_length(state.progress), p.eta, p.r, hold)  # eq. (4)
 
+    # an announcement after step 0 is no exchange (messages.exchanges); age-aware, hearing.hear
+    # kept only announcements young enough to be one.  The degree the robot announces is the
+    # number of its exchanges, the one its own Metropolis weights use: counting another
+    # (a rejoining robot's announcement) makes the weights asymmetric for that step
+    exchanged = [m for m in heard if exchanges(m, k)] if ages is None else list(heard)
     if mission.method is Method.PROPOSED:
-        if ages is None:  # an announcement after step 0 is no exchange (messages.exchanges)
-            told = neighbours([m for m in heard if exchanges(m, k)])
-        else:  # hearing.hear kept only announcements young enough to be one
-            told = neighbours(heard)
+        told = neighbours(exchanged)
+        if ages is not None:
             told = replace(  # a neighbour's pose as of now (agent.core.hearing)
                 told,
                 progress=np.array(
@@ -313,7 +316,7 @@ def step(
         sender=state.robot,
         step=k,
         position=deploy.target,
-        degree=len(heard),
+        degree=len(exchanged),
         progress=next_progress,
         overspeed=o_state,
         velocity=v_state,

@@ -106,6 +106,9 @@ def test_an_announcement_after_step_0_is_no_exchange(max_age: int) -> None:
     for s in (other.state, alone.state):
         assert (told.state.progress, told.state.velocity, told.state.overspeed) == (
             s.progress, s.velocity, s.overspeed)  # fmt: skip
+    # the degree it announces counts its exchanges only, as its own Metropolis weights do
+    # (counting the announcement too, its neighbour's weight for it would differ from its own)
+    assert told.message.degree == alone.message.degree == 1
     if max_age == 0:  # its position is in the cell (age-aware: too old, 500 > 3, forgotten)
         assert told.report.deploy.cell == other.report.deploy.cell != alone.report.deploy.cell
     # at step 0 every robot's state is step 0's: the announcements are the exchange (Alg. 2),
