@@ -86,6 +86,13 @@ EXIT_LOST = 3
 STATUS_PERIOD_S = 1.0
 #: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
 VEHICLE_SERVICE_S = 0.1
+#: events queued and not yet handled, at most (a loop that falls this far behind loses the
+#: newest input, counted as ``events_dropped``, not its memory: about 10 KB of resident memory
+#: a sample, kept after a backlog drains, bench/bench_burst_memory.py).  Batches and ticks
+#: come again (the relay repeats them while a step waits; realtime, the next supersedes);
+#: missions, commands and waypoint revisions, each a change no later sample repeats, are kept
+EVENT_LIMIT = 5_000
+KEPT_EVENTS = frozenset({"mission", "cmd", "teleop"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,7 +213,7 @@ class AgentRuntime:
         )
         self.status_pub = publishers.declare(topics.status(config.swarm, config.robot))
         self.counters = Counters()
-        self.queue = WakeQueue()
+        self.queue = WakeQueue(EVENT_LIMIT, kept=KEPT_EVENTS)
         self.inbox_source = INBOX_SOURCES[config.inbox]()
         self.spec: MissionSpec | None = None
         self.mission_bytes: bytes | None = None
@@ -587,8 +594,7 @@ class AgentRuntime:
                 self.link.poll()
                 self.link.heartbeat_if_due(now)
                 self.link.service(now)
-                for event in self.queue.drain():
-                    self.on_event(event, now)
+                self.handle_queued(now)
                 if self.stop_reason is not None:
                     break
                 self.watch_links(now)
@@ -628,6 +634,13 @@ class AgentRuntime:
             return 0
         finally:
             self.close()
+
+    def handle_queued(self, now_s: float) -> None:
+        """Every queued event, oldest first; what the full queue turned away into the
+        counters."""
+        for event in self.queue.drain():
+            self.on_event(event, now_s)
+        self.counters.events_dropped = self.queue.dropped
 
     def repeat_if_stalled(self, now_s: float) -> None:
         """Lockstep: no tick for ``step_timeout_s`` since its last broadcast (of a step >= 0):

@@ -557,7 +557,7 @@ class Relay:
 def run(config: RelayConfig, log: Log) -> int:
     """Run the relay until a stop command or an interrupt."""
     relay = Relay(config, log)
-    q = WakeQueue()
+    q = event_queue()
     session = open_session(config.zenoh, log)
     s = config.swarm
     keep: list[Declared] = [
@@ -599,7 +599,7 @@ def run(config: RelayConfig, log: Log) -> int:
                 session.get(topics.mission(s), reply_callback(q, "mission"), timeout=5.0)
                 next_query = now + 2.0
             if now >= next_stats:
-                stats_pub.put(topics.RELAY_STATS.encode(relay.stats()))
+                stats_pub.put(topics.RELAY_STATS.encode(_stats(relay, q)))
                 next_stats = now + config.stats_period_s
             q.wait(min(relay.wait_s(now), max(0.0, next_stats - now)))
         log("stopped: stop command")
@@ -608,16 +608,34 @@ def run(config: RelayConfig, log: Log) -> int:
         log("interrupted")
         return 130
     finally:
-        stats = relay.stats()
+        stats = _stats(relay, q)
         stats_pub.put(topics.RELAY_STATS.encode(stats))
         log(
             f"totals: delivered {stats['delivered']}, lost {stats['dropped_loss']}, "
-            f"cut {stats['dropped_partition']}, malformed {json.dumps(stats['malformed'])}"
+            f"cut {stats['dropped_partition']}, malformed {json.dumps(stats['malformed'])}, "
+            f"events dropped {stats['events_dropped']}"
         )
         for entity in keep:
             entity.undeclare()
         session.close()
         q.close()
+
+
+#: events queued and not yet handled, at most: a relay that falls this far behind (100 steps
+#: of tx at N = 50) loses the newest tx, counted as ``events_dropped`` in its stats, not its
+#: memory; the agents repeat a tx whose step does not come (agent.runtime.loop).  The truth,
+#: missions, commands, acks and liveliness changes are kept: nothing sends them again
+EVENT_LIMIT = 5_000
+KEPT_EVENTS = frozenset({"truth", "mission", "cmd", "ack", "alive"})
+
+
+def event_queue() -> WakeQueue:
+    """The relay's queue of Zenoh events: bounded, only tx droppable."""
+    return WakeQueue(EVENT_LIMIT, kept=KEPT_EVENTS)
+
+
+def _stats(relay: Relay, q: WakeQueue) -> dict[str, Any]:
+    return {**relay.stats(), "events_dropped": q.dropped}
 
 
 def _dispatch(relay: Relay, event: Event, now_s: float) -> None:

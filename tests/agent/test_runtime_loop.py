@@ -39,7 +39,7 @@ from agent.net.counters import Counters
 from agent.net.events import Event
 from agent.net.inbox import InboxMode
 from agent.net.topics import AgentAck, Command, decode_agent_ack, encode_command
-from agent.runtime.loop import AgentConfig, AgentRuntime
+from agent.runtime.loop import EVENT_LIMIT, AgentConfig, AgentRuntime
 from agent.runtime.pacing import LockstepPacer, RealtimePacer
 
 S = "s1"
@@ -319,6 +319,20 @@ def test_pause_is_the_cores_hold_input_and_is_acknowledged() -> None:
     assert (held.state.progress, flying.state.progress) == (0.0, 1 / 12)  # the region stays
     assert decode_message(robot.tx()[-1][0]) == held.message and robot.rt.state == held.state
     assert robot.telemetry()[-1]["progress_next"] == 0.0
+
+
+def test_a_full_event_queue_turns_away_ticks_counted_but_never_a_command() -> None:
+    """The loop fell EVENT_LIMIT events behind: the next ticks are dropped and counted (they
+    come again), the operator's stop is kept."""
+    robot = Robot()
+    for _ in range(EVENT_LIMIT + 2):  # as Zenoh's callbacks queue them
+        robot.rt.queue.put(Event("clock", topics.clock(S), b"not a tick"))
+    stop = Command("stop", "operator", None, None)
+    robot.rt.queue.put(Event("cmd", topics.cmd(S, "stop"), encode_command(stop)))
+    robot.rt.handle_queued(robot.now())
+    c = robot.rt.counters
+    assert (c.events_dropped, c.clock_malformed, robot.rt.stop_reason) == (2, EVENT_LIMIT,
+                                                                           "operator")  # fmt: skip
 
 
 def test_abort_holds_the_vehicle_where_it_is() -> None:

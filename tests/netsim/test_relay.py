@@ -14,8 +14,9 @@ from agent.codec.truth import encode_truth
 from agent.codec.wire import decode_batch, decode_tick, encode_message
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.net import topics
+from agent.net.events import Event
 from agent.net.topics import Ack, Command, decode_done, encode_ack, encode_command
-from netsim.radio.relay import Partition, Relay, RelayConfig
+from netsim.radio.relay import EVENT_LIMIT, Partition, Relay, RelayConfig, event_queue
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.impairment import Impairment
@@ -297,3 +298,19 @@ def test_a_repeated_tx_is_forwarded_once() -> None:
     for i in (0, 1, 1, 2, 3):  # robot 1's tx of step 0 twice
         _tx(relay, spec, i, 0)
     assert _batches(relay.poll(1.1))[0] == [1]
+
+
+def test_the_relays_full_queue_drops_only_tx() -> None:
+    """EVENT_LIMIT events behind, the relay loses the newest tx (the agents repeat theirs),
+    never a truth, an ack, a command, a mission or a liveliness change."""
+    q = event_queue()
+    try:
+        for k in range(EVENT_LIMIT + 3):
+            q.put(Event("tx", topics.tx("s", k % 5), b""))
+        for kind in ("truth", "ack", "cmd", "mission", "alive"):
+            q.put(Event(kind, kind, b""))
+        kinds = [e.kind for e in q.drain()]
+        assert q.dropped == 3 and kinds.count("tx") == EVENT_LIMIT
+        assert kinds[EVENT_LIMIT:] == ["truth", "ack", "cmd", "mission", "alive"]
+    finally:
+        q.close()
