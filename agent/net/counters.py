@@ -36,7 +36,7 @@ class Counters:
     step_clamped: int = 0  #: targets the max step distance moved
     holds: int = 0  #: times the robot started holding (a silent vehicle or Zenoh link)
     tx_repeated: int = 0  #: lockstep: broadcasts sent again, no tick having come (a relay restart)
-    events_dropped: int = 0  #: inputs the full event queue turned away (runtime.loop.EVENT_LIMIT)
+    events_dropped: int = 0  #: inputs the full event queue turned away (events.EVENT_LIMIT)
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -21,6 +21,13 @@ from typing import Any, Protocol
 
 import zenoh
 
+#: events a long-running process's loop lets queue before it drops the newest (counted, see
+#: :class:`WakeQueue`): a loop that falls this far behind loses input, not its memory (a
+#: backlog stays resident after it is drained, about 10 KB a sample,
+#: ``bench/bench_burst_memory.py``; docs/failures.md "Memory").  Each loop keeps the kinds that
+#: nothing sends again.
+EVENT_LIMIT = 5_000
+
 
 class Declared(Protocol):
     """A declared Zenoh entity (subscriber, liveliness token or subscriber, queryable) that a

@@ -68,7 +68,14 @@ from agent.core.stuck import StuckWatch
 from agent.core.units import from_ned_m, to_ned_m
 from agent.net import topics
 from agent.net.counters import Counters
-from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
+from agent.net.events import (
+    EVENT_LIMIT,
+    Declared,
+    Event,
+    WakeQueue,
+    reply_callback,
+    sample_callback,
+)
 from agent.net.inbox import INBOX_SOURCES, InboxMode, screened
 from agent.net.topics import AgentAck, decode_command, encode_agent_ack
 from agent.net.zenoh_config import ZenohOptions
@@ -86,12 +93,9 @@ EXIT_LOST = 3
 STATUS_PERIOD_S = 1.0
 #: realtime: the loop wakes at least this often, for the vehicle link's setpoint stream
 VEHICLE_SERVICE_S = 0.1
-#: events queued and not yet handled, at most (a loop that falls this far behind loses the
-#: newest input, counted as ``events_dropped``, not its memory: about 10 KB of resident memory
-#: a sample, kept after a backlog drains, bench/bench_burst_memory.py).  Batches and ticks
-#: come again (the relay repeats them while a step waits; realtime, the next supersedes);
-#: missions, commands and waypoint revisions, each a change no later sample repeats, are kept
-EVENT_LIMIT = 5_000
+#: what a full event queue (agent.net.events.EVENT_LIMIT) never drops: missions, commands
+#: and waypoint revisions, each a change no later sample repeats.  Batches and ticks come
+#: again (the relay repeats them while a step waits; realtime, the next supersedes)
 KEPT_EVENTS = frozenset({"mission", "cmd", "teleop"})
 
 

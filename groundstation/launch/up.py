@@ -53,7 +53,7 @@ from agent.core import limits
 from agent.core.controller import Method, Mission
 from agent.core.units import to_ned_m, vehicle_roundtrip
 from agent.net import topics
-from agent.net.events import WakeQueue, sample_callback
+from agent.net.events import EVENT_LIMIT, WakeQueue, sample_callback
 from agent.net.topics import Ack, Command, encode_ack, encode_command
 from agent.net.zenoh_config import TlsFiles, ZenohOptions, ZenohSetupError, check, open_session
 from groundstation.analysis.summary import format_summary
@@ -425,6 +425,8 @@ def run(config: UpConfig, log: Any) -> Outcome:
     hosts: Hosts = Loopback(config.endpoint)
     session = None
     keep: list[Any] = []
+    # full (agent.net.events.EVENT_LIMIT): samples dropped, counted as the report's
+    # events_dropped; liveliness changes kept
     q = WakeQueue(EVENT_LIMIT, kept=frozenset({"alive"}))
     inside = contextlib.ExitStack()
     try:
@@ -905,10 +907,6 @@ class _Supervision:
         return outcome
 
 
-#: events queued for the supervision loop; more are dropped and counted (``events_dropped``
-#: in the report), liveliness changes excepted: a backlog stays in resident memory after it
-#: is drained (about 10 KB a sample, ``bench/bench_burst_memory.py``; docs/failures.md "Soak")
-EVENT_LIMIT = 5_000
 #: infrastructure started again when it exits: the others reconnect to the router (Zenoh
 #: sessions retry it), the relay resumes at the step the agents' repeated broadcasts name, the
 #: vehicle emulator resumes its checkpoint on the same ports (docs/failures.md)

@@ -54,7 +54,14 @@ from agent.codec.wire import WireError, decode_message, encode_batch
 from agent.core.plausibility import Screen
 from agent.core.units import from_ned_m
 from agent.net import topics
-from agent.net.events import Declared, Event, WakeQueue, reply_callback, sample_callback
+from agent.net.events import (
+    EVENT_LIMIT,
+    Declared,
+    Event,
+    WakeQueue,
+    reply_callback,
+    sample_callback,
+)
 from agent.net.topics import decode_ack, decode_command, encode_done
 from agent.net.zenoh_config import (
     ZenohOptions,
@@ -621,11 +628,9 @@ def run(config: RelayConfig, log: Log) -> int:
         q.close()
 
 
-#: events queued and not yet handled, at most: a relay that falls this far behind (100 steps
-#: of tx at N = 50) loses the newest tx, counted as ``events_dropped`` in its stats, not its
-#: memory; the agents repeat a tx whose step does not come (agent.runtime.loop).  The truth,
-#: missions, commands, acks and liveliness changes are kept: nothing sends them again
-EVENT_LIMIT = 5_000
+#: what a full event queue (agent.net.events.EVENT_LIMIT: 100 steps of tx at N = 50) never
+#: drops: the truth, missions, commands, acks and liveliness changes, which nothing sends
+#: again.  A tx is (the agents repeat one whose step does not come, agent.runtime.loop)
 KEPT_EVENTS = frozenset({"truth", "mission", "cmd", "ack", "alive"})
 
 

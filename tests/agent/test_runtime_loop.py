@@ -36,10 +36,10 @@ from agent.core.safety import Hold
 from agent.core.units import to_ned_m
 from agent.net import topics
 from agent.net.counters import Counters
-from agent.net.events import Event
+from agent.net.events import EVENT_LIMIT, Event
 from agent.net.inbox import InboxMode
 from agent.net.topics import AgentAck, Command, decode_agent_ack, encode_command
-from agent.runtime.loop import EVENT_LIMIT, AgentConfig, AgentRuntime
+from agent.runtime.loop import AgentConfig, AgentRuntime
 from agent.runtime.pacing import LockstepPacer, RealtimePacer
 
 S = "s1"

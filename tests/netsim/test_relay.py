@@ -14,9 +14,9 @@ from agent.codec.truth import encode_truth
 from agent.codec.wire import decode_batch, decode_tick, encode_message
 from agent.core.controller import Method, Mission, initial_message, initial_state
 from agent.net import topics
-from agent.net.events import Event
+from agent.net.events import EVENT_LIMIT, Event
 from agent.net.topics import Ack, Command, decode_done, encode_ack, encode_command
-from netsim.radio.relay import EVENT_LIMIT, Partition, Relay, RelayConfig, event_queue
+from netsim.radio.relay import Partition, Relay, RelayConfig, event_queue
 from netsim.scenario.loader import load_scenario
 from netsim.scenario.shipped import SCENARIO_DIR
 from netsim.sim.impairment import Impairment
