@@ -269,7 +269,7 @@ def step(
     # kept only announcements young enough to be one.  The degree the robot announces is the
     # number of its exchanges, the one its own Metropolis weights use: counting another
     # (a rejoining robot's announcement) makes the weights asymmetric for that step
-    exchanged = [m for m in heard if exchanges(m, k)] if ages is None else list(heard)
+    exchanged = [m for m in heard if exchanges(m, k)] if ages is None else heard
     if mission.method is Method.PROPOSED:
         told = neighbours(exchanged)
         if ages is not None:

@@ -200,7 +200,7 @@ class Recorder:
         self.derived = derived
         #: the run's settings (step budget, CVT tolerance) for the metrics; ValueError if bad
         self.run = RunInfo.from_metadata(run_meta or {})
-        self.derivation = Derivation(run=self.run, keep_rows=False)
+        self.derivation = self._derivation()
         self.derived_error = ""
         self.latest_ns = 0  #: receive time of the newest sample so far
         self.live: LiveView | None = None  #: ``--live``: the derived channels, served
@@ -307,7 +307,11 @@ class Recorder:
     def _derived_failed(self, exc: Exception) -> None:
         self.derived_error = f"{type(exc).__name__}: {exc}"
         self.derived = False
-        self.derivation = Derivation(run=self.run, keep_rows=False)
+        self.derivation = self._derivation()
+
+    def _derivation(self) -> Derivation:
+        """Rows from the samples; each written as it comes, none kept (run_record.NoRecord)."""
+        return Derivation(run=self.run, keep_rows=False)
 
     def poll_derived(self, now_s: float | None = None) -> None:
         """Rows the data so far completes, stamped with the receive time of the latest sample

@@ -61,19 +61,20 @@ class FileRecord:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._file = path.open("w+b")
-        self.rows = 0
 
     def keep(self, result: SimResult, row: MetricRow, positions: np.ndarray) -> None:
         pickle.dump((row, positions), self._file, protocol=pickle.HIGHEST_PROTOCOL)
-        self.rows += 1
 
     def fill(self, result: SimResult) -> None:
         """Every row kept so far into ``result``, in order (once: the file is gone after)."""
         if self._file.closed:
             return
         self._file.seek(0)
-        for _ in range(self.rows):
-            row, positions = pickle.load(self._file)  # our own file, written just before
+        while True:
+            try:
+                row, positions = pickle.load(self._file)  # our own file, written just before
+            except EOFError:  # every row kept
+                break
             append_row(result.metrics, row)
             result.positions.append(positions)
         self._file.close()
