@@ -4,7 +4,9 @@ if its shutdown outlasts the supervisor's death by the grace."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -74,16 +76,26 @@ time.sleep(3600)
 def test_an_orphan_whose_shutdown_hangs_ends_itself_after_the_grace(tmp_path: Path) -> None:
     """The supervisor is SIGKILLed and its child's SIGTERM shutdown hangs (here: ignored):
     the child's own watch thread ends it ORPHAN_GRACE_S later, saying so."""
-    log = tmp_path / "child.err"
-    supervisor = subprocess.Popen(
-        [sys.executable, "-c", SUPERVISOR, HUNG, str(log)],
-        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    assert supervisor.stdout is not None
-    child = int(supervisor.stdout.readline())
-    assert supervisor.stdout.readline() == "ready\n"
-    supervisor.kill()
-    supervisor.wait(timeout=30)
-    wait_for(lambda: not alive(child), ORPHAN_GRACE_S + 30, "the orphan to end itself")
+    log, out = tmp_path / "child.err", tmp_path / "out"
+    with out.open("w") as stdout:  # a file, not a pipe: read with a deadline, never blocked
+        supervisor = subprocess.Popen(
+            [sys.executable, "-c", SUPERVISOR, HUNG, str(log)],
+            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}, stdout=stdout,
+        )  # fmt: skip
+    try:
+        wait_for(lambda: len(out.read_text().splitlines()) == 2, 60,
+                 "the child's pid and its ready line")  # fmt: skip
+        pid, ready = out.read_text().splitlines()
+        child = int(pid)
+        assert ready == "ready"
+        supervisor.kill()
+        supervisor.wait(timeout=30)
+        wait_for(lambda: not alive(child), ORPHAN_GRACE_S + 30, "the orphan to end itself")
+    finally:
+        supervisor.kill()
+        supervisor.wait(timeout=30)
+        for line in out.read_text().splitlines()[:1]:
+            if line.isdigit() and alive(int(line)):  # a child left by a failure above
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(int(line), signal.SIGKILL)
     assert f"supervisor (pid {supervisor.pid}) died: ending now" in log.read_text()
