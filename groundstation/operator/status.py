@@ -51,6 +51,10 @@ class RobotRow(TypedDict):
     lost: int
 
 
+#: ``--once``: how long at most to wait for the status of every live agent (1 Hz each)
+ONCE_WAIT_S = 10.0
+
+
 class Watch:
     """What ``status`` has heard so far."""
 
@@ -83,6 +87,10 @@ class Watch:
                     self.links = links
         except ControlError:
             self.malformed += 1
+
+    def everyone_spoke(self) -> bool:
+        """Whether a status came from every agent alive (what ``--once`` waits for)."""
+        return self.link.alive <= set(self.status)
 
     def table(self, server: dict[str, Any]) -> dict[str, Any]:
         """One refresh, as a JSON-ready object."""
@@ -214,10 +222,18 @@ def run_status(args: argparse.Namespace) -> int:
         watch = Watch(link)
         tty = sys.stdout.isatty() and not args.json
         while True:
-            # one status period (1 s) at least, so every live agent has spoken
-            until = time.monotonic() + max(args.interval, 1.1 if args.once else 0.0)
-            while time.monotonic() < until:
-                link.queue.wait(max(0.0, until - time.monotonic()))
+            # one status period (1 s) at least; --once also until every live agent has spoken
+            # (on a loaded machine a status can come later: the robot would seem not to have
+            # acknowledged), for at most ONCE_WAIT_S
+            start = time.monotonic()
+            until = start + max(args.interval, 1.1 if args.once else 0.0)
+            while True:
+                now = time.monotonic()
+                if now >= until:
+                    if not args.once or watch.everyone_spoke() or now >= start + ONCE_WAIT_S:
+                        break
+                    until = min(now + 0.1, start + ONCE_WAIT_S)  # look again soon
+                link.queue.wait(max(0.0, until - now))
                 watch.take()
             answer = link.request({"op": "get"})
             try:
