@@ -188,7 +188,12 @@ def test_a_stall_of_the_emulator_itself_is_not_a_lost_stream() -> None:
         link.send_target(1.0, 0.0, -1.0, 0)
         drive(link, lambda: emu.positions()[0][0] > 0.0)
         jump[0] = 2.0  # 2 s gone at once, twice the setpoint timeout
-        wait_for(lambda: json.loads(emu.stats_json())["stalled_s"] >= 2.0, 3.0, "the stall")
+        # the stall counted is how much later than its deadline the loop woke: 2 s when the
+        # jump comes while it sleeps, 2 s less what was left to the deadline (at most a tick)
+        # when it comes before (this thread and the emulator's share the GIL: under load it
+        # does), and milliseconds truncated
+        least = 2.0 - 1.0 / cfg.rate_hz - 0.001
+        wait_for(lambda: json.loads(emu.stats_json())["stalled_s"] >= least, 3.0, "the stall")
         for _ in range(5):  # the stream again, for a while
             link.send_target(1.0, 0.0, -1.0, 0)
             deadline = time.monotonic() + 0.1
