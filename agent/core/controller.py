@@ -36,9 +36,10 @@ from agent.core.hearing import (
     extrapolated_progress,
     hear,
     neighbourhood,
+    pose_spread,
     previous,
     staleness,
-    with_staleness,
+    with_alarms,
 )
 from agent.core.messages import RobotMessage, exchanges, latest_by_sender
 from agent.core.params import Params
@@ -259,10 +260,15 @@ def step(
         p.flood_max_age,
     )
     o_local = overspeed(flood.n_min(), flood.e_max(), p)  # Alg. 2 l.4, Def. 4
-    u = 0.0
-    if travel is not None:  # eq. (1)'s staleness term (docs/radio.md)
+    u = psi = 0.0
+    presumed: list[float] = []  # the neighbours' poses as of now (agent.core.hearing)
+    if ages is not None:  # eq. (1)'s staleness and spread terms (docs/radio.md)
+        assert travel is not None
         u = staleness(position, near, travel, p.r)
-        o_local = with_staleness(o_local, u, p)
+        if mission.method is Method.PROPOSED:
+            presumed = [extrapolated_progress(traj, m, a) for m, a in zip(heard, ages, strict=True)]
+            psi = pose_spread(traj, state.progress, presumed)
+        o_local = with_alarms(o_local, u, psi, p)
     v_lim = limit_velocity(traj.leg_length(state.progress), p.eta, p.r, hold)  # eq. (4)
 
     # an announcement after step 0 is no exchange (messages.exchanges); age-aware, hearing.hear
@@ -275,10 +281,7 @@ def step(
         if ages is not None:
             told = replace(  # a neighbour's pose as of now (agent.core.hearing)
                 told,
-                progress=np.array(
-                    [extrapolated_progress(traj, m, a) for m, a in zip(heard, ages, strict=True)],
-                    dtype=float,
-                ),
+                progress=np.array(presumed, dtype=float),
             )
         # Alg. 2 l.3-6, the same function as the simulator's batch of every robot
         out = regulate(

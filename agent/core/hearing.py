@@ -44,6 +44,17 @@ within r, is the distance by which robot i's picture of its neighbourhood may be
 term is ``sat((u_i - u_warn) / (u_alarm - u_warn))`` with the thresholds ``Params.stale_*``
 (fractions of r).  Because s_j shrinks with the region's speed, the swarm slows until
 ``age * s`` is back at the warning value, and speeds up again when the ages fall.
+
+Spread alarm (eq. 1, a fourth term; proposed method).  ``psi_i``, the largest distance between a vertex
+of the robot's region estimate (at its progress sigma_i) and the same vertex of a neighbour's
+(heard this step, its progress advanced to now), is how far apart their region estimates
+are (a turn or a morph counts as much as a translation); the term is ``sat((psi_i - psi_warn) / (psi_alarm - psi_warn))`` with
+``Params.spread_*`` (fractions of r).  Lost exchanges leave the average consensus of the pose
+(Alg. 2) behind the robots' own integration of v (eq. 2), which each does at its own v: the
+estimates drift apart at a rate that grows with v, while the consensus pulls them together at
+a rate per exchange that does not.  Slowing the region lets the consensus win; without it,
+corridor n = 50 at 50% loss had estimates 0.6 to 1.3 legs apart and disconnected in 2 of 3
+seeds (docs/radio.md).
 """
 
 from __future__ import annotations
@@ -257,8 +268,29 @@ def stale_term(u: float, p: Params) -> float:
     return float(sat01((u - warn) / (alarm - warn)))
 
 
-def with_staleness(o: float, u: float, p: Params) -> float:
-    """eq. (1) with the staleness term: sat(crowding + lagging + stale).  ``o`` is the paper's
-    saturated sum; adding a non-negative term to it and saturating again is the same as
-    adding it inside (all terms are >= 0), and with a zero term it is ``o`` itself."""
-    return float(sat01(o + stale_term(u, p)))
+def pose_spread(trajectory: Trajectory, progress: float, presumed: Iterable[float]) -> float:
+    """psi_i: how far apart the robot's region estimate (at ``progress``) and its neighbours'
+    (at their ``presumed`` progress) are: the largest distance between a vertex of one and
+    the same vertex of the other (normalised length; 0 with none)."""
+    own = trajectory.vertices_at(progress)
+    farthest = 0.0
+    for x in presumed:
+        if x != progress:
+            d = trajectory.vertices_at(x) - own
+            farthest = max(farthest, float(np.sqrt((d * d).sum(axis=1)).max()))
+    return farthest
+
+
+def spread_term(psi: float, p: Params) -> float:
+    """eq. (1)'s fourth term: sat((psi - psi_warn) / (psi_alarm - psi_warn)), thresholds
+    times r."""
+    warn, alarm = p.spread_warning * p.r, p.spread_alarm * p.r
+    return float(sat01((psi - warn) / (alarm - warn)))
+
+
+def with_alarms(o: float, u: float, psi: float, p: Params) -> float:
+    """eq. (1) with the staleness and spread terms: sat(crowding + lagging + stale +
+    spread).  ``o`` is the paper's saturated sum; adding non-negative terms to it and
+    saturating again is the same as adding them inside (all terms are >= 0), and with zero
+    terms it is ``o`` itself."""
+    return float(sat01(o + stale_term(u, p) + spread_term(psi, p)))

@@ -44,6 +44,10 @@ class Params:
     #: age-aware cells: a neighbour's Voronoi half-plane is shrunk by this fraction of the
     #: distance it may have rearranged since its message (agent.core.hearing, ref. [19])
     stale_shrink: float = 0.25
+    #: spread alarm (eq. 1, fourth term; docs/radio.md): warning and alarming value / r of the
+    #: distance between the robot's region estimate and its farthest neighbour's
+    spread_warning: float = 0.1
+    spread_alarm: float = 0.5
 
     def __post_init__(self) -> None:
         if self.n < 1:
@@ -60,6 +64,8 @@ class Params:
             raise ValueError("e_warning must be below e_alarm")
         if not 0.0 <= self.stale_warning < self.stale_alarm:
             raise ValueError("stale_warning must be >= 0 and below stale_alarm")
+        if not 0.0 <= self.spread_warning < self.spread_alarm:
+            raise ValueError("spread_warning must be >= 0 and below spread_alarm")
         if not 0.0 <= self.stale_shrink <= 1.0:
             raise ValueError(f"stale_shrink must be in [0, 1], got {self.stale_shrink}")
         if self.max_age < 0:

@@ -5,6 +5,7 @@ everything is what the paper's step computes, bit for bit."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from hypothesis import given, settings
@@ -28,12 +29,14 @@ from agent.core.hearing import (
     followed,
     hear,
     neighbourhood,
+    pose_spread,
     predicted,
     previous,
     rearrangement,
+    spread_term,
     stale_term,
     staleness,
-    with_staleness,
+    with_alarms,
 )
 from agent.core.messages import RobotMessage, message_age
 from agent.core.params import Params
@@ -236,13 +239,39 @@ def test_stale_term_exact() -> None:
 
 
 @settings(max_examples=200, database=None, deadline=None)
-@given(st.floats(0.0, 1.0), st.floats(0.0, 2.0), st.floats(0.0, 2.0))
-def test_staleness_only_adds_alarm_and_saturates(o, u1, u2) -> None:
-    lo, hi = sorted((u1, u2))
-    assert with_staleness(o, 0.0, P) == o  # no staleness: the paper's o, bit for bit
-    assert o <= with_staleness(o, lo, P) <= with_staleness(o, hi, P) <= 1.0  # monotone
+@given(st.floats(0.0, 1.0), st.floats(0.0, 2.0), st.floats(0.0, 2.0), st.floats(0.0, 2.0))
+def test_the_alarms_only_add_and_saturate(o, x1, x2, psi) -> None:
+    lo, hi = sorted((x1, x2))
+    assert with_alarms(o, 0.0, 0.0, P) == o  # no staleness, no spread: the paper's o
+    assert o <= with_alarms(o, lo, psi, P) <= with_alarms(o, hi, psi, P) <= 1.0  # monotone
+    assert o <= with_alarms(o, psi, lo, P) <= with_alarms(o, psi, hi, P) <= 1.0
     if hi >= P.stale_alarm * P.r:
-        assert with_staleness(o, hi, P) == 1.0
+        assert with_alarms(o, hi, 0.0, P) == 1.0
+    if hi >= P.spread_alarm * P.r:
+        assert with_alarms(o, 0.0, hi, P) == 1.0
+
+
+def test_spread_term_exact() -> None:
+    # the defaults: warning 0.1 r, alarm 0.5 r
+    assert spread_term(0.0, P) == 0.0
+    assert spread_term(0.1, P) == 0.0
+    assert math.isclose(spread_term(0.3, P), 0.5)
+    assert spread_term(0.5, P) == 1.0
+
+
+def test_pose_spread_is_the_farthest_vertex_between_the_region_estimates() -> None:
+    square = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+    # a translation 2.0 long: 0.15 of the leg is 0.3 for every vertex
+    shift = Trajectory((Pose((0.0, 0.0), 0.0, square), Pose((2.0, 0.0), 0.0, square)))
+    assert math.isclose(pose_spread(shift, 0.25, [0.2, 0.4]), 0.3)
+    assert pose_spread(shift, 0.25, []) == 0.0
+    assert pose_spread(shift, 0.25, [0.25]) == 0.0
+    # a quarter turn in place: half of it turns each corner of the unit square about its
+    # centre (sqrt(0.5) away) by 45 degrees, a chord of 2 sqrt(0.5) sin(22.5 deg)
+    centred = square - 0.5
+    turn = Trajectory((Pose((0.0, 0.0), 0.0, centred), Pose((0.0, 0.0), math.pi / 2, centred)))
+    chord = 2.0 * math.sqrt(0.5) * math.sin(math.pi / 8)
+    assert math.isclose(pose_spread(turn, 0.0, [0.5]), chord)
 
 
 def test_staleness_is_the_mean_uncertainty_of_the_neighbours_within_r() -> None:
@@ -284,3 +313,20 @@ def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
             trace.append((pos, [o.state.progress for o in outs], [o.message for o in outs]))
         runs.append(trace)
     assert runs[0] == runs[1]
+
+
+def test_a_neighbour_whose_region_estimate_is_far_ahead_raises_the_alarm() -> None:
+    """eq. (1)'s fourth term in the step: on the leg 2.5 long, r 0.8 (warning 0.08, alarm
+    0.4), a neighbour 0.3 legs ahead (0.75 apart) saturates o; one 0.02 ahead (0.05) leaves
+    the paper's o."""
+    mission = _mission(3)
+    me = initial_state(0, mission)
+    overspeeds = []
+    for ahead in (0.02, 0.3):
+        other = replace(initial_state(1, mission), progress=ahead, progress_prev=ahead)
+        heard = [initial_message(other, (0.6, 0.5))]
+        out = step(me, (0.4, 0.5), heard, mission, None, False, ())
+        overspeeds.append(out.report.overspeed_local)
+    paper = step(me, (0.4, 0.5), heard, replace(mission, params=mission.params.with_(max_age=0)))
+    assert overspeeds == [paper.report.overspeed_local, 1.0]
+    assert paper.report.overspeed_local < 1.0
