@@ -267,7 +267,9 @@ def step(
         u = staleness(position, near, travel, p.r)
         if mission.method is Method.PROPOSED:
             presumed = [extrapolated_progress(traj, m, a) for m, a in zip(heard, ages, strict=True)]
-            psi = pose_spread(traj, state.progress, presumed)
+            # of the neighbours heard as early as the radio can (age 0; agent.core.hearing)
+            now = [x for x, a in zip(presumed, ages, strict=True) if not a]
+            psi = pose_spread(traj, state.progress, now)
         o_local = with_alarms(o_local, u, psi, p)
     v_lim = limit_velocity(traj.leg_length(state.progress), p.eta, p.r, hold)  # eq. (4)
 

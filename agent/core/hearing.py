@@ -45,16 +45,17 @@ term is ``sat((u_i - u_warn) / (u_alarm - u_warn))`` with the thresholds ``Param
 (fractions of r).  Because s_j shrinks with the region's speed, the swarm slows until
 ``age * s`` is back at the warning value, and speeds up again when the ages fall.
 
-Spread alarm (eq. 1, a fourth term; proposed method).  ``psi_i``, the largest distance between a vertex
-of the robot's region estimate (at its progress sigma_i) and the same vertex of a neighbour's
-(heard this step, its progress advanced to now), is how far apart their region estimates
-are (a turn or a morph counts as much as a translation); the term is ``sat((psi_i - psi_warn) / (psi_alarm - psi_warn))`` with
-``Params.spread_*`` (fractions of r).  Lost exchanges leave the average consensus of the pose
-(Alg. 2) behind the robots' own integration of v (eq. 2), which each does at its own v: the
-estimates drift apart at a rate that grows with v, while the consensus pulls them together at
-a rate per exchange that does not.  Slowing the region lets the consensus win; without it,
-corridor n = 50 at 50% loss had estimates 0.6 to 1.3 legs apart and disconnected in 2 of 3
-seeds (docs/radio.md).
+Spread alarm (eq. 1, a fourth term; proposed method).  ``psi_i``, the largest distance
+between a vertex of the robot's region estimate (at its progress sigma_i) and the same vertex
+of a neighbour's, over the neighbours heard as early as the radio can deliver (age 0: an
+older one's pose is a prediction, whose error the staleness term answers), is how far apart
+their region estimates are (a turn or a morph counts as much as a translation); the term is
+``sat((psi_i - psi_warn) / (psi_alarm - psi_warn))`` with ``Params.spread_*`` (fractions of
+r).  Lost exchanges leave the average consensus of the pose (Alg. 2) behind the robots' own
+integration of v (eq. 2), which each does at its own v: the estimates drift apart at a rate
+that grows with v, while the consensus pulls them together at a rate per exchange that does
+not.  Slowing the region lets the consensus win; without it, corridor n = 50 at 50% loss had
+estimates 0.6 to 1.3 legs apart and disconnected in 2 of 3 seeds (docs/radio.md).
 """
 
 from __future__ import annotations

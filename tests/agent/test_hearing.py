@@ -330,3 +330,17 @@ def test_a_neighbour_whose_region_estimate_is_far_ahead_raises_the_alarm() -> No
     paper = step(me, (0.4, 0.5), heard, replace(mission, params=mission.params.with_(max_age=0)))
     assert overspeeds == [paper.report.overspeed_local, 1.0]
     assert paper.report.overspeed_local < 1.0
+
+
+def test_only_neighbours_heard_at_age_0_count_in_the_spread() -> None:
+    """A neighbour heard a step late (age 1) with its estimate 0.3 legs ahead: its pose is a
+    prediction (the staleness term answers for it), and the spread leaves o as it is with
+    the neighbour level."""
+    mission = _mission(3)
+    me = replace(initial_state(0, mission), step=1)  # its step -1 message is 1 step old
+    overspeeds = []
+    for ahead in (0.0, 0.3):
+        other = replace(initial_state(1, mission), progress=ahead, progress_prev=ahead)
+        out = step(me, (0.4, 0.5), [initial_message(other, (0.6, 0.5))], mission, None, False)
+        overspeeds.append(out.report.overspeed_local)
+    assert overspeeds[0] == overspeeds[1] < 1.0
