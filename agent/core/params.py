@@ -47,7 +47,7 @@ class Params:
     #: spread alarm (eq. 1, fourth term; docs/radio.md): warning and alarming value / r of the
     #: distance between the robot's region estimate and its farthest neighbour's
     spread_warning: float = 0.1
-    spread_alarm: float = 0.5
+    spread_alarm: float = 0.3
 
     def __post_init__(self) -> None:
         if self.n < 1:

@@ -252,11 +252,11 @@ def test_the_alarms_only_add_and_saturate(o, x1, x2, psi) -> None:
 
 
 def test_spread_term_exact() -> None:
-    # the defaults: warning 0.1 r, alarm 0.5 r
+    # the defaults: warning 0.1 r, alarm 0.3 r
     assert spread_term(0.0, P) == 0.0
     assert spread_term(0.1, P) == 0.0
-    assert math.isclose(spread_term(0.3, P), 0.5)
-    assert spread_term(0.5, P) == 1.0
+    assert math.isclose(spread_term(0.2, P), 0.5)
+    assert spread_term(0.3, P) == 1.0
 
 
 def test_pose_spread_is_the_farthest_vertex_between_the_region_estimates() -> None:
@@ -317,7 +317,7 @@ def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
 
 def test_a_neighbour_whose_region_estimate_is_far_ahead_raises_the_alarm() -> None:
     """eq. (1)'s fourth term in the step: on the leg 2.5 long, r 0.8 (warning 0.08, alarm
-    0.4), a neighbour 0.3 legs ahead (0.75 apart) saturates o; one 0.02 ahead (0.05) leaves
+    0.24), a neighbour 0.3 legs ahead (0.75 apart) saturates o; one 0.02 ahead (0.05) leaves
     the paper's o."""
     mission = _mission(3)
     me = initial_state(0, mission)
