@@ -46,8 +46,8 @@ class Params:
     stale_shrink: float = 0.25
     #: spread alarm (eq. 1, fourth term; docs/radio.md): warning and alarming value / r of the
     #: distance between the robot's region estimate and its farthest neighbour's
-    spread_warning: float = 0.1
-    spread_alarm: float = 0.3
+    spread_warning: float = 0.05
+    spread_alarm: float = 0.5
 
     def __post_init__(self) -> None:
         if self.n < 1:

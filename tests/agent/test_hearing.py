@@ -252,11 +252,11 @@ def test_the_alarms_only_add_and_saturate(o, x1, x2, psi) -> None:
 
 
 def test_spread_term_exact() -> None:
-    # the defaults: warning 0.1 r, alarm 0.3 r
+    # the defaults: warning 0.05 r, alarm 0.5 r
     assert spread_term(0.0, P) == 0.0
-    assert spread_term(0.1, P) == 0.0
-    assert math.isclose(spread_term(0.2, P), 0.5)
-    assert spread_term(0.3, P) == 1.0
+    assert spread_term(0.05, P) == 0.0
+    assert math.isclose(spread_term(0.275, P), 0.5)
+    assert spread_term(0.5, P) == 1.0
 
 
 def test_pose_spread_is_the_farthest_vertex_between_the_region_estimates() -> None:
@@ -284,19 +284,21 @@ def test_staleness_is_the_mean_uncertainty_of_the_neighbours_within_r() -> None:
 # the controller: with fresh messages, age-awareness changes no bit
 
 
-def _mission(max_age: int) -> Mission:
+def _mission(max_age: int, **params: float) -> Mission:
     square = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
     traj = Trajectory((Pose((0.5, 0.5), 0.0, square), Pose((3.0, 0.5), 0.3, square)))
-    return Mission(traj, Params(n=N, r=0.8, max_age=max_age), Method.PROPOSED)
+    return Mission(traj, Params(n=N, r=0.8, max_age=max_age, **params), Method.PROPOSED)
 
 
 def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
     """Every robot hears every other one each step (no impairment, all within r): the ages
-    are 0, the memory adds nobody, and every output equals max_age = 0's."""
+    are 0, the memory adds nobody, and every output equals max_age = 0's, the spread alarm
+    aside (off here: it acts on the pose consensus' own disagreement, which a perfect radio
+    leaves too; at its default warning this mission's outputs differ)."""
     positions = [(0.3, 0.3), (0.7, 0.3), (0.7, 0.7), (0.3, 0.7)]
     runs = []
     for max_age in (0, 3):
-        mission = _mission(max_age)
+        mission = _mission(max_age, spread_warning=10.0, spread_alarm=11.0)
         states = [initial_state(i, mission) for i in range(N)]
         pos = list(positions)
         outbox = [initial_message(s, p) for s, p in zip(states, pos, strict=True)]
@@ -316,13 +318,13 @@ def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
 
 
 def test_a_neighbour_whose_region_estimate_is_far_ahead_raises_the_alarm() -> None:
-    """eq. (1)'s fourth term in the step: on the leg 2.5 long, r 0.8 (warning 0.08, alarm
-    0.24), a neighbour 0.3 legs ahead (0.75 apart) saturates o; one 0.02 ahead (0.05) leaves
+    """eq. (1)'s fourth term in the step: on the leg 2.5 long, r 0.8 (warning 0.04, alarm
+    0.4), a neighbour 0.3 legs ahead (0.75 apart) saturates o; one 0.01 ahead (0.025) leaves
     the paper's o."""
     mission = _mission(3)
     me = initial_state(0, mission)
     overspeeds = []
-    for ahead in (0.02, 0.3):
+    for ahead in (0.01, 0.3):
         other = replace(initial_state(1, mission), progress=ahead, progress_prev=ahead)
         heard = [initial_message(other, (0.6, 0.5))]
         out = step(me, (0.4, 0.5), heard, mission, None, False, ())
