@@ -1,6 +1,6 @@
 """Tests of age-aware neighbours (agent.core.hearing): ages, the age-aware cell (exact), the
-memory that reordering cannot rewind, the staleness alarm of eq. (1), and that with zero ages
-everything is what the paper's step computes, bit for bit."""
+memory that reordering cannot rewind, the staleness and spread alarms of eq. (1), and that
+with zero ages everything else is what the paper's step computes, bit for bit."""
 
 from __future__ import annotations
 
@@ -281,7 +281,7 @@ def test_staleness_is_the_mean_uncertainty_of_the_neighbours_within_r() -> None:
 
 
 # ----------------------------------------------------------------------------------------
-# the controller: with fresh messages, age-awareness changes no bit
+# the controller: with fresh messages, age-awareness changes no bit (the spread alarm aside)
 
 
 def _mission(max_age: int, **params: float) -> Mission:
@@ -322,16 +322,17 @@ def test_a_neighbour_whose_region_estimate_is_far_ahead_raises_the_alarm() -> No
     0.4), a neighbour 0.3 legs ahead (0.75 apart) saturates o; one 0.01 ahead (0.025) leaves
     the paper's o."""
     mission = _mission(3)
+    paper_mission = replace(mission, params=mission.params.with_(max_age=0))
     me = initial_state(0, mission)
-    overspeeds = []
+    overspeeds, papers = [], []
     for ahead in (0.01, 0.3):
         other = replace(initial_state(1, mission), progress=ahead, progress_prev=ahead)
         heard = [initial_message(other, (0.6, 0.5))]
         out = step(me, (0.4, 0.5), heard, mission, None, False, ())
         overspeeds.append(out.report.overspeed_local)
-    paper = step(me, (0.4, 0.5), heard, replace(mission, params=mission.params.with_(max_age=0)))
-    assert overspeeds == [paper.report.overspeed_local, 1.0]
-    assert paper.report.overspeed_local < 1.0
+        papers.append(step(me, (0.4, 0.5), heard, paper_mission).report.overspeed_local)
+    assert overspeeds == [papers[0], 1.0]
+    assert papers[1] < 1.0
 
 
 def test_only_neighbours_heard_at_age_0_count_in_the_spread() -> None:
