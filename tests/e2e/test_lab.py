@@ -109,10 +109,17 @@ def test_a_killed_vehicle_emulator_is_restarted_in_the_lab(tmp_path: Path, fault
         found = re.search(r"up: step (\d+): SIGKILLed agents", err.read_text())
         return None if found is None else int(found[1])
 
+    def emulator() -> int | None:
+        found = [k for k in children_of(proc.pid) if "netsim.vehicle.main" in cmdline(k)]
+        return found[0] if len(found) == 1 else None
+
     try:
-        kill_at = (wait_for(removed_at, 300, "the fault") + 3) if fault else 10
+        # the emulator's pid first: between the fault (step 28) and the end (step 41) the
+        # window is 13 lockstep steps, which a scan of the lab's processes after the fault
+        # took up once beside two busy loops (the kill came after the end: no restart)
+        pid = wait_for(emulator, 120, "the vehicle emulator")
+        kill_at = (wait_for(removed_at, 300, "the fault") + 1) if fault else 10
         wait_for(lambda: at_step(kill_at), 300, f"step {kill_at}", 0.05)
-        (pid,) = [k for k in children_of(proc.pid) if "netsim.vehicle.main" in cmdline(k)]
         os.kill(pid, signal.SIGKILL)
         out, _ = proc.communicate(timeout=400)
     finally:
