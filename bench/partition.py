@@ -9,7 +9,8 @@ does to the swarm, measured"):
 
 * ``cut`` / ``heal``: the steps of the cut and the heal (the report's lab events);
 * ``n_min cut``: the smallest distance between two robots (the CSV's n_min, in r) from the
-  cut to 3 s after the heal; ``n_min run``: over the whole run;
+  cut to 3 s after the heal; ``n_min run``: over the whole run, and the step and the two
+  robots of the closest pair (the true positions, ``--positions-out``);
 * ``collided``: steps with a pair closer than the safety distance (the CSV's collisions);
 * ``spread``: the largest spread of the region estimates (progress) during the cut;
 * ``back``: steps after the heal until the spread is below 0.3 with 90% coverage (disks);
@@ -26,6 +27,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 PERIOD_S = 0.3
 MISSION = [
     "corridor", "-n", "9", "--realtime", "--period-s", str(PERIOD_S), "--hosts", "netns",
@@ -33,8 +36,20 @@ MISSION = [
 ]  # fmt: skip
 
 
-def measured(summary: dict, report: dict, rows: list[dict[str, float]]) -> dict[str, object]:
-    """One run's line (module docstring) from its summary, report and CSV rows."""
+def closest_pair(positions: np.ndarray) -> tuple[int, int, int]:
+    """(step, robot, robot) of the two robots closest over a run's per-step positions
+    (steps x robots x 2, NaN for a robot gone)."""
+    d = np.linalg.norm(positions[:, :, None, :] - positions[:, None, :, :], axis=-1)
+    n = positions.shape[1]
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    k, a, b = np.unravel_index(np.nanargmin(np.where(np.isnan(d), np.inf, d)), d.shape)
+    return int(k), int(min(a, b)), int(max(a, b))
+
+
+def measured(
+    summary: dict, report: dict, rows: list[dict[str, float]], positions: np.ndarray
+) -> dict[str, object]:
+    """One run's line (module docstring) from its summary, report, CSV rows and positions."""
     events = report["lab"]["events"]
     cut_s, heal_s = events[0]["t_s"], events[1]["t_s"]
     during = [x for x in rows if cut_s <= x["step"] * PERIOD_S < heal_s]
@@ -54,6 +69,7 @@ def measured(summary: dict, report: dict, rows: list[dict[str, float]]) -> dict[
         "heal": round(heal_s / PERIOD_S, 1),
         "n_min cut": round(min(x["n_min"] for x in window), 4) if window else None,
         "n_min run": round(min(x["n_min"] for x in rows), 4),
+        "closest (step, robots)": closest_pair(positions),
         "collided": sum(1 for x in rows if x["collisions"] > 0),
         "spread": round(max(x["progress_spread"] for x in during), 2) if during else None,
         "back": None if back is None else round(back, 1),
@@ -66,9 +82,10 @@ def measured(summary: dict, report: dict, rows: list[dict[str, float]]) -> dict[
 def run_once(extra: list[str]) -> dict[str, object]:
     with tempfile.TemporaryDirectory(prefix="partition-") as tmp:
         out, report = Path(tmp) / "out", Path(tmp) / "report.json"
+        positions = Path(tmp) / "positions.npy"
         proc = subprocess.run(
             [sys.executable, "-m", "groundstation.cli", "up", *MISSION, "--out", str(out),
-             "--report", str(report), "--json", *extra],
+             "--report", str(report), "--positions-out", str(positions), "--json", *extra],
             capture_output=True, text=True, check=False,
         )  # fmt: skip
         if proc.returncode not in (0, 1):
@@ -76,7 +93,7 @@ def run_once(extra: list[str]) -> dict[str, object]:
         summary = json.loads(proc.stdout.strip().splitlines()[-1])
         with open(summary["csv"], newline="") as f:
             rows = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
-        return measured(summary, json.loads(report.read_text()), rows)
+        return measured(summary, json.loads(report.read_text()), rows, np.load(positions))
 
 
 def main(argv: list[str] | None = None) -> int:
