@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 from agent.core.cell import (
     Cell,
@@ -18,6 +19,7 @@ from agent.core.cell import (
 from agent.core.region import RigidMotion
 
 Point = tuple[float, float]
+T = TypeVar("T")
 
 #: the safety distance of Sec. IV-A (0.005 r), as a fraction of r
 SAFETY_FRACTION = 0.005
@@ -36,6 +38,20 @@ class DeployResult:
     e_i: float  #: effort to stay in the region, l.9 (0 when inside)
     cell: Cell  #: W_{i,k}, l.11
     anchor: Point  #: p_{i,k} after re-entry, l.8: the centre of the cell's disk
+
+
+def within_r(
+    position: Point, neighbours: Iterable[tuple[int, Point]], values: Iterable[T], r: float
+) -> list[T]:
+    """Alg. 1 l.1: the ``values`` (one per neighbour, in order) of the neighbours (id,
+    position) within r of ``position``."""
+    px, py = position
+    r2 = r * r
+    return [
+        x
+        for (_, q), x in zip(neighbours, values, strict=True)
+        if (q[0] - px) ** 2 + (q[1] - py) ** 2 <= r2
+    ]
 
 
 def split_halfplane(robot: int, other: int, p: Point, margin: float) -> HalfPlane:
@@ -126,13 +142,13 @@ def deploy_step(
     way to the centroid taken this step (l.15 takes all of it, gain 1: the paper's).
     """
     px, py = position
-    r2 = r * r
+    heard = list(heard)
     entries: list[tuple[int, Point, float]] = (
         [(j, q, 0.0) for j, q in heard]
         if travel is None
         else [(j, q, rho) for (j, q), rho in zip(heard, travel, strict=True)]
     )
-    neighbours = [(j, q, x) for j, q, x in entries if (q[0] - px) ** 2 + (q[1] - py) ** 2 <= r2]
+    neighbours = within_r(position, heard, entries, r)
     n_i = math.sqrt(
         min(((q[0] - px) ** 2 + (q[1] - py) ** 2 for _, q, _ in neighbours), default=math.inf)
     )  # l.2

@@ -66,6 +66,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from agent.core.consensus import UNKNOWN_AGE, FloodTable
+from agent.core.deploy import within_r
 from agent.core.messages import RobotMessage, latest_by_sender, message_age
 from agent.core.params import Params
 from agent.core.region import RigidMotion, Trajectory
@@ -221,11 +222,7 @@ def deploy_gain(
     whole step, 0.74 with this one (docs/radio.md).  Without it the mode that stale
     neighbours excite kept the staleness alarm saturated: the region stalled and pairs came
     within 0.006 r."""
-    near = [
-        a
-        for (_, q), a in zip(neighbours, ages, strict=True)
-        if (q[0] - position[0]) ** 2 + (q[1] - position[1]) ** 2 <= r * r
-    ]
+    near = within_r(position, neighbours, ages, r)
     if not near or not any(near):
         return 1.0
     return 1.0 / (1.0 + 0.5 * sum(near) / len(near))
@@ -255,11 +252,7 @@ def staleness(
     position: Point, neighbours: Sequence[tuple[int, Point]], rho: Sequence[float], r: float
 ) -> float:
     """u_i: the mean rho_j over the neighbours Alg. 1 l.1 uses (within r; 0 with none)."""
-    near = [
-        x
-        for (_, q), x in zip(neighbours, rho, strict=True)
-        if (q[0] - position[0]) ** 2 + (q[1] - position[1]) ** 2 <= r * r
-    ]
+    near = within_r(position, neighbours, rho, r)
     return sum(near) / len(near) if near else 0.0
 
 
