@@ -9,6 +9,7 @@ timeout.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -274,6 +275,12 @@ def client(endpoint: str, tls: TlsFiles | None = None) -> Iterator[Any]:
         session.close()
 
 
+def last_summary(output: str | bytes) -> Any:
+    """The summary a ``--json`` run (``swarm up``, ``swarm sim``) printed: its last line."""
+    text = output.decode() if isinstance(output, bytes) else output
+    return json.loads(text.strip().splitlines()[-1])
+
+
 def swarm(*args: str) -> list[str]:
     """The argv of ``swarm ARGS`` (the console script's module, with this interpreter)."""
     return [PY, "-m", "groundstation.cli", *args]
@@ -295,8 +302,6 @@ def up_corridor(
     tmp_path: Path, *args: str, timeout_s: float = 120.0
 ) -> tuple[int, dict, dict, Path]:
     """``swarm up corridor ARGS --json``: exit code, summary, report, the positions file."""
-    import json
-
     positions = tmp_path / "positions.npy"
     report = tmp_path / "report.json"
     proc = subprocess.run(
@@ -365,8 +370,6 @@ def robot_message(n: int = 4, sender: int = 1) -> Any:
 def fake_telemetry(robot: int, step: int, position: tuple[float, float], r: float) -> bytes:
     """An agent's telemetry payload with what the ground station's metrics read: at
     ``position``, a square cell of half side r/2, nothing moving."""
-    import json
-
     x, y = position
     h = r / 2
     square = [[x - h, y - h], [x + h, y - h], [x + h, y + h], [x - h, y + h]]

@@ -23,6 +23,7 @@ from harness import (
     ROOT,
     children_of,
     cmdline,
+    last_summary,
     simulate_corridor,
     swarm,
     up_corridor,
@@ -128,7 +129,7 @@ def test_a_killed_vehicle_emulator_is_restarted_in_the_lab(tmp_path: Path, fault
             proc.wait()
     assert proc.returncode == 0, err.read_text()[-3000:]
     sim = simulate_corridor(n, fault, scale_m)
-    assert json.loads(out.decode().strip().splitlines()[-1]) == sim.summary()
+    assert last_summary(out) == sim.summary()
     assert np.array_equal(np.load(positions), np.array(sim.positions), equal_nan=True)
     r = json.loads(report.read_text())
     assert r["restarted"] == {"vehicles": 1} and r["crashed"] == []

@@ -21,6 +21,7 @@ from harness import (
     client,
     cmdline,
     free_udp_ports,
+    last_summary,
     log_tails,
     process_states,
     swarm,
@@ -162,7 +163,7 @@ def test_a_killed_relay_is_restarted_and_the_lockstep_resumes_where_it_was(
         os.kill(relay, signal.SIGKILL)
         assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
         ticks.close()
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == 6 and "lost" not in summary
     r = json.loads(report.read_text())
     resumed = re.search(r"resuming the lockstep at step (\d+)", procs.log("logs/netsim"))
@@ -204,7 +205,7 @@ def test_two_launches_at_once_bind_their_own_ports(procs: Procs, tmp_path: Path)
         )  # fmt: skip
     for name, up in ups.items():
         assert procs.exit_code(up, 600) == 0, procs.log(name)[-3000:]
-        assert json.loads(procs.log(name).strip().splitlines()[-1])["success"]
+        assert last_summary(procs.log(name))["success"]
     routers = [json.loads((tmp_path / n / "router-ready.json").read_text()) for n in ups]
     vehicles = [json.loads((tmp_path / n / "vehicles-ready.json").read_text()) for n in ups]
     assert routers[0]["listen"] != routers[1]["listen"]

@@ -22,6 +22,7 @@ from harness import (
     client,
     cmdline,
     gs,
+    last_summary,
     simulate_corridor,
     swarm,
     wait_for,
@@ -91,7 +92,7 @@ def test_three_agents_killed_from_outside_are_lost_and_the_rest_finish(
     for i in victims:
         os.kill(agents[i], signal.SIGKILL)
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == N - 3
     assert summary["lost"] == {str(i): "agent process ended (killed by signal 9)" for i in victims}
     report = json.loads((tmp_path / "report.json").read_text())
@@ -149,7 +150,7 @@ def test_a_disarmed_vehicle_is_a_lost_robot_and_the_mission_completes(
     wait_for(lambda: f"up: robot {victim} lost" in procs.log("up"), 60, "swarm up to see it")
     assert gs("disarm", endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == N - 1
     (why,) = summary["lost"].values()
     assert list(summary["lost"]) == [str(victim)]
@@ -203,7 +204,7 @@ def test_a_killed_recorder_costs_a_gap_in_the_recording_not_the_mission(
     _at_step(endpoint, "recgap", 10)  # rows in the new segment before and after the resume
     assert gs("recgap", endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["crashed"] == []
@@ -238,7 +239,7 @@ def test_a_killed_router_is_restarted_and_the_lockstep_mission_goes_on(
     (router,) = [p for p in children_of(up.pid) if "groundstation.launch.router" in cmdline(p)]
     os.kill(router, signal.SIGKILL)
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
     assert summary["collisions"] == 0 and summary["disconnected_steps"] == 0
     assert "the router exited with code -9; restarted (restart 1)" in procs.log("up")
@@ -255,7 +256,7 @@ def test_a_stuck_vehicle_is_a_lost_robot_named_in_summary_and_recording(
     up = _up(procs, endpoint, "stuck", tmp_path, "--freeze", "3@4",
              "--record", str(tmp_path / "run.mcap"))  # fmt: skip
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == N - 1
     (why,) = summary["lost"].values()
     assert list(summary["lost"]) == ["3"]
@@ -296,7 +297,7 @@ def test_a_restarted_agent_rejoins_and_the_swarm_takes_it_back(
     assert gs(s, endpoint, "resume").returncode == 0
     assert procs.exit_code(up, 600) == 0, procs.log("up")[-3000:]
     assert procs.exit_code(again, 60) == 0, procs.log("again")[-3000:]  # stopped with the rest
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == N, summary
     assert summary["lost"] == {str(victim): "agent process ended (killed by signal 9)"}
     (back,) = summary["rejoined"].items()
@@ -336,7 +337,7 @@ def _survived_the_vehicles_restart(procs: Procs, tmp_path: Path) -> tuple[dict, 
     offboard failsafe would have released it, and its agent left: lost; the emulator's own
     count also has the failsafes of the run's end, when the agents stopped before it).
     Returns the summary and the report."""
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == N and "lost" not in summary
     assert summary["collisions"] == 0
     assert "the vehicles exited with code -9; restarted (restart 1)" in procs.log("up")

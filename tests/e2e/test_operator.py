@@ -21,6 +21,7 @@ from harness import (
     cmdline,
     free_udp_ports,
     gs,
+    last_summary,
     swarm,
     wait_for,
 )
@@ -187,7 +188,7 @@ def test_operator_drives_a_running_swarm(procs: Procs, tmp_path: Path, endpoint:
 
     # the mission flies through the added waypoint and ends there
     assert up.wait(timeout=180) == 0, procs.log("up")
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["success"] and summary["robots_end"] == n
     assert _inside_added_waypoint(np.load(tmp_path / "positions.npy")[-1])
 
@@ -240,7 +241,7 @@ def test_teleoperated_waypoint_floods_while_the_swarm_moves(
     # CPU load does to connectivity is bench/bench_realtime.py's business; the lockstep test
     # above asserts the whole mission's success)
     assert up.wait(timeout=180) in (0, 1), procs.log("up")
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert summary["robots_end"] == n and "no CVT" not in summary.get("failure", ""), summary
     assert _inside_added_waypoint(np.load(tmp_path / "positions.npy")[-1])
 

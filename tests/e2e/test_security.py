@@ -29,6 +29,7 @@ from harness import (
     client,
     cmdline,
     free_tcp_port,
+    last_summary,
     simulate_corridor,
     swarm,
     wait_for,
@@ -321,7 +322,7 @@ def test_a_compromised_robot_cannot_disturb_a_secure_swarm_up(
         if held:
             os.kill(relay, signal.SIGCONT)
     code = procs.exit_code(up, 240)
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     expected, positions = _simulated(n, steps, scale_m)
     assert summary == expected  # (12 steps: short of the final CVT, in both)
     assert code == (0 if expected["success"] else 1), procs.log("up")
@@ -422,7 +423,7 @@ def test_forged_revisions_and_replayed_commands_change_nothing_in_a_secure_swarm
         for session in (attacker, ear, ground):
             session.close()
     code = procs.exit_code(up, 240)
-    summary = json.loads(procs.log("up").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up"))
     assert code == 0 and summary["success"], procs.log("up")  # not paused again
     report = json.loads(report_path.read_text())
     statuses = [report["agent_status"][str(i)]["counters"] for i in range(n)]
@@ -485,7 +486,7 @@ def test_a_recorded_abort_and_stop_replayed_in_a_later_run_are_dropped(
     finally:
         ear.close()
     assert procs.exit_code(up1, 120) == 1  # aborted
-    assert json.loads(procs.log("up1").strip().splitlines()[-1])["failure"] == (
+    assert last_summary(procs.log("up1"))["failure"] == (
         "aborted by the operator"
     )
     abort, stop = (recorded[topics.cmd(S, name)] for name in ("abort", "stop"))
@@ -527,7 +528,7 @@ def test_a_recorded_abort_and_stop_replayed_in_a_later_run_are_dropped(
         ear.close()
         ground.close()
     code = procs.exit_code(up2, 240)
-    summary = json.loads(procs.log("up2").strip().splitlines()[-1])
+    summary = last_summary(procs.log("up2"))
     sim = simulate_corridor(n, False, scale_m)
     assert summary == sim.summary()
     assert code == 0, procs.log("up2")
