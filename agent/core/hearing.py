@@ -265,12 +265,13 @@ def stale_term(u: float, p: Params) -> float:
 def pose_spread(trajectory: Trajectory, progress: float, presumed: Iterable[float]) -> float:
     """psi_i: how far apart the robot's region estimate (at ``progress``) and its neighbours'
     (at their ``presumed`` progress) are: the largest distance between a vertex of one and
-    the same vertex of the other (normalised length; 0 with none)."""
-    own = trajectory.vertices_at(progress)
+    the same vertex of the other (normalised length; 0 with none).  The memoised geometry:
+    a neighbour's progress is mostly one that every robot of a simulation asked for."""
+    own = trajectory.geometry(progress).vertices
     farthest = 0.0
     for x in presumed:
         if x != progress:
-            d = trajectory.vertices_at(x) - own
+            d = trajectory.geometry(x).vertices - own
             farthest = max(farthest, float(np.sqrt((d * d).sum(axis=1)).max()))
     return farthest
 
