@@ -224,16 +224,12 @@ def run_status(args: argparse.Namespace) -> int:
         while True:
             # one status period (1 s) at least; --once also until every live agent has spoken
             # (on a loaded machine a status can come later: the robot would seem not to have
-            # acknowledged), for at most ONCE_WAIT_S
+            # acknowledged), for at most ONCE_WAIT_S.  The queue's wait ends with each event
             start = time.monotonic()
-            until = start + max(args.interval, 1.1 if args.once else 0.0)
-            while True:
-                now = time.monotonic()
-                if now >= until:
-                    if not args.once or watch.everyone_spoke() or now >= start + ONCE_WAIT_S:
-                        break
-                    until = min(now + 0.1, start + ONCE_WAIT_S)  # look again soon
-                link.queue.wait(max(0.0, until - now))
+            least = start + max(args.interval, 1.1 if args.once else 0.0)
+            most = start + ONCE_WAIT_S if args.once else least
+            while (now := time.monotonic()) < most and (now < least or not watch.everyone_spoke()):
+                link.queue.wait((least if now < least else most) - now)
                 watch.take()
             answer = link.request({"op": "get"})
             try:
