@@ -67,10 +67,12 @@ def _end_when_orphaned(parent: int, poll_s: float = 0.5) -> None:
     os._exit(ORPHAN_EXIT_CODE)
 
 
-def report_ready(path: Path, doc: dict[str, Any]) -> None:
-    """Tell the supervisor what this process bound (ports, endpoints): ``doc`` as JSON in
-    ``path``, whole or not at all (written aside, then renamed), so the one who binds a port
-    is the one who chooses it and nobody has to guess a free one."""
+def report_to_supervisor(path: Path, doc: dict[str, Any]) -> None:
+    """Tell the supervisor something: ``doc`` as JSON in ``path``, whole or not at all
+    (written aside, then renamed).  What this process bound (ports, endpoints), so the one
+    who binds a port is the one who chooses it and nobody has to guess a free one; or its
+    last counters as it ends, which a message sent just before the session closes does not
+    carry for certain (the relay's ``--stats-out``)."""
     part = path.with_name(path.name + ".part")
     part.write_text(json.dumps(doc))
     os.replace(part, path)

@@ -24,7 +24,7 @@ from pathlib import Path
 from types import FrameType
 
 from agent.net.zenoh_config import ZenohSetupError, add_zenoh_args, options_from_args
-from agent.runtime.process import report_ready, supervised
+from agent.runtime.process import report_to_supervisor, supervised
 
 _PORT_ZERO = re.compile(r"^(tcp|tls)/(.+):0$")
 
@@ -128,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"swarm router: {exc}", file=sys.stderr)
             return 1
         if args.ready_file is not None:
-            report_ready(args.ready_file, {"listen": listen})
+            report_to_supervisor(args.ready_file, {"listen": listen})
         print(f"router: ready, listening on {', '.join(listen)}", file=sys.stderr, flush=True)
         while not stop.wait(1.0):
             pass

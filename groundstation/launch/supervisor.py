@@ -79,8 +79,8 @@ class Supervisor:
         return again
 
     def wait_ready(self, child: Child, path: Path, timeout_s: float) -> dict[str, Any] | None:
-        """What ``child`` reported in ``path`` (agent.runtime.process.report_ready) once it
-        did; None when it exited first or the timeout passed."""
+        """What ``child`` reported in ``path`` (agent.runtime.process.report_to_supervisor)
+        once it did; None when it exited first or the timeout passed."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and child.popen.poll() is None:
             with contextlib.suppress(FileNotFoundError):

@@ -561,13 +561,20 @@ def _start_world(
     vehicles.argv[at : at + 2] = ["--ports", ",".join(map(str, ports)),
                                   "--resume-from", str(checkpoint)]  # fmt: skip
     if not config.direct:
+        relay_stats_file(config).unlink(missing_ok=True)
         sup.start(
             "netsim",
             None,
             [py, "-m", "netsim.radio.relay", "--swarm", s, "--step-deadline-s",
-             repr(config.step_timeout_s), *config.relay_args, *sec.zargs("relay")],
+             repr(config.step_timeout_s), "--stats-out", str(relay_stats_file(config)),
+             *config.relay_args, *sec.zargs("relay")],
         )  # fmt: skip
     return ports
+
+
+def relay_stats_file(config: UpConfig) -> Path:
+    """Where the relay leaves its last counters as it ends (its ``--stats-out``)."""
+    return config.log_dir / "relay-stats.json"
 
 
 def _start_agents(
@@ -879,6 +886,14 @@ class _Supervision:
             self.recording.keep_going()  # one that died at the end: its gap is reported
             self.recording.finish()
 
+    def last_relay_stats(self) -> dict[str, Any]:
+        """The relay's counters as it ended (its file), else the last it published (a relay
+        still running, or killed, when the mission ended)."""
+        with contextlib.suppress(FileNotFoundError, ValueError):
+            stats: dict[str, Any] = json.loads(relay_stats_file(self.config).read_text())
+            return stats
+        return self.relay_stats
+
     def outcome(self) -> Outcome:
         """The run's result (as ``swarm sim`` gives it) and its report."""
         outcome = self.result
@@ -896,7 +911,7 @@ class _Supervision:
             "crashed": outcome.crashed,
             "lost": {str(i): why for i, why in sorted(outcome.lost.items())},
             "rejoined": {str(i): k for i, k in sorted(outcome.rejoined.items())},
-            "relay": self.relay_stats,
+            "relay": self.last_relay_stats(),
             "log_dir": str(self.config.log_dir),
             "wall_s": time.monotonic() - self.started,
             "exit_codes": {c.name: c.popen.poll() for c in self.sup.children},

@@ -38,7 +38,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
 
-from agent.runtime.process import report_ready, supervised
+from agent.runtime.process import report_to_supervisor, supervised
 from netsim.lab.netns import LabUnavailable, entered, in_ns, run, tc
 
 RATE = re.compile(r"^(\d+(?:\.\d+)?)(bit|kbit|mbit|gbit)$")
@@ -256,7 +256,7 @@ def serve(links: dict[str, tuple[float, float]], seed: int, ready: Path | None =
         signal.signal(s, on_signal)
     print(f"netem: ready, {len(queues)} links", file=sys.stderr, flush=True)
     if ready is not None:
-        report_ready(ready, {"links": len(queues)})
+        report_to_supervisor(ready, {"links": len(queues)})
     try:
         while not stop:
             now = time.monotonic()

@@ -34,6 +34,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -70,7 +71,12 @@ from agent.net.zenoh_config import (
     open_session,
     options_from_args,
 )
-from agent.runtime.process import sigterm_as_interrupt, stderr_log, supervised
+from agent.runtime.process import (
+    report_to_supervisor,
+    sigterm_as_interrupt,
+    stderr_log,
+    supervised,
+)
 from netsim.radio.clock import Clock
 from netsim.sim.impairment import Impairment, LinkDraws
 
@@ -133,6 +139,10 @@ class RelayConfig:
     #: which may remove robots first (fault injection at an exact step)
     paced: bool = False
     range_override: float | None = None  #: r to gate with instead of the mission's
+    #: the last counters, written here as the relay ends: the supervisor's report reads them
+    #: there, since the last ``relay/stats`` message, sent just before the session closes,
+    #: may not reach it (seen once in CI: a report without the relay's counters)
+    stats_out: Path | None = None
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
 
 
@@ -616,6 +626,8 @@ def run(config: RelayConfig, log: Log) -> int:
         return 130
     finally:
         stats = _stats(relay, q)
+        if config.stats_out is not None:
+            report_to_supervisor(config.stats_out, stats)
         stats_pub.put(topics.RELAY_STATS.encode(stats))
         log(
             f"totals: delivered {stats['delivered']}, lost {stats['dropped_loss']}, "
@@ -709,6 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step-deadline-s", type=float, default=5.0)
     p.add_argument("--start-deadline-s", type=float, default=120.0)
     p.add_argument("--stats-period-s", type=float, default=1.0)
+    p.add_argument("--stats-out", type=Path, help="write the last counters here (JSON) at exit")
     p.add_argument("--range", type=float, dest="range_override", help="r (normalised) to gate")
     p.add_argument("--no-clock", action="store_true", help="lockstep: run the clock elsewhere")
     p.add_argument(
@@ -746,6 +759,7 @@ def config_from_args(args: argparse.Namespace) -> RelayConfig:
         clock=not args.no_clock,
         paced=args.paced,
         range_override=args.range_override,
+        stats_out=args.stats_out,
         zenoh=options_from_args(args),
     )
 

@@ -25,7 +25,7 @@ from agent.mavlink.codec import finite
 from agent.mavlink.signing import SigningError, load_key
 from agent.net import topics
 from agent.net.zenoh_config import add_zenoh_args, open_session, options_from_args
-from agent.runtime.process import report_ready, supervised
+from agent.runtime.process import report_to_supervisor, supervised
 from netsim.vehicle.autopilot import add_autopilot_arguments, autopilot_options_from_args
 from netsim.vehicle.checkpoint import CheckpointError, load_checkpoint
 from netsim.vehicle.config import TimeMode, VehiclesConfig
@@ -261,7 +261,7 @@ def run(
     taken) or the checkpoint ``resume_from`` cannot be used.  Logs one ``ready`` line, with
     the ports, once the sockets are bound and Zenoh is connected, and the counters on exit.
     ``ready_file``: the bound ports are written there as soon as the sockets are bound
-    (agent.runtime.process.report_ready)."""
+    (agent.runtime.process.report_to_supervisor)."""
     say = log or _log.info
     try:
         resume = None if resume_from is None else load_checkpoint(resume_from)
@@ -287,7 +287,7 @@ def run(
     tokens = []
     try:
         if ready_file is not None:
-            report_ready(ready_file, {"ports": emulator.ports})
+            report_to_supervisor(ready_file, {"ports": emulator.ports})
         if config.zenoh is not None:
             import zenoh  # here, so that --no-zenoh never needs a router
 

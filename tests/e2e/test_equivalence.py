@@ -4,6 +4,7 @@ every step, and its summary, and survives a massive failure."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,9 @@ def test_lockstep_processes_reproduce_the_simulator(tmp_path: Path, fault: bool)
         # plausibility and the tick-jump check never fire on a genuine run (docs/security.md)
         assert counters["rx_implausible"] == counters["clock_jump"] == 0
     assert report["relay"]["implausible_tx"] == 0
+    # the relay's counters as it ended (the file it leaves, not its last message): all of it
+    assert report["relay"] == json.loads((Path(report["log_dir"]) / "relay-stats.json").read_text())
+    assert report["relay"]["delivered"] == sum(link[2] for link in report["relay"]["links"]) > 0
     # and every robot flew a vehicle it had armed and switched to offboard itself (--arm)
     for robot, status in report["agent_status"].items():
         if int(robot) not in removed:
