@@ -152,6 +152,12 @@ def add_radio_arguments(parser: argparse.ArgumentParser, realtime: bool) -> None
         help="robots: use neighbours' messages up to this many steps old, with their age "
         "(agent.core.hearing; 0: as if fresh, the paper; default the scenario's)",
     )
+    parser.add_argument(
+        "--silent-hold",
+        type=int,
+        help="robots (with --max-age): keep a neighbour silent inside the range, held, this "
+        "many steps past max_age, and hold when hearing nobody (partitions: docs/lab.md)",
+    )
 
 
 def radio_from_args(args: argparse.Namespace) -> tuple[Impairment, dict[str, int]]:
@@ -168,6 +174,11 @@ def radio_from_args(args: argparse.Namespace) -> tuple[Impairment, dict[str, int
         )
     except ValueError as exc:
         raise UsageError(f"radio: {exc}") from None
-    if args.max_age is not None and args.max_age < 0:
-        raise UsageError(f"--max-age must be >= 0, got {args.max_age}")
-    return radio, ({} if args.max_age is None else {"max_age": args.max_age})
+    overrides: dict[str, int] = {}
+    for name in ("max_age", "silent_hold"):
+        value = getattr(args, name)
+        if value is not None and value < 0:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
+        if value is not None:
+            overrides[name] = value
+    return radio, overrides

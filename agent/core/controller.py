@@ -35,6 +35,7 @@ from agent.core.hearing import (
     deploy_gain,
     extrapolated_progress,
     hear,
+    held_position,
     neighbourhood,
     pose_spread,
     previous,
@@ -178,13 +179,17 @@ def step(
     remembered = None  # age-aware (agent.core.hearing): every neighbour known, for the cell
     ages: list[int] | None = None  # of ``heard``: None is Assumption 3 (all fresh)
     earlier: list[RobotMessage | None] = []
+    isolated = False  # heard none of its neighbours for more than max_age steps (silent_hold)
     if p.max_age:
         inbox = list(inbox)
-        remembered = hear(memory, inbox, state.robot, k, p.max_age)
+        remembered = hear(memory, inbox, state.robot, k, p.max_age + p.silent_hold)
         earlier = previous(memory, inbox, remembered[0])
         kept, kept_ages, fresh = remembered
         heard = [m for m, f in zip(kept, fresh, strict=True) if f]
         ages = [a for a, f in zip(kept_ages, fresh, strict=True) if f]
+        # agent.core.hearing, "Partitions": the cut side holds, as the others presume it does
+        isolated = p.silent_hold > 0 and bool(kept) and min(kept_ages) >= p.max_age
+        hold = hold or isolated
     else:  # Assumption 3: what is heard this step is current
         heard = latest_by_sender(inbox, state.robot)
 
@@ -234,7 +239,17 @@ def step(
     if remembered is None:
         near = [(m.sender, m.position) for m in heard]
     else:
-        near, travel, near_ages = neighbourhood(*remembered, earlier, motion, position, p.r)
+        horizon = held = None
+        if p.silent_hold:  # agent.core.hearing, "Partitions"
+            horizon = p.max_age
+            if mission.method is Method.PROPOSED:
+                held = [
+                    held_position(traj, m, horizon) if a >= horizon else None
+                    for m, a in zip(remembered[0], remembered[1], strict=True)
+                ]
+        near, travel, near_ages = neighbourhood(
+            *remembered, earlier, motion, position, p.r, horizon, held
+        )
         gain = deploy_gain(position, near, near_ages, p.r)
     deploy = deploy_step(
         state.robot,
@@ -248,6 +263,8 @@ def step(
         None if travel is None else [p.stale_shrink * x for x in travel],
         gain,
     )
+    if isolated:  # held where it is: no travel this step (Alg. 1 l.15-16)
+        deploy = replace(deploy, target=position, d_i=0.0)
 
     # Alg. 2 l.2: flooding of n, d, e
     flood = merge_flood(

@@ -56,6 +56,19 @@ integration of v (eq. 2), which each does at its own v: the estimates drift apar
 that grows with v, while the consensus pulls them together at a rate per exchange that does
 not.  Slowing the region lets the consensus win; without it, corridor n = 50 at 50% loss had
 estimates 0.6 to 1.3 legs apart and disconnected in 2 of 3 seeds (docs/radio.md).
+
+Partitions (``Params.silent_hold`` >= 1; docs/lab.md).  A robot cut off from the swarm
+hears nobody, and nobody hears it.  Both sides keep to one rule, so that each knows where
+the other is without hearing it: a robot that has heard none of its neighbours for
+``max_age`` steps (every one it remembers is that old or older) holds where it is, and
+pauses its region estimate (eq. 4's v_lim = 0, as the operator's pause); and a neighbour
+silent for ``max_age`` steps that cannot have left the range is remembered for
+``silent_hold`` steps more, held where its own region estimate took it in those steps
+(``held_position``).  Until then,
+both sides presume each other moving as before (the predictions above).  Without the rule
+(``silent_hold = 0``) a silent neighbour is forgotten at ``max_age``: its neighbours' cells
+grow into its place, where a cut robot still is, and the cut robots, each deploying alone on
+its whole disc, converge on one another.
 """
 
 from __future__ import annotations
@@ -69,7 +82,7 @@ from agent.core.consensus import UNKNOWN_AGE, FloodTable
 from agent.core.deploy import within_r
 from agent.core.messages import RobotMessage, latest_by_sender, message_age
 from agent.core.params import Params
-from agent.core.region import RigidMotion, Trajectory
+from agent.core.region import RigidMotion, Trajectory, estimate_motion
 from agent.core.speed import sat01
 
 Point = tuple[float, float]
@@ -186,6 +199,8 @@ def neighbourhood(
     motion: RigidMotion | None,
     position: Point,
     r: float,
+    horizon: int | None = None,
+    held: Sequence[Point | None] | None = None,
 ) -> tuple[list[tuple[int, Point]], list[float], list[int]]:
     """Alg. 1's neighbours, age-aware: (id, presumed position), rho_j, how far each may be
     from there, and age_j (module docstring).  A remembered neighbour (not heard this
@@ -196,12 +211,22 @@ def neighbourhood(
     max_age steps and held its neighbours off the hole: corridor n = 20 at 30% loss
     disconnected 4 steps after the fault; docs/radio.md.)  One
     that may have left is forgotten, as the paper does: its silence may be the range's, and
-    the swarm's cohesion depends on cells growing toward robots that move away."""
+    the swarm's cohesion depends on cells growing toward robots that move away.
+
+    ``horizon`` (``Params.max_age`` with ``Params.silent_hold``): a neighbour that old or
+    older is a silent one (module docstring, "Partitions"), presumed held where it was at
+    that age: its rho_j and reach stop growing there, and so does the age returned for it;
+    ``held`` gives that place (:func:`held_position`, None to predict it as above)."""
     out: list[tuple[int, Point]] = []
     rho: list[float] = []
     kept: list[int] = []
-    for m, a, f, e in zip(heard, ages, fresh, earlier, strict=True):
+    places = [None] * len(heard) if held is None else held
+    for m, a, f, e, h in zip(heard, ages, fresh, earlier, places, strict=True):
+        if horizon is not None:
+            a = min(a, horizon)
         q, spread = predicted(m, a, motion, e)
+        if h is not None:
+            q = h
         x = max(spread, a * rearrangement(m, motion)) if a else 0.0
         reach = max(x, a * last_travel(m))  # as far a step as its last, in any direction
         if f or math.hypot(q[0] - position[0], q[1] - position[1]) + reach <= r:
@@ -209,6 +234,21 @@ def neighbourhood(
             rho.append(x)
             kept.append(a)
     return out, rho, kept
+
+
+def held_position(trajectory: Trajectory, message: RobotMessage, horizon: int) -> Point:
+    """Where a silent neighbour holds (module docstring, "Partitions"): its announced position
+    moved by its own region estimate's motion over ``horizon`` steps at its announced
+    velocity, the steps it took before it found itself alone.  Its own motion, not this
+    robot's: a robot paused meanwhile (the ground station's pause) would otherwise presume
+    it back where it announced."""
+    after = extrapolated_progress(trajectory, message, horizon)
+    if after == message.progress:
+        return message.position
+    motion = estimate_motion(
+        trajectory.geometry(message.progress).points, trajectory.geometry(after).points
+    )
+    return motion.apply(message.position)
 
 
 def deploy_gain(

@@ -48,6 +48,10 @@ class Params:
     #: distance between the robot's region estimate and its farthest neighbour's
     spread_warning: float = 0.05
     spread_alarm: float = 0.5
+    #: partitions (agent.core.hearing, "Partitions"; docs/lab.md): a neighbour silent for more
+    #: than max_age steps inside the range is kept, held, this many steps more, and a robot
+    #: that heard none of its neighbours for more than max_age steps holds; 0: forgotten
+    silent_hold: int = 0
 
     def __post_init__(self) -> None:
         if self.n < 1:
@@ -70,6 +74,10 @@ class Params:
             raise ValueError(f"stale_shrink must be in [0, 1], got {self.stale_shrink}")
         if self.max_age < 0:
             raise ValueError(f"max_age must be >= 0, got {self.max_age}")
+        if self.silent_hold < 0:
+            raise ValueError(f"silent_hold must be >= 0, got {self.silent_hold}")
+        if self.silent_hold and not self.max_age:
+            raise ValueError("silent_hold needs max_age >= 1 (age-aware neighbours)")
         if self.cell_margin < 0 or self.cell_margin >= 0.5:
             raise ValueError(f"cell_margin must be in [0, 0.5), got {self.cell_margin}")
         if math.isnan(self.kp):

@@ -8,6 +8,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -347,3 +348,43 @@ def test_only_neighbours_heard_at_age_0_count_in_the_spread() -> None:
         out = step(me, (0.4, 0.5), [initial_message(other, (0.6, 0.5))], mission, None, False)
         overspeeds.append(out.report.overspeed_local)
     assert overspeeds[0] == overspeeds[1] < 1.0
+
+
+def test_a_silent_neighbour_past_max_age_is_held_where_it_was_presumed_at_max_age() -> None:
+    """silent_hold (module "Partitions"): robot 1 announced (0.25, 0) at step 2 and moved
+    0.0625 with the region (shift 0.0625 a step: no rearrangement); at step 9 its message is
+    6 steps old, max_age 3: kept, at its position presumed at age 3, (0.4375, 0), with age 3
+    and rho 0.  Without silent_hold it is forgotten."""
+    motion = RigidMotion(shift=(0.0625, 0.0))
+    m = message(1, 2, (0.25, 0.0), d=0.0625)
+    heard, ages, fresh = hear([m], [], 0, 9, 3 + 10)
+    assert ages == [6] and fresh == [False]
+    neighbours, rho, kept = neighbourhood(heard, ages, fresh, [None], motion, (0.0, 0.0), 1.0, 3)
+    assert neighbours == [(1, (0.4375, 0.0))] and kept == [3] and rho == [0.0]
+    assert hear([m], [], 0, 9, 3)[0] == []  # silent_hold 0: forgotten at max_age
+
+
+def test_a_robot_that_heard_none_of_its_neighbours_past_max_age_holds() -> None:
+    """silent_hold: robot 0 remembers only robot 1, silent for 7 steps (max_age 3): it holds
+    where it is (its target is its position), pauses its region (eq. 4's v_lim = 0), and
+    keeps robot 1 in its memory.  The same with a fresh neighbour, or with silent_hold 0
+    (robot 1 forgotten: robot 0 deploys alone), moves it."""
+    here = (0.4, 0.5)
+    old = initial_message(replace(initial_state(1, _mission(3)), step=3), (0.6, 0.5))
+    targets = []
+    for silent_hold, inbox in ((5, []), (0, []), (5, [old])):
+        mission = _mission(3, silent_hold=silent_hold)
+        me = replace(initial_state(0, mission), step=10)
+        memory = [old] if not inbox else []
+        fresh = [replace(old, step=9)] if inbox else []
+        out = step(me, here, fresh, mission, None, False, memory)
+        targets.append(out.target)
+        if silent_hold and not inbox:
+            assert out.target == here and out.report.v_lim == 0.0
+            assert out.report.deploy.d_i == 0.0 and [m.sender for m in out.memory] == [1]
+    assert targets[1] != here and targets[2] != here
+
+
+def test_silent_hold_needs_max_age() -> None:
+    with pytest.raises(ValueError, match="silent_hold needs max_age"):
+        Params(n=N, r=0.8, silent_hold=3)
