@@ -1,11 +1,12 @@
 """What a partition does to the swarm: the lab's partition mission, run and measured.
 
-``python bench/partition.py [--runs 4] [-- extra swarm up flags]`` (root, the lab's
+``python bench/partition.py [--runs 4] [--bare] [-- extra swarm up flags]`` (root, the lab's
 namespaces): runs ``swarm up corridor -n 9 --realtime --period-s 0.3 --hosts netns
---partition 0-2@2+5 --no-fault --max-steps 200`` (tests/e2e/test_lab.py's partition test)
-``--runs`` times with the extra flags (e.g. ``--max-age 20 --guard-step 0.5``) and prints
-one line per run from its summary, report and per-step CSV (docs/lab.md, "What a partition
-does to the swarm, measured"):
+--partition 0-2@2+5 --no-fault --max-steps 200 --max-age 2 --silent-hold 40``
+(tests/e2e/test_lab.py's partition test; ``--bare`` leaves out the last two flags, the
+method without its partition rule) ``--runs`` times with the extra flags (e.g. ``--max-age
+8``) and prints one line per run from its summary, report and per-step CSV (docs/lab.md,
+"What a partition does to the swarm, measured"):
 
 * ``cut`` / ``heal``: the steps of the cut and the heal (the report's lab events);
 * ``n_min cut``: the smallest distance between two robots (the CSV's n_min, in r) from the
@@ -34,6 +35,8 @@ MISSION = [
     "corridor", "-n", "9", "--realtime", "--period-s", str(PERIOD_S), "--hosts", "netns",
     "--partition", "0-2@2+5", "--no-fault", "--max-steps", "200",
 ]  # fmt: skip
+#: the partition rule (agent.core.hearing, "Partitions"; groundstation.launch.silence)
+SILENT_HOLD = ["--max-age", "2", "--silent-hold", "40"]
 
 
 def closest_pair(positions: np.ndarray) -> tuple[int, int, int]:
@@ -99,11 +102,13 @@ def run_once(extra: list[str]) -> dict[str, object]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=4)
+    parser.add_argument("--bare", action="store_true", help="without " + " ".join(SILENT_HOLD))
     parser.add_argument("extra", nargs="*", help="more swarm up flags (after --)")
     args = parser.parse_args(argv)
-    print("swarm up", *MISSION, *args.extra)
+    extra = [*([] if args.bare else SILENT_HOLD), *args.extra]
+    print("swarm up", *MISSION, *extra)
     for i in range(args.runs):
-        print(i, json.dumps(run_once(args.extra)), flush=True)
+        print(i, json.dumps(run_once(extra)), flush=True)
     return 0
 
 

@@ -68,6 +68,7 @@ from groundstation.args import (
 )
 from groundstation.launch.hosts import Hosts, HostsSpec, Loopback, Netns
 from groundstation.launch.recording import Recording, recorder_argv
+from groundstation.launch.silence import Change, SilenceWatch
 from groundstation.launch.supervisor import Child, Supervisor
 from groundstation.operator.mission_server import MissionServer, blocking_put
 from groundstation.record.monitor import Monitor
@@ -643,6 +644,14 @@ class _Supervision:
         self.killed: list[int] = []
         self.removed_at: int | None = None
         self.realtime = config.spec.time_mode is TimeMode.REALTIME
+        #: Params.silent_hold: the ground station's pause for a partition, and its id
+        params = config.spec.mission.params
+        self.silence = (
+            SilenceWatch(config.spec.period_s, params.max_age)
+            if self.realtime and params.silent_hold
+            else None
+        )
+        self.silence_pause: int | None = None
         self.next_start_s = 0.0
         self.start_at: float | None = None
         self.lost_pub = session.declare_publisher(
@@ -729,6 +738,7 @@ class _Supervision:
             return False
         self.take_events(time.monotonic())
         self.lose_gone_tokens(time.monotonic())
+        self.pause_while_silent(time.monotonic())
         exited = {c.index for c in crashed if c.role == "agent" and c.index is not None}
         self.lose(_losses(crashed, self.statuses, outcome.lost, config.spec.n), exited)
         server.poll()
@@ -761,6 +771,28 @@ class _Supervision:
             return False
         self.q.wait(0.2)
         return True
+
+    def pause_while_silent(self, now: float) -> None:
+        """``Params.silent_hold``, realtime: the region paused while some live robot is
+        silent, resumed when all are heard again (groundstation.launch.silence), unless the
+        operator gave an order in between (theirs stands)."""
+        watch = self.silence
+        if watch is None or self.stopping or not self.monitor.rows_computed:
+            return
+        gone = set(self.killed) | self.result.out
+        heard = {
+            i: t.received_s for i, t in self.monitor.telemetry_latest.items() if i not in gone
+        }
+        change = watch.update(now, heard)
+        if change is Change.PAUSE and self.server.state == "running":
+            self.silence_pause = self.server.command("pause")["cmd_id"]
+            self.log(f"up: robots {list(watch.silent)} silent for {watch.late_s:.2g} s: "
+                     "the region paused until every robot is heard again")  # fmt: skip
+        elif change is Change.RESUME and self.silence_pause is not None:
+            if self.server.last_command == {"cmd": "pause", "id": self.silence_pause}:
+                self.server.command("resume")
+                self.log("up: every robot heard again: the region resumed")
+            self.silence_pause = None
 
     def lab_events(self, elapsed_s: float) -> None:
         """The lab's partitions due ``elapsed_s`` after step 0: logged and published."""

@@ -356,7 +356,12 @@ class MissionServer:
         return self._revise(plan, request)
 
     def _command(self, request: dict[str, Any]) -> dict[str, Any]:
-        name = request.get("cmd")
+        return self.command(request.get("cmd"))
+
+    def command(self, name: Any) -> dict[str, Any]:
+        """An operator command (start, pause, resume, abort), from a request or from the
+        ground station itself (its pause for a partition, groundstation.launch.silence):
+        the reply, with the command's id (raises RequestError)."""
         if name not in OPERATOR_COMMANDS:
             raise RequestError(f"unknown command {name!r} (one of {', '.join(OPERATOR_COMMANDS)})")
         if self.state == "aborted":

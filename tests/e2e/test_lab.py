@@ -163,17 +163,20 @@ def _prefix(err: Path) -> str:
     return line.split()[2].rstrip(":")
 
 
-def test_partition_of_a_third_heals(tmp_path: Path) -> None:
-    """Realtime corridor, 9 robot hosts, T = 0.3 s (the mission lasts about 40 steps, 12 s);
-    robots 0..2 (a third) cut off 2 s after the start for 5 s, then healed: no process
-    crashes, every agent stops on the ground station's command, the cut and the heal are
-    in the report and in the recording, the two sides' region estimates part during the cut
-    and the swarm reconverges after the heal (the per-step CSV)."""
+def test_partition_of_a_third_heals_without_collision(tmp_path: Path) -> None:
+    """Realtime corridor, 9 robot hosts, T = 0.3 s (the mission lasts about 60 steps, 18 s);
+    robots 0..2 (a third) cut off 2 s after the start for 5 s, then healed, with the
+    partition rule (``--max-age 2 --silent-hold 40``: the cut robots hold, the ground
+    station pauses the region for the others; docs/lab.md): no collision, no process
+    crashes, every agent stops on the ground station's command, the cut, the heal, the pause
+    and the resume are in the log, the report and the recording, the region stands still
+    during the cut and the swarm reconverges after the heal (the per-step CSV)."""
     record = tmp_path / "run.mcap"
     report_path = tmp_path / "report.json"
     proc, err = _start(
         tmp_path, "-n", "9", "--realtime", "--period-s", "0.3", "--no-fault", "--max-steps",
-        "200", "--partition", "0-2@2+5", "--swarm", "labpart", "--record", str(record),
+        "200", "--partition", "0-2@2+5", "--max-age", "2", "--silent-hold", "40",
+        "--swarm", "labpart", "--record", str(record),
         "--report", str(report_path), "--json", "--out", str(tmp_path / "out"),
     )  # fmt: skip
     try:
@@ -200,12 +203,9 @@ def test_partition_of_a_third_heals(tmp_path: Path) -> None:
     summary = json.loads(out)
     report = json.loads(report_path.read_text())
     assert report["crashed"] == [], stderr
-    # no collision is NOT asserted: during a cut neither side knows where the other is, and
-    # nothing in the method keeps them apart. The smallest distance between two robots in 4
-    # runs of this test's mission was 0.005 r to 0.027 r, the collision threshold is 0.005 r,
-    # and an earlier series had a collision in 1 run of 4; none of the rules tried in the
-    # agent kept the sides apart (docs/lab.md, "What a partition does to the swarm,
-    # measured"). What must hold: nobody crashed or was lost, and the swarm comes together.
+    # the closest approach of two robots in this mission was 0.005 to 0.027 r without the
+    # rule (a collision is closer than 0.005 r), 0.079 to 0.161 r with it (docs/lab.md)
+    assert summary["collisions"] == 0 and summary["n_min"] > 0.005, summary
     assert summary["robots_end"] == 9
     assert all(code == 0 for name, code in report["exit_codes"].items() if name.startswith("agent"))
     assert {s["phase"] for s in report["agent_status"].values()} == {"stopped"}
@@ -215,23 +215,27 @@ def test_partition_of_a_third_heals(tmp_path: Path) -> None:
         "partition: robots [0, 1, 2] healed",
     ]
     assert events[0]["t_s"] >= 2.0 and events[1]["t_s"] >= 7.0
-    _parted_and_reconverged(Path(summary["csv"]), events[0]["t_s"], events[1]["t_s"], 0.3)
-    assert "/lab/event" in _topics(record)  # topics are recorded relative to swarm/<s>/
+    said = [line for line in stderr.splitlines() if "the region" in line]
+    assert len(said) == 2 and "silent for 0.45 s: the region paused" in said[0], said
+    assert "every robot heard again: the region resumed" in said[1], said
+    _paused_and_reconverged(Path(summary["csv"]), events[0]["t_s"], events[1]["t_s"], 0.3)
+    topics_recorded = _topics(record)  # recorded relative to swarm/<s>/
+    assert {"/lab/event", "/cmd/pause", "/cmd/resume"} <= topics_recorded
     assert lab_remains(prefix) == []
 
 
-def _parted_and_reconverged(csv: Path, cut_s: float, heal_s: float, period_s: float) -> None:
-    """The per-step CSV shows the partition and the recovery: while the robots are cut off
-    the spread of the region estimates (progress) grows past half a leg (the sides run their
-    own consensus), and after the heal a step comes where it is back under 0.3 with the
-    region covered (>= 90%, the disks), and the last step is covered and connected.
-    Measured here (docs/lab.md): a spread of 2.3 to 2.5 during the cut, back under 0.3 within
-    2 steps of the heal."""
+def _paused_and_reconverged(csv: Path, cut_s: float, heal_s: float, period_s: float) -> None:
+    """The per-step CSV shows the partition and the recovery: from 1 s after the cut (the
+    pause has reached every robot and the cut ones hold) to 2 steps before the heal, the mean
+    region estimate (progress) stands still; after the heal a step comes where the spread of
+    the estimates is under 0.3 with the region covered (>= 90%, the disks), and the last
+    step is covered and connected."""
     header, *lines = csv.read_text().splitlines()
     columns = header.split(",")
     rows = [dict(zip(columns, map(float, line.split(",")), strict=True)) for line in lines]
-    during = [x for x in rows if cut_s <= x["step"] * period_s < heal_s]
-    assert max(x["progress_spread"] for x in during) > 0.5
+    # (to 2 steps before the heal: the lab's clock and the steps' are not the same to a step)
+    held = [x["progress"] for x in rows if cut_s + 1.0 <= x["step"] * period_s < heal_s - 0.6]
+    assert len(held) >= 10 and max(held) - min(held) < 0.01, held
     after = [x for x in rows if x["step"] * period_s >= heal_s]
     assert any(x["progress_spread"] < 0.3 and x["coverage_disk"] >= 0.9 for x in after), after
     assert rows[-1]["coverage_disk"] >= 0.9 and rows[-1]["connected"] == 1.0, rows[-1]
