@@ -64,8 +64,8 @@ the other is without hearing it: a robot that has heard none of its neighbours f
 pauses its region estimate (eq. 4's v_lim = 0, as the operator's pause); and a neighbour
 silent for ``max_age`` steps that cannot have left the range is remembered for
 ``silent_hold`` steps more, held where its own region estimate took it in those steps
-(``held_position``).  Until then,
-both sides presume each other moving as before (the predictions above).  Without the rule
+(``held_position``).  Until then, both sides presume each other moving as before (the
+predictions above).  Without the rule
 (``silent_hold = 0``) a silent neighbour is forgotten at ``max_age``: its neighbours' cells
 grow into its place, where a cut robot still is, and the cut robots, each deploying alone on
 its whole disc, converge on one another.

@@ -203,8 +203,9 @@ def test_partition_of_a_third_heals_without_collision(tmp_path: Path) -> None:
     summary = json.loads(out)
     report = json.loads(report_path.read_text())
     assert report["crashed"] == [], stderr
-    # the closest approach of two robots in this mission was 0.005 to 0.027 r without the
-    # rule (a collision is closer than 0.005 r), 0.079 to 0.161 r with it (docs/lab.md)
+    # the closest approach of two robots from the cut to 3 s after the heal was 0.005 to
+    # 0.027 r without the rule (a collision is closer than 0.005 r), 0.113 to 0.175 r with it
+    # (bench/partition.py, docs/lab.md)
     assert summary["collisions"] == 0 and summary["n_min"] > 0.005, summary
     assert summary["robots_end"] == 9
     assert all(code == 0 for name, code in report["exit_codes"].items() if name.startswith("agent"))
