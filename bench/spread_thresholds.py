@@ -3,8 +3,9 @@
 ``python bench/spread_thresholds.py WARNING ALARM [--workers 2]``: the proposed method at 30%
 and 50% loss, latency 0 (where the term acts: with latency it is 0), both shipped scenarios,
 n = 20 and 50, three seeds each: the radio sweep's cells and configuration
-(``groundstation.analysis.radio_sweep``: its seeds, ``max_age`` 8, its stop at the first
-collision or disconnection), with ``Params.spread_warning`` and ``spread_alarm`` set.  Prints
+(``groundstation.analysis.radio_sweep``: its seeds, its memory ``max_age_for``, its stop at
+the first collision or disconnection; docs/radio.md's table was measured with ``max_age`` 8 at
+both losses, before that rule), with ``Params.spread_warning`` and ``spread_alarm`` set.  Prints
 one line per run (scenario, n, seed, loss, success, steps, n_min / r, failure) and a last
 line: failures, the smallest n_min, how many below 0.05 r, and the steps of all runs
 together.

@@ -12,11 +12,14 @@ which a fresh radio delivers for robot i's step m+1.  At i's step k it is theref
 Memory.  Each robot keeps the newest message of every neighbour (by the message's own step,
 so a reordered older one never replaces a newer one) and the one before it, and drops them
 once the newest is older than ``max_age`` or once the neighbour cannot be within r any more
-(below).  The cell (Alg. 1) uses every remembered neighbour; the exchanges of Alg. 2
-(flooding, the average consensus of o, v and the pose, the Metropolis degree) use only the
-robots heard in this step, each with its newest message: a consensus step is an exchange,
-and counting a robot that did not exchange makes the weights asymmetric, which biases the
-averages (the progress drifts).
+(below).  ``max_age_for`` gives the memory a radio needs: its latency, plus the longest
+silence its loss explains (the fewest losses in a row whose probability is at most
+``SILENCE_PROBABILITY``): a longer memory only keeps a dead robot's ghost longer.  The
+cell (Alg. 1) uses every remembered neighbour; the exchanges of Alg. 2 (flooding, the
+average consensus of o, v and the pose, the Metropolis degree) use only the robots heard in
+this step, each with its newest message: a consensus step is an exchange, and counting a
+robot that did not exchange makes the weights asymmetric, which biases the averages (the
+progress drifts).
 
 Where the neighbour is now: two predictions.  (a) Its announced position q_j moved ``age``
 times by the robot's feedforward estimate A^_{k+1} (Alg. 1 l.6): Def. 3 presumes the
@@ -286,6 +289,25 @@ def extrapolated_progress(trajectory: Trajectory, message: RobotMessage, age: in
     for _ in range(age):
         sigma = trajectory.advance(sigma, v)
     return sigma
+
+
+#: The probability of a silence that ``max_age_for`` still puts down to the radio: 8 losses in
+#: a row at 50% loss (0.4%), the margin that held at 50% (docs/radio.md, "max_age")
+SILENCE_PROBABILITY = 0.5**8
+
+
+def max_age_for(latency: int, loss: float) -> int:
+    """``Params.max_age`` for a radio of ``latency`` steps (whole, jitter included) and
+    ``loss``: the latency plus the fewest losses in a row, at least 1, as likely as
+    ``SILENCE_PROBABILITY`` or less (1 without loss, 4 at 20%, 8 at 50%, 16 at 70%).  A
+    neighbour silent longer is forgotten: the radio does not explain its silence, and
+    remembering a dead robot holds its neighbours off its place (docs/radio.md, "max_age")."""
+    if latency < 0 or not 0.0 <= loss < 1.0:
+        raise ValueError(f"latency must be >= 0 and loss in [0, 1), got {latency}, {loss}")
+    margin = 1
+    while loss**margin > SILENCE_PROBABILITY:
+        margin += 1
+    return latency + margin
 
 
 def staleness(

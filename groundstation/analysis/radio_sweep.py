@@ -4,8 +4,8 @@ A sweep over message loss x latency (steps) per link, for the proposed method an
 shipped scenarios, with a few seeds: success, steps, mean coverage, n_min and collisions, and the
 cost in steps of each impairment against none.  Every run uses the in-process simulator's radio,
 which draws exactly what the relay draws (``netsim.sim.impairment``), and age-aware robots
-with ``max_age = latency + MAX_AGE_MARGIN`` steps (``agent.core.hearing``; both methods: it is
-Alg. 1's, which they share).  [14] runs at the constant speed ``FF14_ETA`` (no speed search:
+with the memory of ``agent.core.hearing.max_age_for(latency, loss)`` steps (both methods: it
+is Alg. 1's, which they share).  [14] runs at the constant speed ``FF14_ETA`` (no speed search:
 the question here is the radio, not the speed).  A run stops at its first collision or
 disconnection; one that neither fails nor arrives within the scenario's step budget is
 reported as stalled, with the region speed it had slowed to.
@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.core.controller import Method
+from agent.core.hearing import max_age_for
 from groundstation.analysis import experiment
 from groundstation.args import scenario_path
 from netsim.scenario.loader import Scenario, load_scenario
@@ -35,10 +36,6 @@ QUICK_LOSSES = (0.0, 0.3, 0.5)
 QUICK_LATENCIES = (0, 1, 2)
 SCENARIOS = ("corridor", "two_rooms")
 NS = (20, 50)
-#: max_age = latency + this: a message survives this many lost ones after it (at 50% loss
-#: 8 losses in a row on a link are 0.4%; at 3, 12.5%: a near neighbour was forgotten, its
-#: cell grown into, every few steps; docs/radio.md)
-MAX_AGE_MARGIN = 8
 #: [14]'s constant region speed, eta of eq. (4) (``swarm sim``'s default)
 FF14_ETA = 0.1
 
@@ -96,7 +93,7 @@ def config_for(scenario: Scenario, trial: RadioTrial) -> SimConfig:
     )
     return replace(
         base,
-        params=base.params.with_(max_age=trial.latency + MAX_AGE_MARGIN),
+        params=base.params.with_(max_age=max_age_for(trial.latency, trial.loss)),
         radio=Impairment(loss=trial.loss, latency_steps=trial.latency),
     )
 

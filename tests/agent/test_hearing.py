@@ -23,12 +23,14 @@ from agent.core.controller import (
 )
 from agent.core.deploy import deploy_step
 from agent.core.hearing import (
+    SILENCE_PROBABILITY,
     aged_flood,
     deploy_gain,
     extrapolated,
     extrapolated_progress,
     followed,
     hear,
+    max_age_for,
     neighbourhood,
     pose_spread,
     predicted,
@@ -388,3 +390,21 @@ def test_a_robot_that_heard_none_of_its_neighbours_past_max_age_holds() -> None:
 def test_silent_hold_needs_max_age() -> None:
     with pytest.raises(ValueError, match="silent_hold needs max_age"):
         Params(n=N, r=0.8, silent_hold=3)
+
+
+def test_the_memory_is_the_latency_plus_the_longest_silence_the_loss_explains() -> None:
+    # exact: 0.2^3 = 0.008 > 1/256 >= 0.2^4 = 0.0016; 0.5^8 = 1/256; 0.7^15 > 1/256 >= 0.7^16
+    assert [max_age_for(0, p) for p in (0.0, 0.1, 0.2, 0.3, 0.5, 0.7)] == [1, 3, 4, 5, 8, 16]
+    assert max_age_for(2, 0.2) == 6  # the realtime test's radio: 150 + 10 ms at T = 0.1 s
+    for bad in ((-1, 0.2), (0, 1.0), (0, -0.1)):
+        with pytest.raises(ValueError):
+            max_age_for(*bad)
+
+
+@given(st.integers(0, 5), st.floats(0.0, 0.95))
+def test_the_memory_margin_is_the_fewest_losses_in_a_row_no_likelier_than_the_bound(
+    latency: int, loss: float
+) -> None:
+    margin = max_age_for(latency, loss) - latency
+    assert margin >= 1 and loss**margin <= SILENCE_PROBABILITY
+    assert margin == 1 or loss ** (margin - 1) > SILENCE_PROBABILITY

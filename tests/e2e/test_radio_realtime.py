@@ -7,8 +7,8 @@ turn).
 Realtime ages are in steps, from the step a message carries against the receiver's, and a
 realtime robot's step is the index of its wall-clock period (agent.runtime.pacing), so robots
 that share the start agree on it even after one missed periods.  ``max_age`` is the sweep's
-rule (``latency + MAX_AGE_MARGIN``) with the latency in whole periods, rounded up:
-ceil((150 + 10) / 100) = 2, so 10 (docs/radio.md).
+rule (``agent.core.hearing.max_age_for``) with the latency in whole periods, rounded up:
+ceil((150 + 10) / 100) = 2, plus 4 for 20% loss, so 6 (docs/radio.md, "max_age").
 
 The assertions are on the run's outcome, not on its timing: the run may take several times its
 unloaded 55 s on a loaded machine (more steps are then skipped; the summary still counts).
@@ -23,7 +23,7 @@ from pathlib import Path
 
 from harness import ROOT, swarm
 
-from groundstation.analysis.radio_sweep import MAX_AGE_MARGIN
+from agent.core.hearing import max_age_for
 
 LATENCY_MS, JITTER_MS, LOSS, PERIOD_MS = 150.0, 10.0, 0.2, 100.0
 
@@ -31,7 +31,7 @@ LATENCY_MS, JITTER_MS, LOSS, PERIOD_MS = 150.0, 10.0, 0.2, 100.0
 def test_realtime_corridor_on_a_late_lossy_radio_succeeds_without_collision(
     tmp_path: Path,
 ) -> None:
-    max_age = math.ceil((LATENCY_MS + JITTER_MS) / PERIOD_MS) + MAX_AGE_MARGIN
+    max_age = max_age_for(math.ceil((LATENCY_MS + JITTER_MS) / PERIOD_MS), LOSS)
     report = tmp_path / "report.json"
     proc = subprocess.run(
         swarm("up", "corridor", "-n", "10", "--realtime", "--latency-ms", repr(LATENCY_MS),
