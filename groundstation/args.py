@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from agent.core import limits
 from agent.core.controller import Method
+from agent.core.hearing import max_age_for
 from netsim.scenario.shipped import SCENARIO_DIR  # a name without a suffix is looked up here
 
 if TYPE_CHECKING:
@@ -148,9 +149,10 @@ def add_radio_arguments(parser: argparse.ArgumentParser, realtime: bool) -> None
         parser.add_argument("--jitter-ms", type=float, default=0.0, help="realtime: up to more")
     parser.add_argument(
         "--max-age",
-        type=int,
+        type=max_age_arg,
         help="robots: use neighbours' messages up to this many steps old, with their age "
-        "(agent.core.hearing; 0: as if fresh, the paper; default the scenario's)",
+        "(agent.core.hearing; 0: as if fresh, the paper; auto: what the radio flags need, "
+        "max_age_for; default the scenario's)",
     )
     parser.add_argument(
         "--silent-hold",
@@ -160,8 +162,23 @@ def add_radio_arguments(parser: argparse.ArgumentParser, realtime: bool) -> None
     )
 
 
-def radio_from_args(args: argparse.Namespace) -> tuple[Impairment, dict[str, int]]:
-    """The impairment and the Params overrides the radio flags ask for (raises UsageError)."""
+def max_age_arg(text: str) -> int | str:
+    """``--max-age``: a whole number of steps, or ``auto``."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"steps or auto, got {text!r}") from None
+
+
+def radio_from_args(
+    args: argparse.Namespace, period_s: float | None = None
+) -> tuple[Impairment, dict[str, int]]:
+    """The impairment and the Params overrides the radio flags ask for (raises UsageError).
+    ``--max-age auto`` is ``agent.core.hearing.max_age_for`` of the flags' loss and latency in
+    whole steps, jitter included: the realtime milliseconds in periods of ``period_s``,
+    rounded up."""
     from netsim.sim.impairment import Impairment
 
     try:
@@ -174,9 +191,17 @@ def radio_from_args(args: argparse.Namespace) -> tuple[Impairment, dict[str, int
         )
     except ValueError as exc:
         raise UsageError(f"radio: {exc}") from None
+    max_age = args.max_age
+    if max_age == "auto":
+        if radio.loss >= 1.0:
+            raise UsageError("--max-age auto needs --loss below 1")
+        steps = radio.latency_steps + radio.jitter_steps
+        late_ms = radio.latency_ms + radio.jitter_ms
+        if late_ms and period_s is not None:
+            steps += math.ceil(late_ms / round(period_s * 1000))
+        max_age = max_age_for(steps, radio.loss)
     overrides: dict[str, int] = {}
-    for name in ("max_age", "silent_hold"):
-        value = getattr(args, name)
+    for name, value in (("max_age", max_age), ("silent_hold", args.silent_hold)):
         if value is not None and value < 0:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
         if value is not None:

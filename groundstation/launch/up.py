@@ -135,8 +135,6 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     overrides = (
         {"eta": args.eta} if (args.eta is not None and args.method is Method.PROPOSED) else {}
     )
-    radio, radio_overrides = radio_from_args(args)
-    params = scenario.mission_params(n=n, **overrides, **radio_overrides)
     time_mode = TimeMode.REALTIME if args.realtime else TimeMode.LOCKSTEP
     if time_mode is TimeMode.REALTIME and args.method is not Method.PROPOSED:
         raise UsageError("--realtime runs the proposed method only (baselines need the clock)")
@@ -147,6 +145,10 @@ def build_config(args: argparse.Namespace) -> UpConfig:
     )  # fmt: skip
     if not (period_s > 0 and abs(period_s * 1000 - round(period_s * 1000)) < 1e-6):
         raise UsageError(f"--period-s must be a positive whole number of ms, got {period_s}")
+    radio, radio_overrides = radio_from_args(
+        args, period_s if time_mode is TimeMode.REALTIME else None
+    )
+    params = scenario.mission_params(n=n, **overrides, **radio_overrides)
     scale_m = args.scale_m if args.scale_m is not None else DEFAULT_RANGE_M / params.r
     if not (scale_m > 0 and math.isfinite(scale_m)):
         raise UsageError(f"--scale-m must be positive, got {scale_m}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.args import radio_from_args
 from groundstation.cli import main
 
 SHORT = """
@@ -100,6 +102,8 @@ TLS_FILES = ["--tls-ca", "a", "--tls-certificate", "b", "--tls-key", "c"]
         (["router", "--listen", "tls/127.0.0.1:1", *TLS_FILES], "no such file"),
         (["router", "--listen", "tls/127.0.0.1:1"], "--tls-ca"),
         (["gs", "record", "x.mcap", "--meta", "seed"], "KEY=VALUE"),
+        (["sim", "corridor", "--max-age", "soon"], "--max-age"),
+        (["sim", "corridor", "--loss", "1", "--max-age", "auto"], "--loss"),
     ],
 )
 def test_bad_flags_give_one_line_and_exit_2(args: list[str], needle: str, tmp_path: Path) -> None:
@@ -144,3 +148,19 @@ def test_fig3_writes_table_csv_and_png(short: Path, tmp_path: Path) -> None:
     assert "proposed eta=0.4" in table and "n=8" in table
     assert (out / "fig3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "fig3.csv").read_text().startswith("method,label,eta,n")
+
+
+def _radio_flags(**flags: object) -> argparse.Namespace:
+    given = dict(loss=0.0, latency_steps=0, jitter_steps=0, latency_ms=0.0, jitter_ms=0.0)
+    return argparse.Namespace(**{**given, "max_age": "auto", "silent_hold": None, **flags})
+
+
+def test_max_age_auto_is_the_memory_the_radio_flags_need() -> None:
+    # agent.core.hearing.max_age_for: latency in whole steps (jitter included) + 4 at 20% loss
+    lockstep = _radio_flags(loss=0.2, latency_steps=1, jitter_steps=1)
+    assert radio_from_args(lockstep)[1] == {"max_age": 6}
+    realtime = _radio_flags(loss=0.2, latency_ms=150.0, jitter_ms=10.0)
+    assert radio_from_args(realtime, period_s=0.1)[1] == {"max_age": 6}  # ceil(160 / 100) = 2
+    assert radio_from_args(realtime, period_s=0.05)[1] == {"max_age": 8}  # ceil(160 / 50) = 4
+    assert radio_from_args(_radio_flags())[1] == {"max_age": 1}  # a perfect radio
+    assert radio_from_args(_radio_flags(max_age=3))[1] == {"max_age": 3}  # a number is kept
