@@ -1,8 +1,9 @@
 """Where a radio sweep run comes closest, and what one robot did meanwhile.
 
 ``python bench/closest_approach.py SCENARIO N SEED LOSS LATENCY [--max-age A] [--robot I
---steps K0 K1]``: the sweep's run of that cell (``groundstation.analysis.radio_sweep.config_for``:
-its memory unless ``--max-age``, its stop at the first collision or disconnection).  Prints the
+--steps K0 K1]``: the sweep's run of that cell
+(``groundstation.analysis.radio_sweep.trial_config``: its memory unless ``--max-age``, its
+stop at the first collision or disconnection).  Prints the
 summary, the five steps with the closest pairs (step, robots, distance / r), and with
 ``--robot`` that robot's step reports from K0 to K1: its n_i, d_i, o, u (fractions of r), v,
 progress, and each neighbour within r it used with its age and rho_j / r.  Used for
@@ -14,7 +15,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -22,9 +22,7 @@ import numpy as np
 import agent.core.controller as controller
 import netsim.sim.simulator as simulator
 from agent.core.controller import Method, Point, RobotState, StepOutput
-from groundstation.analysis.radio_sweep import RadioTrial, config_for
-from groundstation.args import scenario_path
-from netsim.scenario.loader import load_scenario
+from groundstation.analysis.radio_sweep import RadioTrial, trial_config
 
 
 def closest_pairs(
@@ -53,9 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, nargs=2, default=(0, 10**9))
     args = parser.parse_args(argv)
     trial = RadioTrial(args.scenario, Method.PROPOSED, args.n, args.seed, args.loss, args.latency)
-    config = config_for(load_scenario(scenario_path(args.scenario)), trial)
-    if args.max_age is not None:
-        config = replace(config, params=config.params.with_(max_age=args.max_age))
+    overrides = {} if args.max_age is None else {"max_age": args.max_age}
+    config = trial_config(trial, **overrides)
     r = config.params.r
     k0, k1 = args.steps
     watched = {"on": False}

@@ -4,7 +4,7 @@
 mission in the simulator, with its radio in steps (corridor, N = 10, 20% loss, latency 1 step,
 which is what 150 ms at T = 0.1 s gives in realtime: a message sent in period k is heard in
 k + 2, age 1), the scenario's fault, the radio sweep's configuration
-(``groundstation.analysis.radio_sweep.config_for``: stop at the first collision or
+(``groundstation.analysis.radio_sweep.trial_config``: stop at the first collision or
 disconnection), seeds 1 .. S of each ``max_age``.  Prints each failed run (max_age, seed,
 steps, n_min / r, failure) and one line per ``max_age``: failures of S, the seeds that failed,
 the mean steps and the smallest n_min of all runs.  The failure it counts is the one of
@@ -17,12 +17,9 @@ from __future__ import annotations
 import argparse
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 
 from agent.core.controller import Method
-from groundstation.analysis.radio_sweep import RadioTrial, config_for
-from groundstation.args import scenario_path
-from netsim.scenario.loader import load_scenario
+from groundstation.analysis.radio_sweep import RadioTrial, trial_config
 from netsim.sim.simulator import run
 
 LOSS, LATENCY, N = 0.2, 1, 10
@@ -33,8 +30,7 @@ def run_one(job: tuple[int, int]) -> tuple[int, int, bool, int, float, str]:
     n_min, failure)."""
     max_age, seed = job
     trial = RadioTrial("corridor", Method.PROPOSED, N, seed, LOSS, LATENCY)
-    config = config_for(load_scenario(scenario_path("corridor")), trial)
-    s = run(replace(config, params=config.params.with_(max_age=max_age))).summary()
+    s = run(trial_config(trial, max_age=max_age)).summary()
     return max_age, seed, bool(s["success"]), int(s["steps"]), float(s["n_min"]), str(s["failure"])
 
 

@@ -16,12 +16,9 @@ from __future__ import annotations
 import argparse
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 
 from agent.core.controller import Method
-from groundstation.analysis.radio_sweep import RadioTrial, config_for, trials_for
-from groundstation.args import scenario_path
-from netsim.scenario.loader import load_scenario
+from groundstation.analysis.radio_sweep import RadioTrial, trial_config, trials_for
 from netsim.sim.simulator import run
 
 
@@ -29,9 +26,7 @@ def run_one(job: tuple[RadioTrial, float, float]) -> tuple[RadioTrial, bool, int
     """The sweep's run of ``trial`` with the two thresholds: (trial, success, steps, n_min,
     failure)."""
     trial, warning, alarm = job
-    config = config_for(load_scenario(scenario_path(trial.scenario)), trial)
-    params = config.params.with_(spread_warning=warning, spread_alarm=alarm)
-    s = run(replace(config, params=params)).summary()
+    s = run(trial_config(trial, spread_warning=warning, spread_alarm=alarm)).summary()
     return trial, bool(s["success"]), int(s["steps"]), float(s["n_min"]), str(s["failure"])
 
 

@@ -98,9 +98,15 @@ def config_for(scenario: Scenario, trial: RadioTrial) -> SimConfig:
     )
 
 
+def trial_config(trial: RadioTrial, **params: float) -> SimConfig:
+    """The sweep's configuration of ``trial`` (its shipped scenario), with these ``Params``
+    fields set (the bench scripts' variations of a cell)."""
+    config = config_for(load_scenario(scenario_path(trial.scenario)), trial)
+    return replace(config, params=config.params.with_(**params)) if params else config
+
+
 def run_trial(trial: RadioTrial) -> RadioOutcome:
-    scenario = load_scenario(scenario_path(trial.scenario))
-    result = run(config_for(scenario, trial))
+    result = run(trial_config(trial))
     s = result.summary()
     return RadioOutcome(
         trial,

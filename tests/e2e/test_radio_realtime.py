@@ -6,9 +6,9 @@ turn).
 
 Realtime ages are in steps, from the step a message carries against the receiver's, and a
 realtime robot's step is the index of its wall-clock period (agent.runtime.pacing), so robots
-that share the start agree on it even after one missed periods.  ``max_age`` is the sweep's
-rule (``agent.core.hearing.max_age_for``) with the latency in whole periods, rounded up:
-ceil((150 + 10) / 100) = 2, plus 4 for 20% loss, so 6 (docs/radio.md, "max_age").
+that share the start agree on it even after one missed periods.  ``--max-age auto`` is the
+sweep's rule (``agent.core.hearing.max_age_for``) with the latency in whole periods, rounded
+up: ceil((150 + 10) / 100) = 2, plus 4 for 20% loss, so 6 (docs/radio.md, "max_age").
 
 The assertions are on the run's outcome, not on its timing: the run may take several times its
 unloaded 55 s on a loaded machine (more steps are then skipped; the summary still counts).
@@ -17,25 +17,21 @@ unloaded 55 s on a loaded machine (more steps are then skipped; the summary stil
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 from pathlib import Path
 
 from harness import ROOT, swarm
 
-from agent.core.hearing import max_age_for
-
-LATENCY_MS, JITTER_MS, LOSS, PERIOD_MS = 150.0, 10.0, 0.2, 100.0
+LATENCY_MS, JITTER_MS, LOSS = 150.0, 10.0, 0.2  # at the default T = 0.1 s
 
 
 def test_realtime_corridor_on_a_late_lossy_radio_succeeds_without_collision(
     tmp_path: Path,
 ) -> None:
-    max_age = max_age_for(math.ceil((LATENCY_MS + JITTER_MS) / PERIOD_MS), LOSS)
     report = tmp_path / "report.json"
     proc = subprocess.run(
         swarm("up", "corridor", "-n", "10", "--realtime", "--latency-ms", repr(LATENCY_MS),
-              "--jitter-ms", repr(JITTER_MS), "--loss", repr(LOSS), "--max-age", str(max_age),
+              "--jitter-ms", repr(JITTER_MS), "--loss", repr(LOSS), "--max-age", "auto",
               "--json", "--report", str(report), "--log-dir", str(tmp_path / "logs")),
         capture_output=True, text=True, timeout=900, cwd=ROOT, start_new_session=True,
     )  # fmt: skip
