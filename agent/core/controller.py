@@ -34,17 +34,19 @@ from agent.core.hearing import (
     aged_flood,
     deploy_gain,
     extrapolated_progress,
+    feedforward_mismatch,
     hear,
     held_position,
     neighbourhood,
     pose_spread,
+    presumed_motion,
     previous,
     staleness,
     with_alarms,
 )
 from agent.core.messages import RobotMessage, exchanges, latest_by_sender
 from agent.core.params import Params
-from agent.core.region import Trajectory, as_points, estimate_motion, extrapolate
+from agent.core.region import RigidMotion, Trajectory, as_points, extrapolate
 from agent.core.regulation import Neighbours, regulate
 from agent.core.speed import limit_velocity, overspeed
 
@@ -153,6 +155,31 @@ def neighbours(heard: Sequence[RobotMessage]) -> Neighbours:
     )
 
 
+def neighbour_feedforwards(
+    mission: Mission,
+    messages: Sequence[RobotMessage],
+    ages: Sequence[int],
+    horizon: int | None = None,
+) -> dict[int, RigidMotion | None]:
+    """By sender, the feedforward A^_j each neighbour applies in this step, as its message
+    tells (age-aware neighbours): its own region estimate's motion (proposed,
+    ``agent.core.hearing.presumed_motion``), or the motion between the two true poses it
+    knows ([14], Def. 3); none for Lloyd, nor for a neighbour silent for ``horizon`` steps
+    or more, which holds (agent.core.hearing, "Partitions")."""
+    traj = mission.trajectory
+    out: dict[int, RigidMotion | None] = {}
+    for m, a in zip(messages, ages, strict=True):
+        if horizon is not None and a >= horizon:
+            out[m.sender] = None
+        elif mission.method is Method.PROPOSED:
+            out[m.sender] = presumed_motion(traj, m, a)
+        elif mission.method is Method.FF14 and m.region_progress != m.region_progress_prev:
+            out[m.sender] = traj.motion(m.region_progress_prev, m.region_progress)
+        else:
+            out[m.sender] = None
+    return out
+
+
 def step(
     state: RobotState,
     position: Point,
@@ -203,7 +230,7 @@ def step(
         geo = traj.geometry(state.progress)  # h_i = 0 (Alg. 2 l.1)
         region_pts, region_hps = geo.points, geo.halfplanes
         motion = (
-            estimate_motion(traj.geometry(state.progress_prev).points, geo.points)
+            traj.motion(state.progress_prev, state.progress)
             if state.progress != state.progress_prev
             else None
         )
@@ -224,7 +251,7 @@ def step(
                 )
         known = traj.geometry(stamp_progress)
         motion = (
-            estimate_motion(traj.geometry(stamp_prev).points, known.points)  # l.4
+            traj.motion(stamp_prev, stamp_progress)  # l.4
             if stamp_progress != stamp_prev
             else None
         )
@@ -235,6 +262,7 @@ def step(
             region_pts, region_hps = known.points, known.halfplanes
 
     travel: list[float] | None = None
+    shrink: list[float] | None = None  # of the half-planes, one per neighbour (age-aware)
     gain = 1.0  # Alg. 1 l.15 takes the whole way to the centroid
     if remembered is None:
         near = [(m.sender, m.position) for m in heard]
@@ -251,6 +279,13 @@ def step(
             *remembered, earlier, motion, position, p.r, horizon, held
         )
         gain = deploy_gain(position, near, near_ages, p.r)
+        shrink = [p.stale_shrink * x for x in travel]  # ref. [19]'s shrunk cells
+        if p.mismatch_shrink:  # ... and the two feedforwards' mismatch (agent.core.hearing)
+            theirs = neighbour_feedforwards(mission, remembered[0], remembered[1], horizon)
+            shrink = [
+                x + p.mismatch_shrink * feedforward_mismatch(motion, theirs[j], position, q)
+                for (j, q), x in zip(near, shrink, strict=True)
+            ]
     deploy = deploy_step(
         state.robot,
         position,
@@ -260,7 +295,7 @@ def step(
         motion,
         p.r,
         p.cell_margin * p.r,
-        None if travel is None else [p.stale_shrink * x for x in travel],
+        shrink,
         gain,
     )
     if isolated:  # held where it is: no travel this step (Alg. 1 l.15-16)

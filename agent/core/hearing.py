@@ -38,6 +38,18 @@ gaps between the cells that cost coverage and cohesion more than they buy safety
 positions are predicted (docs/radio.md has the measurements).  Alg. 1 l.1 (within r)
 applies to the presumed position.
 
+Two feedforwards (ref. [19]'s shrunk cells, a second share).  Alg. 1's cells are disjoint
+and one rigid motion A^ keeps them so.  But each robot moves its cell by its own A^_i, the
+motion of its own region estimate, and two estimates on either side of a waypoint move by
+two different motions: on the corridor's turn, one robot past waypoint 3 moved its cell
+0.22 r up the next leg while its neighbour, still in the turn, moved 0.03 r, and the two
+came within 0.039 r (docs/radio.md, "A turn's feedforward").  The neighbour's A^_j is known
+from its message (``presumed_motion``: its region estimate's last step of eq. (2)); delta_ij,
+the distance between the two images of the pair's midpoint (``feedforward_mismatch``), is how
+much the two motions can close the gap between the cells, and each shrinks its half-plane by
+``Params.mismatch_shrink * delta_ij`` more (half: the pair's shares add to delta).  Exact
+for motions that translate; zero when the estimates agree.
+
 A damped step (Alg. 1 l.15).  Lloyd's step toward a centroid computed from neighbours
 ``a`` steps old is a delayed feedback, which the whole step excites (``deploy_gain``): the
 robot takes ``1 / (1 + a/2)`` of the way, a the mean age of its neighbours within r.
@@ -85,7 +97,7 @@ from agent.core.consensus import UNKNOWN_AGE, FloodTable
 from agent.core.deploy import within_r
 from agent.core.messages import RobotMessage, latest_by_sender, message_age
 from agent.core.params import Params
-from agent.core.region import RigidMotion, Trajectory, estimate_motion
+from agent.core.region import RigidMotion, Trajectory
 from agent.core.speed import sat01
 
 Point = tuple[float, float]
@@ -248,10 +260,7 @@ def held_position(trajectory: Trajectory, message: RobotMessage, horizon: int) -
     after = extrapolated_progress(trajectory, message, horizon)
     if after == message.progress:
         return message.position
-    motion = estimate_motion(
-        trajectory.geometry(message.progress).points, trajectory.geometry(after).points
-    )
-    return motion.apply(message.position)
+    return trajectory.motion(message.progress, after).apply(message.position)
 
 
 def deploy_gain(
@@ -289,6 +298,43 @@ def extrapolated_progress(trajectory: Trajectory, message: RobotMessage, age: in
     for _ in range(age):
         sigma = trajectory.advance(sigma, v)
     return sigma
+
+
+def presumed_motion(
+    trajectory: Trajectory, message: RobotMessage, age: int
+) -> RigidMotion | None:
+    """The feedforward A^_j the neighbour applies in this step (Alg. 1 l.4-6, proposed
+    method), as far as its message tells: the region's motion over its last step of eq. (2),
+    from its progress one step ago to its progress now (``extrapolated_progress``; the step
+    before a fresh message's by ``Trajectory.retreat``).  None when it does not move."""
+    v = message.velocity.x
+    if age:
+        before = extrapolated_progress(trajectory, message, age - 1)
+        after = trajectory.advance(before, v)
+    else:
+        after = message.progress
+        before = trajectory.retreat(after, v)
+    if before == after:
+        return None
+    return trajectory.motion(before, after)
+
+
+def feedforward_mismatch(
+    own: RigidMotion | None, theirs: RigidMotion | None, position: Point, neighbour: Point
+) -> float:
+    """delta_ij: how far apart the robot's feedforward A^_i and the neighbour's A^_j take the
+    midpoint of the two robots (where their cells meet), 0 when both are the same.
+
+    Alg. 1's cells are disjoint, and one rigid motion keeps them so; two robots whose region
+    estimates lie on either side of a waypoint move their cells by two motions, which can
+    close the gap between them by up to delta (docs/radio.md, "A turn's feedforward").  Each
+    shrinking its half-plane by delta / 2 keeps the moved cells apart."""
+    if own is theirs or own == theirs:
+        return 0.0
+    x = (0.5 * (position[0] + neighbour[0]), 0.5 * (position[1] + neighbour[1]))
+    a = own.apply(x) if own is not None else x
+    b = theirs.apply(x) if theirs is not None else x
+    return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
 #: The probability of a silence that ``max_age_for`` still puts down to the radio: 8 losses in

@@ -44,6 +44,10 @@ class Params:
     #: age-aware cells: a neighbour's Voronoi half-plane is shrunk by this fraction of the
     #: distance it may have rearranged since its message (agent.core.hearing, ref. [19])
     stale_shrink: float = 0.25
+    #: age-aware cells: ... and by this fraction of delta_ij, how far apart the two robots'
+    #: feedforwards take the midpoint between them (agent.core.hearing.feedforward_mismatch;
+    #: 0.5: each of the pair takes half, so that the moved cells stay apart); 0 is the paper's
+    mismatch_shrink: float = 0.5
     #: spread alarm (eq. 1, fourth term; docs/radio.md): warning and alarming value / r of the
     #: distance between the robot's region estimate and its farthest neighbour's
     spread_warning: float = 0.05
@@ -72,6 +76,8 @@ class Params:
             raise ValueError("spread_warning must be >= 0 and below spread_alarm")
         if not 0.0 <= self.stale_shrink <= 1.0:
             raise ValueError(f"stale_shrink must be in [0, 1], got {self.stale_shrink}")
+        if not 0.0 <= self.mismatch_shrink <= 1.0:
+            raise ValueError(f"mismatch_shrink must be in [0, 1], got {self.mismatch_shrink}")
         if self.max_age < 0:
             raise ValueError(f"max_age must be >= 0, got {self.max_age}")
         if self.silent_hold < 0:

@@ -163,6 +163,9 @@ class Trajectory:
     _geometry: dict[float, RegionGeometry] = field(
         init=False, repr=False, compare=False, default_factory=dict
     )
+    _motion: dict[tuple[float, float], RigidMotion] = field(
+        init=False, repr=False, compare=False, default_factory=dict
+    )
 
     def __post_init__(self) -> None:
         if len(self.waypoints) < 1:
@@ -213,6 +216,19 @@ class Trajectory:
             if len(self._geometry) >= _GEOMETRY_CACHE_SIZE:
                 self._geometry.clear()
             self._geometry[sigma] = cached
+        return cached
+
+    def motion(self, before: float, after: float) -> RigidMotion:
+        """``estimate_motion`` from the region at progress ``before`` to the one at ``after``
+        (the feedforward A^, Alg. 1 l.4), memoised as ``geometry`` is: every neighbour of a
+        robot asks for the one that robot applies (agent.core.hearing.presumed_motion)."""
+        key = (before, after)
+        cached = self._motion.get(key)
+        if cached is None:
+            cached = estimate_motion(self.geometry(before).points, self.geometry(after).points)
+            if len(self._motion) >= _GEOMETRY_CACHE_SIZE:
+                self._motion.clear()
+            self._motion[key] = cached
         return cached
 
     def _leg_length(self, w: int) -> float:
@@ -279,6 +295,25 @@ class Trajectory:
             w += 1
             nxt = w + (leftover / self.leg_lengths[w] if self.leg_lengths[w] > 0 else 1.0)
         return min(nxt, self.final)
+
+    def retreat(self, sigma: float, v: float) -> float:
+        """The progress that eq. (2) advances by ``v`` to ``sigma``: ``advance``'s inverse,
+        carrying back across waypoints as ``_carry`` carries forward (the same distance,
+        fraction times leg length).  The last waypoint is absorbing, so it has no inverse
+        there: an arrived region stays where it is (``sigma``), and so does one with
+        ``v <= 0``.  Where two progress values advance to ``sigma`` (a step from a longer leg
+        into a shorter one), the later; clamped at 0."""
+        if v <= 0.0 or sigma >= self.final:
+            return sigma
+        w = self.leg(sigma)
+        x = sigma  # sigma in units of leg w (v is a fraction of the leg the step began on)
+        lengths = self.leg_lengths
+        while not w <= x - v < w + 1 and w > 0:  # the step began on an earlier leg
+            if lengths[w - 1] <= 0.0:  # a leg of no length is crossed whole (``_carry``)
+                return float(w - 1)
+            x = w + (x - w) * lengths[w] / lengths[w - 1]  # the same point in leg w - 1's
+            w -= 1
+        return min(max(x - v, 0.0), sigma)
 
     def max_area(self) -> float:
         """A of the paper: the largest area among the waypoints."""

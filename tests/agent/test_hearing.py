@@ -19,6 +19,7 @@ from agent.core.controller import (
     Mission,
     initial_message,
     initial_state,
+    neighbour_feedforwards,
     step,
 )
 from agent.core.deploy import deploy_step
@@ -28,12 +29,14 @@ from agent.core.hearing import (
     deploy_gain,
     extrapolated,
     extrapolated_progress,
+    feedforward_mismatch,
     followed,
     hear,
     max_age_for,
     neighbourhood,
     pose_spread,
     predicted,
+    presumed_motion,
     previous,
     rearrangement,
     spread_term,
@@ -125,6 +128,77 @@ def test_with_an_earlier_message_the_neighbour_is_between_the_feedforward_and_it
     older = message(1, 2, (9.0, 9.0))
     assert previous([earlier, newest], [older], [newest]) == [earlier]
     assert previous([], [newest], [newest]) == [None]
+
+
+def test_a_neighbours_feedforward_is_its_own_region_estimates_last_step() -> None:
+    """On a leg that translates by (2, 0) (and rotates 0.3), a neighbour that announced
+    progress 0.5 at v 0.1 moved its region from 0.4 to 0.5 (fresh), and from 0.6 to 0.7 two
+    steps later; one that has arrived does not move."""
+    traj = _mission(1).trajectory  # legs: (0.5, 0.5) -> (3, 0.5), turning 0.3
+    m = message(1, 4, (1.0, 0.5), progress=0.5, v=0.1)
+    assert presumed_motion(traj, m, 0) == traj.motion(0.4, 0.5)
+    got = presumed_motion(traj, m, 2)
+    before = traj.advance(0.5, 0.1)
+    assert got is not None and got == traj.motion(before, traj.advance(before, 0.1))
+    assert math.isclose(got.angle, 0.03)
+    assert presumed_motion(traj, replace(m, progress=traj.final), 0) is None
+    assert presumed_motion(traj, replace(m, velocity=ConsensusState()), 0) is None
+
+
+def test_each_method_knows_its_neighbours_feedforwards_from_their_messages() -> None:
+    mission = _mission(3)
+    m = message(1, 4, (1.0, 0.5), progress=0.5, v=0.1)
+    ff14 = replace(m, region_stamp=4, region_progress=0.5, region_progress_prev=0.4)
+    traj = mission.trajectory
+    assert neighbour_feedforwards(mission, [m], [1]) == {1: presumed_motion(traj, m, 1)}
+    # [14]: the motion between the two true poses it knows, whatever its own progress
+    got = neighbour_feedforwards(replace(mission, method=Method.FF14), [ff14], [1])
+    assert got == {1: traj.motion(0.4, 0.5)}
+    assert neighbour_feedforwards(replace(mission, method=Method.LLOYD), [m], [1]) == {1: None}
+    # silent for the partition horizon or longer: it holds ("Partitions")
+    assert neighbour_feedforwards(mission, [m, replace(m, sender=2)], [3, 2], 3) == {
+        1: None,
+        2: presumed_motion(traj, m, 2),
+    }
+
+
+def test_the_feedforward_mismatch_is_how_far_apart_the_two_motions_take_the_midpoint() -> None:
+    up, right = RigidMotion(shift=(0.0, 0.2)), RigidMotion(shift=(0.1, 0.0))
+    assert feedforward_mismatch(up, up, (0.0, 0.0), (1.0, 0.0)) == 0.0
+    assert feedforward_mismatch(up, None, (0.0, 0.0), (1.0, 0.0)) == 0.2
+    both = feedforward_mismatch(up, right, (0.0, 0.0), (1.0, 0.0))
+    assert math.isclose(both, math.hypot(0.1, 0.2))
+    quarter = RigidMotion(angle=math.pi / 2)  # about the origin: the midpoint (1, 0) to (0, 1)
+    assert math.isclose(feedforward_mismatch(quarter, None, (0.0, 0.0), (2.0, 0.0)), math.sqrt(2))
+    # symmetric: both robots of a pair compute the same delta, so each takes half
+    assert feedforward_mismatch(right, quarter, (0.0, 0.0), (2.0, 0.0)) == feedforward_mismatch(
+        quarter, right, (2.0, 0.0), (0.0, 0.0)
+    )
+
+
+@settings(max_examples=80, deadline=None, database=None)
+@given(
+    st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)),
+    st.floats(0.0, 2 * math.pi),
+    st.floats(0.05, 0.9),
+    st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3)),
+    st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3)),
+)
+def test_two_robots_that_shrink_by_half_the_mismatch_stay_apart_under_their_own_motions(
+    p, heading, gap, shift_i, shift_j
+) -> None:
+    """Two robots whose feedforwards translate differently (region estimates on either side
+    of a waypoint): each moves its cell's centroid by its own motion.  With half-planes shrunk
+    by the margin plus half the mismatch they end at least twice the margin apart, as Alg. 1's
+    cells under one motion do; the paper's cells (no mismatch term) do not guarantee it."""
+    r, margin = 1.0, 0.01
+    q = (p[0] + gap * math.cos(heading), p[1] + gap * math.sin(heading))
+    a_i, a_j = RigidMotion(shift=shift_i), RigidMotion(shift=shift_j)
+    delta = feedforward_mismatch(a_i, a_j, p, q)
+    hps = polygon_halfplanes(BIG)
+    t_i = deploy_step(0, p, [(1, q)], BIG, hps, a_i, r, margin, [0.5 * delta]).target
+    t_j = deploy_step(1, q, [(0, p)], BIG, hps, a_j, r, margin, [0.5 * delta]).target
+    assert math.hypot(t_i[0] - t_j[0], t_i[1] - t_j[1]) >= 2 * margin - 1e-9
 
 
 def test_the_deploy_gain_is_one_over_one_plus_half_the_mean_age_within_r() -> None:
@@ -296,12 +370,13 @@ def _mission(max_age: int, **params: float) -> Mission:
 def test_fresh_messages_give_the_papers_step_bit_for_bit() -> None:
     """Every robot hears every other one each step (no impairment, all within r): the ages
     are 0, the memory adds nobody, and every output equals max_age = 0's, the spread alarm
-    aside (off here: it acts on the pose consensus' own disagreement, which a perfect radio
-    leaves too; at its default warning this mission's outputs differ)."""
+    and the feedforward mismatch aside (off here: both act on the pose consensus' own
+    disagreement, which a perfect radio leaves too; at their defaults this mission's outputs
+    differ)."""
     positions = [(0.3, 0.3), (0.7, 0.3), (0.7, 0.7), (0.3, 0.7)]
     runs = []
     for max_age in (0, 3):
-        mission = _mission(max_age, spread_warning=10.0, spread_alarm=11.0)
+        mission = _mission(max_age, spread_warning=10.0, spread_alarm=11.0, mismatch_shrink=0.0)
         states = [initial_state(i, mission) for i in range(N)]
         pos = list(positions)
         outbox = [initial_message(s, p) for s, p in zip(states, pos, strict=True)]

@@ -275,6 +275,34 @@ def test_advance_clamped_at_the_end():
     assert t.advance(2.0, 0.3) == 2.0
 
 
+def test_retreat_is_the_step_back_of_advance_exactly():
+    t = line_traj(0.0, 1.0, 5.0)  # legs of length 1 and 4
+    assert t.retreat(0.75, 0.5) == 0.25  # within a leg
+    assert t.retreat(1.0625, 0.5) == pytest.approx(0.75, abs=1e-15)  # back across waypoint 1
+    t3 = line_traj(0.0, 1.0, 1.25, 5.25)  # legs 1, 0.25, 4: back across two waypoints
+    assert t3.retreat(2.0625, 0.75) == pytest.approx(0.75, abs=1e-15)
+    assert t.retreat(2.0, 0.3) == 2.0  # the last waypoint is absorbing: no step back
+    assert t.retreat(0.75, 0.0) == 0.75
+    assert t.retreat(0.25, 0.5) == 0.0  # clamped at the start
+
+
+@PROPS
+@given(st.floats(0.0, 2.0), st.floats(1e-4, 0.8))
+def test_advancing_a_retreat_gives_the_progress_back(sigma0, v):
+    t = line_traj(0.0, 1.0, 1.25, 5.25)
+    after = t.advance(sigma0, v)
+    assume(after < t.final)
+    assert t.advance(t.retreat(after, v), v) == pytest.approx(after, abs=1e-12)
+
+
+def test_the_memoised_motion_is_the_estimate_between_the_two_regions():
+    t = traj(((0.0, 0.0), 0.0, KITE), ((1.0, 2.0), 0.5, KITE))
+    got = t.motion(0.25, 0.75)
+    assert got == estimate_motion(t.geometry(0.25).points, t.geometry(0.75).points)
+    assert t.motion(0.25, 0.75) is got
+    assert math.isclose(got.angle, 0.25)
+
+
 # ----------------------------------------------------------------------------------------
 # motion estimate and extrapolation (Alg. 1 l.4-6, Def. 3)
 
