@@ -1,8 +1,9 @@
 """Where a radio sweep run comes closest, and what one robot did meanwhile.
 
-``python bench/closest_approach.py SCENARIO N SEED LOSS LATENCY [--max-age A] [--robot I
---steps K0 K1]``: the sweep's run of that cell
-(``groundstation.analysis.radio_sweep.trial_config``: its memory unless ``--max-age``, its
+``python bench/closest_approach.py SCENARIO N SEED LOSS LATENCY [--max-age A]
+[--mismatch-shrink M] [--robot I --steps K0 K1]``: the sweep's run of that cell
+(``groundstation.analysis.radio_sweep.trial_config``: its memory unless ``--max-age``, the
+feedforward mismatch's share unless ``--mismatch-shrink``, 0 being the cell without it; its
 stop at the first collision or disconnection).  Prints the
 summary, the five steps with the closest pairs (step, robots, distance / r), and with
 ``--robot`` that robot's step reports from K0 to K1: its n_i, d_i, o, u (fractions of r), v,
@@ -47,11 +48,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("loss", type=float)
     parser.add_argument("latency", type=int)
     parser.add_argument("--max-age", type=int)
+    parser.add_argument("--mismatch-shrink", type=float)
     parser.add_argument("--robot", type=int)
     parser.add_argument("--steps", type=int, nargs=2, default=(0, 10**9))
     args = parser.parse_args(argv)
     trial = RadioTrial(args.scenario, Method.PROPOSED, args.n, args.seed, args.loss, args.latency)
-    overrides = {} if args.max_age is None else {"max_age": args.max_age}
+    overrides: dict[str, float] = {}
+    if args.max_age is not None:
+        overrides["max_age"] = args.max_age
+    if args.mismatch_shrink is not None:
+        overrides["mismatch_shrink"] = args.mismatch_shrink
     config = trial_config(trial, **overrides)
     r = config.params.r
     k0, k1 = args.steps
@@ -88,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     result = simulator.run(config)
     s = result.summary()
     print(
-        f"max_age {config.params.max_age}: success {s['success']}, {s['steps']} steps, "
+        f"max_age {config.params.max_age}, mismatch_shrink {config.params.mismatch_shrink}: "
+        f"success {s['success']}, {s['steps']} steps, "
         f"n_min {s['n_min']:.4f} r {s['failure']}"
     )
     for d, k, i, j in closest_pairs(result.positions, r, 5):
