@@ -41,9 +41,10 @@ applies to the presumed position.
 Two feedforwards (ref. [19]'s shrunk cells, a second share).  Alg. 1's cells are disjoint
 and one rigid motion A^ keeps them so.  But each robot moves its cell by its own A^_i, the
 motion of its own region estimate, and two estimates on either side of a waypoint move by
-two different motions: on the corridor's turn, one robot past waypoint 3 moved its cell
-0.22 r up the next leg while its neighbour, still in the turn, moved 0.03 r, and the two
-came within 0.039 r (docs/radio.md, "A turn's feedforward").  The neighbour's A^_j is known
+two different motions: on the corridor's turn, a robot whose estimate was past waypoint 3
+stepped 0.387 r, 0.22 r of it the next leg's translation, while its neighbour, whose last
+step was still mostly the turn's, stepped 0.117 r, and the two came within 0.039 r
+(docs/radio.md, "A turn's feedforward").  The neighbour's A^_j is known
 from its message (``presumed_motion``: its region estimate's last step of eq. (2)); delta_ij,
 the distance between the two images of the pair's midpoint (``feedforward_mismatch``), is how
 much the two motions can close the gap between the cells, and each shrinks its half-plane by
