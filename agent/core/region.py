@@ -35,6 +35,9 @@ import numpy as np
 from agent.core.rows import select
 from agent.core.speed import limit_velocity
 
+#: relative rounding below which ``Trajectory.retreat`` takes a step's start for a waypoint
+_ROUNDING = 1e-12
+
 #: samples of s per leg when taking the maximum vertex speed of a rotating leg
 _LEG_SPEED_SAMPLES = 257
 
@@ -308,12 +311,14 @@ class Trajectory:
         w = self.leg(sigma)
         x = sigma  # sigma in units of leg w (v is a fraction of the leg the step began on)
         lengths = self.leg_lengths
-        while not w <= x - v < w + 1 and w > 0:  # the step began on an earlier leg
+        # the step began on an earlier leg; a start within rounding of waypoint w is w itself
+        # (sigma0 + v rounds, and its difference with v may fall a hair short of w)
+        while w > 0 and not w <= x - v + _ROUNDING * w < w + 1:
             if lengths[w - 1] <= 0.0:  # a leg of no length is crossed whole (``_carry``)
                 return float(w - 1)
             x = w + (x - w) * lengths[w] / lengths[w - 1]  # the same point in leg w - 1's
             w -= 1
-        return min(max(x - v, 0.0), sigma)
+        return min(max(x - v, float(w)), sigma)
 
     def max_area(self) -> float:
         """A of the paper: the largest area among the waypoints."""

@@ -284,6 +284,10 @@ def test_retreat_is_the_step_back_of_advance_exactly():
     assert t.retreat(2.0, 0.3) == 2.0  # the last waypoint is absorbing: no step back
     assert t.retreat(0.75, 0.0) == 0.75
     assert t.retreat(0.25, 0.5) == 0.0  # clamped at the start
+    # a step from waypoint 2 itself, whose difference with v rounds a hair below it
+    v = 0.24641804371074788
+    after = t3.advance(2.0, v)
+    assert after - v < 2.0 and t3.retreat(after, v) == 2.0
 
 
 @PROPS
