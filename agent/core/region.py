@@ -311,14 +311,18 @@ class Trajectory:
         w = self.leg(sigma)
         x = sigma  # sigma in units of leg w (v is a fraction of the leg the step began on)
         lengths = self.leg_lengths
-        # the step began on an earlier leg; a start within rounding of waypoint w is w itself
-        # (sigma0 + v rounds, and its difference with v may fall a hair short of w)
-        while w > 0 and not w <= x - v + _ROUNDING * w < w + 1:
+        # the step began on an earlier leg (or, past a shorter leg, on one before that); a
+        # start within rounding of waypoint w is w itself, and one within rounding of w + 1
+        # is leg w's end (sigma0 + v rounds, and its difference with v may fall a hair off)
+        while w > 0 and not w * (1 - _ROUNDING) <= x - v <= (w + 1) * (1 + _ROUNDING):
             if lengths[w - 1] <= 0.0:  # a leg of no length is crossed whole (``_carry``)
                 return float(w - 1)
             x = w + (x - w) * lengths[w] / lengths[w - 1]  # the same point in leg w - 1's
             w -= 1
-        return min(max(x - v, float(w)), sigma)
+        start = x - v
+        if start >= w + 1:  # leg w's end (waypoint w + 1 itself was tried as leg w + 1's)
+            start = math.nextafter(w + 1, -math.inf)
+        return min(max(start, float(w)), sigma)
 
     def max_area(self) -> float:
         """A of the paper: the largest area among the waypoints."""

@@ -288,6 +288,10 @@ def test_retreat_is_the_step_back_of_advance_exactly():
     v = 0.24641804371074788
     after = t3.advance(2.0, v)
     assert after - v < 2.0 and t3.retreat(after, v) == 2.0
+    # a step from a hair below waypoint 2 (on leg 1), whose start the difference rounds onto 2
+    before = math.nextafter(2.0, 0.0)
+    after = t3.advance(before, 0.25)
+    assert after == 2.015625 and t3.retreat(after, 0.25) == before
 
 
 @PROPS
