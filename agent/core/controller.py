@@ -29,7 +29,7 @@ import numpy as np
 
 from agent.core.cell import polygon_halfplanes
 from agent.core.consensus import ConsensusState, FloodTable, merge_flood, metropolis_weights
-from agent.core.deploy import DeployResult, deploy_step
+from agent.core.deploy import DeployResult, deploy_step, within_r
 from agent.core.hearing import (
     aged_flood,
     deploy_gain,
@@ -281,9 +281,16 @@ def step(
         gain = deploy_gain(position, near, near_ages, p.r)
         shrink = [p.stale_shrink * x for x in travel]  # ref. [19]'s shrunk cells
         if p.mismatch_shrink:  # ... and the two feedforwards' mismatch (agent.core.hearing)
-            theirs = neighbour_feedforwards(mission, remembered[0], remembered[1], horizon)
+            # only of the neighbours Alg. 1 l.1 uses (within r): the others' shrinks are unused
+            used = {j for j, _ in within_r(position, near, near, p.r)}
+            inside = [(m, a) for m, a in zip(*remembered[:2], strict=True) if m.sender in used]
+            theirs = neighbour_feedforwards(
+                mission, [m for m, _ in inside], [a for _, a in inside], horizon
+            )
             shrink = [
                 x + p.mismatch_shrink * feedforward_mismatch(motion, theirs[j], position, q)
+                if j in theirs
+                else x
                 for (j, q), x in zip(near, shrink, strict=True)
             ]
     deploy = deploy_step(
