@@ -38,6 +38,7 @@ from agent.core.hearing import (
     hear,
     held_position,
     neighbourhood,
+    news_since,
     pose_spread,
     presumed_motion,
     previous,
@@ -275,8 +276,9 @@ def step(
                     held_position(traj, m, horizon) if a >= horizon else None
                     for m, a in zip(remembered[0], remembered[1], strict=True)
                 ]
+        news = news_since(state.flood, remembered[0], remembered[1])
         near, travel, near_ages = neighbourhood(
-            *remembered, earlier, motion, position, p.r, horizon, held
+            *remembered, earlier, motion, position, p.r, horizon, held, news
         )
         gain = deploy_gain(position, near, near_ages, p.r)
         shrink = [p.stale_shrink * x for x in travel]  # ref. [19]'s shrunk cells

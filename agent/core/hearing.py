@@ -207,6 +207,26 @@ def rearrangement(message: RobotMessage, motion: RigidMotion | None) -> float:
     return abs(d - math.hypot(moved[0] - q[0], moved[1] - q[1]))
 
 
+#: The longest silence of a neighbour that the flood cannot tell from a lost robot's: news of
+#: it comes through a robot that heard it, two hops, so at latency 0 the robot's flood table
+#: can hold news newer than the neighbour's last message only from age 3 (``news_since``)
+UNTOLD_SILENCE = 2
+
+
+def news_since(
+    flood: FloodTable, messages: Sequence[RobotMessage], ages: Sequence[int]
+) -> list[bool]:
+    """For each remembered message of ``age``, whether the robot's flood table (its previous
+    step's, Alg. 2 l.2) holds its sender's entry younger than the message: the sender was
+    alive after it, heard by others, and its silence is this link's.  A dead robot's entry
+    is never younger than its last message."""
+    n = flood.ages.shape[0]
+    return [
+        0 <= m.sender < n and int(flood.ages[m.sender]) < a
+        for m, a in zip(messages, ages, strict=True)
+    ]
+
+
 def neighbourhood(
     heard: Sequence[RobotMessage],
     ages: Sequence[int],
@@ -217,17 +237,24 @@ def neighbourhood(
     r: float,
     horizon: int | None = None,
     held: Sequence[Point | None] | None = None,
+    news: Sequence[bool] | None = None,
 ) -> tuple[list[tuple[int, Point]], list[float], list[int]]:
     """Alg. 1's neighbours, age-aware: (id, presumed position), rho_j, how far each may be
     from there, and age_j (module docstring).  A remembered neighbour (not heard this
-    step) is kept only while it cannot have left the range, even moving ``age`` steps as far
-    as its last one (d_j) in any direction (``||q^_j - p_i|| + max(rho_j, age * d_j) <= r``):
+    step) is kept only while it cannot have left the range, ``||q^_j - p_i|| + reach <= r``:
     then its silence is the radio's, and forgetting it would let the cell grow into it.
-    (With rho_j alone, a dead robot's ghost, presumed to follow the region, was kept for
-    max_age steps and held its neighbours off the hole: corridor n = 20 at 30% loss
-    disconnected 4 steps after the fault; docs/radio.md.)  One
-    that may have left is forgotten, as the paper does: its silence may be the range's, and
-    the swarm's cohesion depends on cells growing toward robots that move away.
+    One that may have left is forgotten, as the paper does: its silence may be the range's,
+    and the swarm's cohesion depends on cells growing toward robots that move away.
+
+    Its reach is where it may be relative to the formation, rho_j, when it is known alive:
+    silent ``UNTOLD_SILENCE`` steps or fewer, or with ``news`` of it since its message
+    (``news_since``); the formation moves with the region, this robot too.  Otherwise it
+    may be dead, and its ghost, presumed to follow the region, would hold its neighbours off
+    the hole (with rho_j alone, corridor n = 20 at 30% loss disconnected 4 steps after the
+    fault): it may have gone ``age`` steps as far as its last one (d_j) in any direction,
+    ``max(rho_j, age * d_j)``.  (With that reach for all, a live neighbour silent two steps
+    at full speed, 0.43 r a step, was forgotten beyond 0.14 r, and two such robots closed
+    to 0.035 r; docs/radio.md, "Loss at full speed".)
 
     ``horizon`` (``Params.max_age`` with ``Params.silent_hold``): a neighbour that old or
     older is a silent one (module docstring, "Partitions"), presumed held where it was at
@@ -237,14 +264,16 @@ def neighbourhood(
     rho: list[float] = []
     kept: list[int] = []
     places = [None] * len(heard) if held is None else held
-    for m, a, f, e, h in zip(heard, ages, fresh, earlier, places, strict=True):
+    told = [False] * len(heard) if news is None else news
+    for m, a, f, e, h, alive in zip(heard, ages, fresh, earlier, places, told, strict=True):
+        alive = alive or a <= UNTOLD_SILENCE
         if horizon is not None:
             a = min(a, horizon)
         q, spread = predicted(m, a, motion, e)
         if h is not None:
             q = h
         x = max(spread, a * rearrangement(m, motion)) if a else 0.0
-        reach = max(x, a * last_travel(m))  # as far a step as its last, in any direction
+        reach = x if alive else max(x, a * last_travel(m))  # a ghost: anywhere its steps take it
         if f or math.hypot(q[0] - position[0], q[1] - position[1]) + reach <= r:
             out.append((m.sender, q))
             rho.append(x)

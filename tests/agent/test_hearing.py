@@ -25,6 +25,7 @@ from agent.core.controller import (
 from agent.core.deploy import deploy_step
 from agent.core.hearing import (
     SILENCE_PROBABILITY,
+    UNTOLD_SILENCE,
     aged_flood,
     deploy_gain,
     extrapolated,
@@ -34,6 +35,7 @@ from agent.core.hearing import (
     hear,
     max_age_for,
     neighbourhood,
+    news_since,
     pose_spread,
     predicted,
     presumed_motion,
@@ -273,17 +275,58 @@ def test_remembered_neighbour_is_kept_only_while_it_cannot_have_left_the_range()
     ]
 
 
-def test_a_silent_neighbour_may_have_left_by_its_whole_last_travel_not_only_its_rearrangement():
+def test_a_silent_neighbour_not_known_alive_may_have_left_by_its_whole_last_travel():
     """With the region moving (0.1, 0) a step, robots that travelled 0.125 rearranged only
-    0.025 (rho = 2 * 0.025 at age 2), but a dead one's ghost would follow the region for
-    ever: a silent one is kept only while its presumed distance plus 2 * 0.125 is <= r."""
+    0.025, but a dead one's ghost would follow the region for ever.  Robot 2 announced
+    (0, 0.8).  Silent 2 steps (``UNTOLD_SILENCE``) it is known alive: presumed (0.2, 0.8),
+    0.825 + 2 * 0.025 <= 1, kept.  Silent 3 steps: presumed (0.3, 0.8), 0.854; with news of
+    it since, 0.854 + 3 * 0.025 <= 1, kept; without, it may be a ghost: 0.854 + 3 * 0.125 > 1,
+    forgotten.  Robot 1, presumed (0.8, 0) at age 3, likewise (0.875 <= 1 < 1.175)."""
     motion = RigidMotion(shift=(0.1, 0.0))
-    m_near = message(1, 2, (0.5, 0.0), d=0.125)  # presumed (0.7, 0): 0.95 <= 1, kept
-    m_edge = message(2, 2, (0.0, 0.8), d=0.125)  # presumed (0.2, 0.8): 1.07 > 1, forgotten
-    heard, ages, fresh = hear([m_near, m_edge], [], 0, 5, 4)
-    neighbours, rho, kept = neighbourhood(heard, ages, fresh, [None, None], motion, (0, 0), 1.0)
-    assert [j for j, _ in neighbours] == [1] and kept == [2]
+    assert UNTOLD_SILENCE == 2
+    edge2 = message(2, 2, (0.0, 0.8), d=0.125)
+    heard, ages, fresh = hear([edge2], [], 0, 5, 4)
+    neighbours, rho, kept = neighbourhood(heard, ages, fresh, [None], motion, (0, 0), 1.0)
+    assert ages == [2] and [j for j, _ in neighbours] == [2] and kept == [2]
     assert math.isclose(rho[0], 0.05)
+    near, edge3 = message(1, 1, (0.5, 0.0), d=0.125), message(2, 1, (0.0, 0.8), d=0.125)
+    heard, ages, fresh = hear([near, edge3], [], 0, 5, 4)
+    assert ages == [3, 3]
+    for news, want in (([True, True], [1, 2]), ([True, False], [1]), ([False, False], [])):
+        neighbours, rho, _ = neighbourhood(
+            heard, ages, fresh, [None, None], motion, (0, 0), 1.0, news=news
+        )
+        assert [j for j, _ in neighbours] == want
+        assert all(math.isclose(x, 0.075) for x in rho)
+
+
+def test_news_of_a_neighbour_is_its_flood_entry_younger_than_its_message() -> None:
+    """Robot 1's entry is 1 step old, its message 3: news.  Robot 2's entry is as old as its
+    message (a dead robot's always is): none.  Robot 3 unknown, robot 7 not in the table."""
+    table = FloodTable(np.array([0, 1, 4, UNKNOWN_AGE], dtype=np.int32), np.zeros((N, 3)))
+    messages = [message(1, 0), message(2, 0), message(3, 0), replace(message(1, 0), sender=7)]
+    assert news_since(table, messages, [3, 4, 5, 3]) == [True, False, False, False]
+
+
+def test_the_step_keeps_a_silent_neighbour_that_its_flood_table_has_news_of() -> None:
+    """Robot 0 at step 7, its region moving about 0.24 a step (its progress 0 -> 0.1), remembers
+    robot 1's message of step 3 (age 3; d 0.25, moving with the region): with robot 1's flood
+    entry 1 step old, it is kept (the robot's nearest neighbour, n_i 0.35); with none, it may
+    be a ghost gone 0.75 any way, and robot 0 deploys alone (n_i inf) toward its cell's far
+    side."""
+    mission = _mission(5)
+    me = replace(initial_state(0, mission), step=7, progress=0.1, progress_prev=0.0)
+    silent = message(1, 3, (0.0, 0.5), d=0.25)
+    outs = []
+    for entry in (1, UNKNOWN_AGE):
+        ages = me.flood.ages.copy()
+        ages[1] = entry
+        told = replace(me, flood=FloodTable(ages, me.flood.values))
+        outs.append(step(told, (0.4, 0.5), [], mission, None, False, [silent]))
+    kept, alone = outs
+    assert math.isclose(kept.report.deploy.n_i, 0.3521775186438099, rel_tol=1e-9)
+    assert alone.report.deploy.n_i == math.inf
+    assert kept.target[0] < 0.7 < 1.0 < alone.target[0]
 
 
 def test_an_old_flood_table_counts_its_age_in_hops() -> None:

@@ -303,6 +303,32 @@ def test_advancing_a_retreat_gives_the_progress_back(sigma0, v):
     assert t.advance(t.retreat(after, v), v) == pytest.approx(after, abs=1e-12)
 
 
+@pytest.mark.parametrize(
+    "xs", [(0.0, 1.0, 1.25, 5.25), (0.0, 1.0, 5.0), (0.0, 4.0, 4.1, 4.3, 9.0)]
+)
+def test_a_retreat_from_a_step_that_began_within_ulps_of_a_waypoint_is_exact(xs):
+    """Where rounding bites: steps that begin up to 8 ulps either side of each waypoint, 64
+    speeds, legs longer and shorter than the next.  Advancing the retreat gives the progress
+    back to 1e-12 (hypothesis samples the rest; it found both rounding cases fixed here)."""
+    t = line_traj(*xs)
+    speeds = np.linspace(1e-3, 0.8, 64)
+    for w in range(len(xs) - 1):
+        starts = [float(w)]
+        for _ in range(8):
+            starts.append(math.nextafter(starts[-1] if starts[-1] >= w else w, math.inf))
+        below = float(w)
+        for _ in range(8):
+            below = math.nextafter(below, -math.inf)
+            if below >= 0.0:
+                starts.append(below)
+        for sigma0 in starts:
+            for v in speeds:
+                after = t.advance(sigma0, float(v))
+                if after < t.final:
+                    back = t.advance(t.retreat(after, float(v)), float(v))
+                    assert back == pytest.approx(after, abs=1e-12), (sigma0, v)
+
+
 def test_the_memoised_motion_is_the_estimate_between_the_two_regions():
     t = traj(((0.0, 0.0), 0.0, KITE), ((1.0, 2.0), 0.5, KITE))
     got = t.motion(0.25, 0.75)
